@@ -1,0 +1,62 @@
+cmake_minimum_required(VERSION 3.25)
+project(taplab VERSION 0.1.0 LANGUAGES CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+add_compile_options(-Wall -Wextra)
+# Bit-identical results need IEEE arithmetic exactly as written: no -ffast-math, no FMA
+# contraction that would differ between builds.
+add_compile_options(-ffp-contract=off)
+
+option(TAPLAB_BUILD_TESTS "Build the GoogleTest suite" ON)
+
+find_package(Threads REQUIRED)
+find_package(nlohmann_json 3.11 REQUIRED CONFIG)
+find_package(SQLite3 REQUIRED)
+
+# engine/: the DEM engine, no JSON, HTTP or SQL.
+add_library(taplab_engine
+  engine/scene.cpp
+  engine/geometry.cpp
+  engine/random.cpp
+  engine/effects.cpp
+  engine/neighbors.cpp
+  engine/simulation.cpp
+  engine/protocol.cpp
+  engine/xyz.cpp
+)
+target_include_directories(taplab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(taplab_engine PUBLIC Threads::Threads)
+
+# api/: the wire format (JSON scenes, validation with JSON pointers).
+add_library(taplab_api
+  api/scene_json.cpp
+)
+target_include_directories(taplab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(taplab_api PUBLIC taplab_engine nlohmann_json::nlohmann_json)
+target_compile_definitions(taplab_api PRIVATE
+  TAPLAB_SCENE_SCHEMA_PATH="${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json")
+
+# store/: persistence, the only code that includes sqlite3.h.
+add_library(taplab_store
+  store/store.cpp
+)
+target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)
+
+# server/: the process (command line now; HTTP daemon and workers later).
+add_executable(taplab
+  server/main.cpp
+  server/run_job.cpp
+)
+target_link_libraries(taplab PRIVATE taplab_engine taplab_api taplab_store)
+
+if(TAPLAB_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

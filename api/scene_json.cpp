@@ -1,0 +1,1015 @@
+#include "api/scene_json.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <climits>
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <numbers>
+#include <optional>
+#include <set>
+#include <span>
+#include <type_traits>
+#include <unordered_map>
+#include <unordered_set>
+#include <utility>
+
+#include "engine/effects.hpp"
+
+#ifndef TAPLAB_SCENE_SCHEMA_PATH
+#error "TAPLAB_SCENE_SCHEMA_PATH must be defined as the path of api/scene.schema.json"
+#endif
+
+namespace taplab::api {
+namespace {
+
+using engine::Scene;
+using engine::Vec3;
+using nlohmann::json;
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr std::size_t kMaxListed = 20;           // per-grain errors of one kind before a summary
+constexpr std::size_t kMaxOverlapsCounted = 100000;  // overlapping pairs counted for the summary
+constexpr double kOverlapTolerance = 1e-3;       // overlaps up to this fraction of d are accepted
+
+// ---------------------------------------------------------------------------------------------
+// Text
+
+// Shortest text that reads back as the same double: echoes a user's value exactly.
+std::string exact(double v) {
+  char buf[32];
+  auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+
+// Four significant digits: for derived quantities (overlaps, volumes) in messages.
+std::string approx(double v) {
+  char buf[32];
+  auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 4);
+  return std::string(buf, r.ptr);
+}
+
+std::string dumped(const json& v) {
+  std::string s = v.dump(-1, ' ', false, json::error_handler_t::replace);
+  if (s.size() > 60) s = s.substr(0, 57) + "...";
+  return s;
+}
+
+// What a value is, for "got ..." in a type error.
+std::string describe(const json& v) {
+  switch (v.type()) {
+    case json::value_t::null: return "null";
+    case json::value_t::object: return "an object";
+    case json::value_t::array: return "an array of " + std::to_string(v.size()) + " elements";
+    case json::value_t::string: return "the string " + dumped(v);
+    case json::value_t::number_float: return exact(v.get<double>());
+    default: return dumped(v);
+  }
+}
+
+// RFC 6901: '~' -> "~0", '/' -> "~1".
+std::string escaped(std::string_view key) {
+  std::string out;
+  for (char c : key) {
+    if (c == '~') out += "~0";
+    else if (c == '/') out += "~1";
+    else out += c;
+  }
+  return out;
+}
+
+std::string child(std::string_view base, std::string_view key) {
+  return std::string(base) + "/" + escaped(key);
+}
+std::string child(std::string_view base, std::size_t index) {
+  return std::string(base) + "/" + std::to_string(index);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Allowed ranges and enum names: the single table the reader, the writer and the checker share.
+
+struct Range {
+  double lo = -kInf;
+  bool lo_open = false;
+  double hi = kInf;
+  bool hi_open = false;
+
+  bool contains(double v) const {
+    return (lo_open ? v > lo : v >= lo) && (hi_open ? v < hi : v <= hi);
+  }
+  // "in (0, 1]", "> 0", ">= 1"; integer bounds printed as integers.
+  std::string text(bool integer) const {
+    auto n = [&](double v) { return integer ? std::to_string(static_cast<long long>(v)) : exact(v); };
+    const bool has_lo = std::isfinite(lo), has_hi = std::isfinite(hi);
+    if (has_lo && has_hi)
+      return std::string("in ") + (lo_open ? "(" : "[") + n(lo) + ", " + n(hi) + (hi_open ? ")" : "]");
+    if (has_lo) return (lo_open ? "> " : ">= ") + n(lo);
+    if (has_hi) return (hi_open ? "< " : "<= ") + n(hi);
+    return "any finite number";
+  }
+};
+
+constexpr Range kAnyNumber{};
+constexpr Range kPositive{0.0, true};
+constexpr Range kNonNegative{0.0, false};
+constexpr Range kAtLeastOne{1.0, false};
+constexpr Range closed(double lo, double hi) { return {lo, false, hi, false}; }
+constexpr Range open_closed(double lo, double hi) { return {lo, true, hi, false}; }
+constexpr Range open(double lo, double hi) { return {lo, true, hi, true}; }
+
+template <class E>
+struct EnumName {
+  E value;
+  std::string_view name;
+};
+
+constexpr EnumName<engine::FloorType> kFloorTypes[] = {
+    {engine::FloorType::rough, "rough"}, {engine::FloorType::flat, "flat"},
+    {engine::FloorType::none, "none"}};
+constexpr EnumName<engine::LocalFraction> kLocalFractions[] = {
+    {engine::LocalFraction::exact, "exact"}, {engine::LocalFraction::centres, "centres"},
+    {engine::LocalFraction::none, "none"}};
+constexpr EnumName<engine::ProtocolType> kProtocolTypes[] = {
+    {engine::ProtocolType::tap, "tap"}, {engine::ProtocolType::run, "run"}};
+constexpr EnumName<engine::RestCriterion> kRestCriteria[] = {
+    {engine::RestCriterion::energy, "energy"}, {engine::RestCriterion::strict, "strict"}};
+
+constexpr std::span<const EnumName<engine::FloorType>> names_of(engine::FloorType) { return kFloorTypes; }
+constexpr std::span<const EnumName<engine::LocalFraction>> names_of(engine::LocalFraction) {
+  return kLocalFractions;
+}
+constexpr std::span<const EnumName<engine::ProtocolType>> names_of(engine::ProtocolType) {
+  return kProtocolTypes;
+}
+constexpr std::span<const EnumName<engine::RestCriterion>> names_of(engine::RestCriterion) {
+  return kRestCriteria;
+}
+
+template <class E>
+std::string one_of() {
+  std::string s = "one of ";
+  bool first = true;
+  for (const auto& n : names_of(E{})) {
+    s += (first ? "\"" : ", \"") + std::string(n.name) + "\"";
+    first = false;
+  }
+  return s;
+}
+
+template <class E>
+std::optional<std::string_view> name_of(E value) {
+  for (const auto& n : names_of(E{}))
+    if (n.value == value) return n.name;
+  return std::nullopt;
+}
+
+// The scene's fields, in one place. V is the Reader (JSON -> Scene), the Writer (Scene -> JSON)
+// or the Checker (ranges on a Scene); S is Scene or const Scene.
+template <class V, class S>
+void visit_scene(V& v, S& s) {
+  v.field("seed", s.seed);
+  v.field("realizations", s.realizations, closed(1, 10000));
+  v.object("grains", [&](V& w) {
+    w.field("count", s.grains.count, closed(1, 10'000'000));
+    w.field("diameter", s.grains.diameter, kPositive);
+    w.field("mass", s.grains.mass, kPositive);
+  });
+  v.object("box", [&](V& w) {
+    w.field("side", s.box.side, kPositive);
+    w.field("max_height", s.box.max_height, kPositive);
+  });
+  v.object("floor", [&](V& w) {
+    w.field("type", s.floor.type);
+    w.field("positions", s.floor.positions);
+  });
+  v.field("effects", s.effects);
+  v.object("contact", [&](V& w) {
+    w.field("normal_stiffness", s.contact.normal_stiffness, kPositive);
+    w.field("restitution", s.contact.restitution, open_closed(0, 1));
+    w.field("friction", s.contact.friction, kNonNegative);
+    w.field("tangential_ratio", s.contact.tangential_ratio, kNonNegative);
+    w.field("tangential_damping", s.contact.tangential_damping, kNonNegative);
+  });
+  v.object("fluid", [&](V& w) {
+    w.field("gamma", s.fluid.gamma, kNonNegative);
+    w.field("exponent", s.fluid.exponent, kNonNegative);
+    w.field("local_cube", s.fluid.local_cube, kPositive);
+    w.field("local_fraction", s.fluid.local_fraction);
+    w.field("max_local_fraction", s.fluid.max_local_fraction, open(0, 1));
+    w.field("refresh_steps", s.fluid.refresh_steps, kAtLeastOne);
+  });
+  v.object("gravity", [&](V& w) { w.field("acceleration", s.gravity.acceleration, kNonNegative); });
+  v.object("protocol", [&](V& w) {
+    w.field("type", s.protocol.type);
+    w.field("taps", s.protocol.taps, closed(1, 1'000'000));
+    w.field("pulse_duration", s.protocol.pulse_duration, kNonNegative);
+    w.field("fluid_velocity", s.protocol.fluid_velocity, kAnyNumber);
+    w.field("duration", s.protocol.duration, kNonNegative);
+    w.field("rest_energy", s.protocol.rest_energy, kPositive);
+    w.field("rest_includes_rotation", s.protocol.rest_includes_rotation);
+    w.field("rest_criterion", s.protocol.rest_criterion);
+    w.field("rest_speed", s.protocol.rest_speed, kPositive);
+    w.field("rest_force", s.protocol.rest_force, kPositive);
+    w.field("min_settle_time", s.protocol.min_settle_time, kNonNegative);
+    w.field("max_settle_time", s.protocol.max_settle_time, kPositive);
+    w.field("rest_check_interval", s.protocol.rest_check_interval, kAtLeastOne);
+    w.field("prepare_fraction", s.protocol.prepare_fraction, open_closed(0, 0.5));
+    w.field("prepare_max_time", s.protocol.prepare_max_time, kPositive);
+  });
+  v.object("integrator", [&](V& w) {
+    w.field("dt_fraction", s.integrator.dt_fraction, open_closed(0, 0.2));
+    w.field("skin", s.integrator.skin, open_closed(0, 1));
+  });
+  v.object("measure", [&](V& w) {
+    w.field("slab_bottom", s.measure.slab_bottom, kNonNegative);
+    w.field("slab_top", s.measure.slab_top, kNonNegative);
+  });
+  v.optional_object("initial", s.initial, [&](V& w, auto& initial) {
+    w.field("positions", initial.positions);
+    w.field("velocities", initial.velocities);
+    w.field("angular_velocities", initial.angular_velocities);
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Collected errors
+
+class Diagnostics {
+ public:
+  // A value that could not be read: the scene holds a default or a placeholder there, so checks
+  // on it or below it are not reported a second time.
+  void fail(std::string pointer, std::string message) {
+    mark_failed(pointer);
+    errors_.push_back({std::move(pointer), std::move(message)});
+  }
+  void mark_failed(const std::string& pointer) {
+    failed_.insert(pointer);
+    invalid_.insert(pointer);
+  }
+  // An error found on a read value (range, consistency). Dropped when the value was not read.
+  void report(std::string pointer, std::string message) {
+    if (suppressed(pointer)) return;
+    invalid_.insert(pointer);
+    errors_.push_back({std::move(pointer), std::move(message)});
+  }
+  // An error that says nothing about the validity of a value (summaries, duplicate keys).
+  void note(std::string pointer, std::string message) {
+    errors_.push_back({std::move(pointer), std::move(message)});
+  }
+  bool suppressed(std::string_view pointer) const { return covered(failed_, pointer); }
+  // True when none of a check's inputs (nor any object holding one) is known to be bad: a
+  // consistency check on a bad value would only repeat the error.
+  bool usable(std::initializer_list<std::string_view> inputs) const {
+    for (auto p : inputs)
+      if (covered(invalid_, p)) return false;
+    return true;
+  }
+  bool empty() const { return errors_.empty(); }
+  std::vector<FieldError> take() { return std::move(errors_); }
+
+ private:
+  using PointerSet = std::set<std::string, std::less<>>;
+  // The pointer itself or one of its ancestors is in the set.
+  static bool covered(const PointerSet& set, std::string_view p) {
+    if (set.empty()) return false;
+    for (;;) {
+      if (set.contains(p)) return true;
+      auto slash = p.rfind('/');
+      if (slash == std::string_view::npos) return false;
+      p = p.substr(0, slash);
+    }
+  }
+
+  std::vector<FieldError> errors_;
+  PointerSet failed_;   // values not read from the document
+  PointerSet invalid_;  // values not read or found out of range
+};
+
+// Per-grain errors of one kind: the first kMaxListed are listed, then one summary.
+class CappedList {
+ public:
+  CappedList(Diagnostics& d, std::string summary_pointer, std::string what)
+      : d_(d), summary_pointer_(std::move(summary_pointer)), what_(std::move(what)) {}
+  void add(std::string pointer, std::string message) {
+    if (d_.suppressed(pointer)) return;
+    if (listed_ < kMaxListed) {
+      d_.report(std::move(pointer), std::move(message));
+      ++listed_;
+    } else {
+      ++hidden_;
+    }
+  }
+  void finish(std::string_view remark = {}) {
+    if (hidden_ == 0) return;
+    d_.note(summary_pointer_, std::to_string(hidden_) + " more " + what_ + " not listed (only the first " +
+                                  std::to_string(kMaxListed) + " are)" + std::string(remark));
+  }
+
+ private:
+  Diagnostics& d_;
+  std::string summary_pointer_, what_;
+  std::size_t listed_ = 0, hidden_ = 0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// JSON -> Scene
+
+class Reader {
+ public:
+  Reader(const json& object, std::string pointer, Diagnostics& d)
+      : object_(object), pointer_(std::move(pointer)), d_(d) {}
+
+  void field(const char* key, double& out, const Range&) {
+    if (const json* v = take(key))
+      if (auto x = number(*v, child(pointer_, key))) out = *x;
+  }
+
+  void field(const char* key, int& out, const Range& range) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (v->is_number_float()) {
+      d_.fail(p, "must be an integer (no decimal point or exponent), got " + describe(*v));
+    } else if (!v->is_number()) {
+      d_.fail(p, "must be an integer, got " + describe(*v));
+    } else {
+      const bool fits = v->is_number_unsigned()
+                            ? v->get<std::uint64_t>() <= static_cast<std::uint64_t>(INT_MAX)
+                            : v->get<std::int64_t>() >= INT_MIN && v->get<std::int64_t>() <= INT_MAX;
+      if (fits) {
+        out = v->get<int>();
+      } else {
+        std::string bound = range.text(true);
+        if (!std::isfinite(range.hi)) bound += " and <= " + std::to_string(INT_MAX);
+        d_.fail(p, "must be " + bound + ", got " + describe(*v));
+      }
+    }
+  }
+
+  void field(const char* key, std::uint64_t& out) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    constexpr const char* kWhat = "must be an unsigned 64-bit integer (0 to 18446744073709551615, "
+                                  "no decimal point or exponent), got ";
+    if (v->is_number_unsigned()) out = v->get<std::uint64_t>();
+    else if (v->is_number_integer() && v->get<std::int64_t>() >= 0) out = v->get<std::uint64_t>();
+    else d_.fail(p, kWhat + describe(*v));
+  }
+
+  void field(const char* key, bool& out) {
+    const json* v = take(key);
+    if (!v) return;
+    if (v->is_boolean()) out = v->get<bool>();
+    else d_.fail(child(pointer_, key), "must be true or false, got " + describe(*v));
+  }
+
+  template <class E>
+    requires std::is_enum_v<E>
+  void field(const char* key, E& out) {
+    const json* v = take(key);
+    if (!v) return;
+    if (v->is_string()) {
+      const auto& text = v->get_ref<const std::string&>();
+      for (const auto& n : names_of(E{}))
+        if (n.name == text) {
+          out = n.value;
+          return;
+        }
+    }
+    d_.fail(child(pointer_, key), "must be " + one_of<E>() + ", got " + describe(*v));
+  }
+
+  void field(const char* key, std::vector<std::string>& out) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_array()) {
+      d_.fail(p, "must be an array of effect names, got " + describe(*v));
+      return;
+    }
+    out.clear();
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      const json& e = (*v)[i];
+      if (e.is_string()) {
+        out.push_back(e.get<std::string>());
+      } else {
+        d_.fail(child(p, i), "must be a string (an effect name), got " + describe(e));
+        out.emplace_back();  // placeholder keeps the indices of the others
+      }
+    }
+  }
+
+  void field(const char* key, std::vector<Vec3>& out) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_array()) {
+      d_.fail(p, "must be an array of [x, y, z] triples, got " + describe(*v));
+      return;
+    }
+    out.clear();
+    out.reserve(v->size());
+    std::size_t listed = 0, hidden = 0;
+    auto problem = [&](std::string pointer, std::string message) {
+      if (listed < kMaxListed) {
+        d_.fail(std::move(pointer), std::move(message));
+        ++listed;
+      } else {
+        ++hidden;
+      }
+    };
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      const json& e = (*v)[i];
+      bool ok = e.is_array() && e.size() == 3;
+      double c[3] = {kNaN, kNaN, kNaN};
+      if (!ok) {
+        problem(child(p, i), "must be an array of 3 numbers [x, y, z], got " + describe(e));
+      } else {
+        for (std::size_t k = 0; k < 3; ++k) {
+          if (!e[k].is_number()) {
+            problem(child(child(p, i), k), "must be a number, got " + describe(e[k]));
+            ok = false;
+          } else if (!std::isfinite(e[k].get<double>())) {
+            problem(child(child(p, i), k), "must be a finite number, got " + describe(e[k]));
+            ok = false;
+          } else {
+            c[k] = e[k].get<double>();
+          }
+        }
+      }
+      if (ok) {
+        out.push_back({c[0], c[1], c[2]});
+      } else {
+        d_.mark_failed(child(p, i));
+        out.push_back({kNaN, kNaN, kNaN});  // placeholder keeps the length and the indices
+      }
+    }
+    if (hidden > 0)
+      d_.note(p, std::to_string(hidden) + " more malformed entries not listed (only the first " +
+                     std::to_string(kMaxListed) + " are)");
+  }
+
+  template <class F>
+  void object(const char* key, F&& fill) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_object()) {
+      d_.fail(p, "must be an object, got " + describe(*v));
+      return;
+    }
+    Reader inner(*v, p, d_);
+    fill(inner);
+    inner.finish();
+  }
+
+  template <class T, class F>
+  void optional_object(const char* key, std::optional<T>& out, F&& fill) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_object()) {
+      d_.fail(p, "must be an object, got " + describe(*v));
+      return;
+    }
+    out.emplace();
+    Reader inner(*v, p, d_);
+    fill(inner, *out);
+    inner.finish();
+  }
+
+  // Every key the visitor did not ask for is unknown.
+  void finish() {
+    for (auto it = object_.begin(); it != object_.end(); ++it)
+      if (std::find(known_.begin(), known_.end(), it.key()) == known_.end())
+        d_.fail(child(pointer_, it.key()), "unknown field");
+  }
+
+ private:
+  const json* take(const char* key) {
+    known_.emplace_back(key);
+    auto it = object_.find(key);
+    return it == object_.end() ? nullptr : &*it;
+  }
+
+  std::optional<double> number(const json& v, const std::string& pointer) {
+    if (!v.is_number()) {
+      d_.fail(pointer, "must be a number, got " + describe(v));
+      return std::nullopt;
+    }
+    const double x = v.get<double>();
+    if (!std::isfinite(x)) {
+      d_.fail(pointer, "must be a finite number, got " + describe(v));
+      return std::nullopt;
+    }
+    return x;
+  }
+
+  const json& object_;
+  std::string pointer_;
+  Diagnostics& d_;
+  std::vector<std::string_view> known_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Scene -> JSON
+
+class Writer {
+ public:
+  explicit Writer(json& out) : out_(out) {}
+
+  void field(const char* key, const double& v, const Range&) { out_[key] = v; }
+  void field(const char* key, const int& v, const Range&) { out_[key] = v; }
+  void field(const char* key, const std::uint64_t& v) { out_[key] = v; }
+  void field(const char* key, const bool& v) { out_[key] = v; }
+  template <class E>
+    requires std::is_enum_v<E>
+  void field(const char* key, const E& v) {
+    if (auto name = name_of(v)) out_[key] = std::string(*name);
+    else out_[key] = static_cast<std::underlying_type_t<E>>(v);  // not a valid scene: parse rejects it
+  }
+  void field(const char* key, const std::vector<std::string>& v) { out_[key] = v; }
+  void field(const char* key, const std::vector<Vec3>& v) {
+    json list = json::array();
+    for (const auto& p : v) list.push_back(json::array({p.x, p.y, p.z}));
+    out_[key] = std::move(list);
+  }
+  template <class F>
+  void object(const char* key, F&& fill) {
+    json inner = json::object();
+    Writer w(inner);
+    fill(w);
+    out_[key] = std::move(inner);
+  }
+  template <class T, class F>
+  void optional_object(const char* key, const std::optional<T>& v, F&& fill) {
+    if (!v) return;
+    json inner = json::object();
+    Writer w(inner);
+    fill(w, *v);
+    out_[key] = std::move(inner);
+  }
+
+ private:
+  json& out_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Ranges on a built scene
+
+class Checker {
+ public:
+  Checker(Diagnostics& d, std::string pointer) : d_(d), pointer_(std::move(pointer)) {}
+
+  void field(const char* key, const double& v, const Range& range) {
+    if (!std::isfinite(v)) d_.report(child(pointer_, key), "must be a finite number, got " + exact(v));
+    else if (!range.contains(v))
+      d_.report(child(pointer_, key), "must be " + range.text(false) + ", got " + exact(v));
+  }
+  void field(const char* key, const int& v, const Range& range) {
+    if (!range.contains(v))
+      d_.report(child(pointer_, key), "must be " + range.text(true) + ", got " + std::to_string(v));
+  }
+  void field(const char*, const std::uint64_t&) {}
+  void field(const char*, const bool&) {}
+  template <class E>
+    requires std::is_enum_v<E>
+  void field(const char* key, const E& v) {
+    if (!name_of(v))
+      d_.report(child(pointer_, key),
+                "must be " + one_of<E>() + ", got the value " +
+                    std::to_string(static_cast<long long>(static_cast<std::underlying_type_t<E>>(v))));
+  }
+  void field(const char*, const std::vector<std::string>&) {}  // see check_effects
+  void field(const char* key, const std::vector<Vec3>& v) {
+    const std::string p = child(pointer_, key);
+    CappedList bad(d_, p, "non-finite entries");
+    for (std::size_t i = 0; i < v.size(); ++i)
+      if (!std::isfinite(v[i].x) || !std::isfinite(v[i].y) || !std::isfinite(v[i].z))
+        bad.add(child(p, i), "must be finite, got [" + exact(v[i].x) + ", " + exact(v[i].y) + ", " +
+                                 exact(v[i].z) + "]");
+    bad.finish();
+  }
+  template <class F>
+  void object(const char* key, F&& fill) {
+    Checker inner(d_, child(pointer_, key));
+    fill(inner);
+  }
+  template <class T, class F>
+  void optional_object(const char* key, const std::optional<T>& v, F&& fill) {
+    if (!v) return;
+    Checker inner(d_, child(pointer_, key));
+    fill(inner, *v);
+  }
+
+ private:
+  Diagnostics& d_;
+  std::string pointer_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Consistency
+
+bool finite(const Vec3& p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
+
+std::string triple(const Vec3& p) { return "[" + exact(p.x) + ", " + exact(p.y) + ", " + exact(p.z) + "]"; }
+
+void check_effects(const Scene& s, Diagnostics& d) {
+  std::string known;
+  for (const auto& e : engine::effect_registry())
+    known += (known.empty() ? "\"" : ", \"") + std::string(e.name) + "\"";
+  for (std::size_t i = 0; i < s.effects.size(); ++i) {
+    const std::string p = child("/effects", i);
+    const std::string& name = s.effects[i];
+    const auto* info = engine::find_effect(name);
+    auto first = std::find(s.effects.begin(), s.effects.begin() + static_cast<std::ptrdiff_t>(i), name);
+    if (!info) {
+      d.report(p, "unknown effect \"" + name + "\"; the effects are " + known);
+    } else if (first != s.effects.begin() + static_cast<std::ptrdiff_t>(i)) {
+      d.report(p, "duplicate of /effects/" + std::to_string(first - s.effects.begin()));
+    } else if (info->requires_effect && !s.has_effect(info->requires_effect)) {
+      d.report(p, "\"" + name + "\" requires the effect \"" + info->requires_effect +
+                      "\", which is not in the list");
+    }
+  }
+}
+
+// Centres binned in cells at least `reach` wide, periodic in x and y (period `side`), open in z.
+// Only occupied cells are stored (a hash map), so building and querying cost O(N) however large
+// the box is: the grid behind the O(N) overlap check.
+class CellGrid {
+ public:
+  CellGrid(std::span<const Vec3> centres, std::span<const std::size_t> members, double side, double reach)
+      : side_(side), reach_(reach) {
+    const double cells = std::floor(side / reach);
+    n_xy_ = static_cast<std::int64_t>(std::clamp(cells, 1.0, double(1 << 20)));
+    h_xy_ = side / static_cast<double>(n_xy_);
+    std::vector<std::uint32_t> cell_of_member(members.size());
+    std::vector<std::uint32_t> counts;
+    for (std::size_t k = 0; k < members.size(); ++k) {
+      auto [it, added] = ids_.try_emplace(cell_of(centres[members[k]]), static_cast<std::uint32_t>(counts.size()));
+      if (added) counts.push_back(0);
+      cell_of_member[k] = it->second;
+      ++counts[it->second];
+    }
+    start_.assign(counts.size() + 1, 0);
+    for (std::size_t c = 0; c < counts.size(); ++c) start_[c + 1] = start_[c] + counts[c];
+    order_.resize(members.size());
+    std::vector<std::uint32_t> fill(start_.begin(), start_.end() - 1);
+    for (std::size_t k = 0; k < members.size(); ++k) order_[fill[cell_of_member[k]]++] = members[k];
+  }
+
+  // visit(i) for every member in the 27 cells around p (each cell once, also when the periodic
+  // direction has fewer than three cells).
+  template <class F>
+  void for_each_near(const Vec3& p, F&& visit) const {
+    const Cell c = cell_of(p);
+    const std::int64_t lo = n_xy_ >= 3 ? -1 : 0, hi = n_xy_ >= 2 ? 1 : 0;
+    for (std::int64_t dz = -1; dz <= 1; ++dz)
+      for (std::int64_t dy = lo; dy <= hi; ++dy)
+        for (std::int64_t dx = lo; dx <= hi; ++dx) {
+          const Cell n{wrap(c.x + dx), wrap(c.y + dy), c.z + dz};
+          auto it = ids_.find(n);
+          if (it == ids_.end()) continue;
+          for (auto k = start_[it->second]; k < start_[it->second + 1]; ++k) visit(order_[k]);
+        }
+  }
+
+ private:
+  struct Cell {
+    std::int64_t x, y, z;
+    bool operator==(const Cell&) const = default;
+  };
+  struct CellHash {
+    std::size_t operator()(const Cell& c) const noexcept {
+      std::uint64_t h = static_cast<std::uint64_t>(c.x) * 0x9E3779B97F4A7C15ull;
+      h ^= static_cast<std::uint64_t>(c.y) * 0xC2B2AE3D27D4EB4Full + (h << 6) + (h >> 2);
+      h ^= static_cast<std::uint64_t>(c.z) * 0x165667B19E3779F9ull + (h << 6) + (h >> 2);
+      return static_cast<std::size_t>(h);
+    }
+  };
+
+  std::int64_t wrap(std::int64_t i) const { return ((i % n_xy_) + n_xy_) % n_xy_; }
+  std::int64_t index_xy(double x) const {
+    const double w = x - side_ * std::floor(x / side_);
+    return std::clamp<std::int64_t>(static_cast<std::int64_t>(w / h_xy_), 0, n_xy_ - 1);
+  }
+  Cell cell_of(const Vec3& p) const {
+    constexpr double kFar = 0x1p60;  // heights beyond this share a cell: absurd scenes stay finite
+    const double z = std::clamp(std::floor(p.z / reach_), -kFar, kFar);
+    return {index_xy(p.x), index_xy(p.y), static_cast<std::int64_t>(z)};
+  }
+
+  double side_, reach_, h_xy_;
+  std::int64_t n_xy_;
+  std::unordered_map<Cell, std::uint32_t, CellHash> ids_;
+  std::vector<std::uint32_t> start_;
+  std::vector<std::size_t> order_;
+};
+
+double min_image(double delta, double side) { return delta - side * std::round(delta / side); }
+
+// Pairs of centres closer than `contact` (minimum image in x and y). With `b` == nullptr the pairs
+// are within `a` (i < j); otherwise between a[j] and b[i]. found(j, i, distance) is called in
+// increasing j, then increasing i. Non-finite centres are skipped. Returns false when counting
+// stopped at kMaxOverlapsCounted.
+template <class F>
+bool scan_overlaps(std::span<const Vec3> a, const std::vector<Vec3>* b, double side, double contact, F&& found) {
+  std::span<const Vec3> grid_centres = b ? std::span<const Vec3>(*b) : a;
+  std::vector<std::size_t> members;
+  for (std::size_t i = 0; i < grid_centres.size(); ++i)
+    if (finite(grid_centres[i])) members.push_back(i);
+  const CellGrid grid(grid_centres, members, side, contact);
+  std::size_t count = 0;
+  std::vector<std::pair<std::size_t, double>> near;
+  for (std::size_t j = 0; j < a.size(); ++j) {
+    if (!finite(a[j])) continue;
+    near.clear();
+    grid.for_each_near(a[j], [&](std::size_t i) {
+      if (!b && i >= j) return;
+      const Vec3& q = grid_centres[i];
+      const double dx = min_image(a[j].x - q.x, side), dy = min_image(a[j].y - q.y, side);
+      const double dz = a[j].z - q.z;
+      const double r2 = dx * dx + dy * dy + dz * dz;
+      if (r2 < contact * contact) near.emplace_back(i, std::sqrt(r2));
+    });
+    std::sort(near.begin(), near.end());
+    for (const auto& [i, r] : near) {
+      found(j, i, r);
+      if (++count >= kMaxOverlapsCounted) return false;
+    }
+  }
+  return true;
+}
+
+void check_overlaps(std::span<const Vec3> a, const std::vector<Vec3>* b, const char* a_pointer,
+                    const char* b_pointer, const char* what, double side, double diameter, Diagnostics& d) {
+  CappedList list(d, a_pointer, "overlapping pairs");
+  const bool complete = scan_overlaps(a, b, side, diameter * (1 - kOverlapTolerance),
+                                      [&](std::size_t j, std::size_t i, double r) {
+                                        list.add(child(a_pointer, j),
+                                                 "overlaps " + std::string(what) + child(b_pointer, i) + " by " +
+                                                     approx((diameter - r) / diameter) + " d (centre distance " +
+                                                     approx(r) + " cm, d = " + exact(diameter) + " cm)");
+                                      });
+  list.finish(complete ? "" : "; counting stopped at " + std::to_string(kMaxOverlapsCounted));
+}
+
+void check_geometry(const Scene& s, Diagnostics& d) {
+  const double dia = s.grains.diameter, side = s.box.side, height = s.box.max_height;
+
+  if (d.usable({"/box/side", "/grains/diameter", "/integrator/skin"})) {
+    const double min_side = 2 * (1 + s.integrator.skin) * dia;
+    if (!(side >= min_side))
+      d.report("/box/side", "must be at least 2 (1 + skin) d = " + approx(min_side) +
+                                " cm, so that a grain meets at most one periodic image of another within the "
+                                "neighbour range, got " + exact(side));
+  }
+
+  if (d.usable({"/grains/count", "/grains/diameter", "/box/side", "/box/max_height"})) {
+    const double grains_volume = s.grains.count * std::numbers::pi / 6 * dia * dia * dia;
+    const double room = 0.74 * side * side * (height - dia);
+    if (!(grains_volume <= room))
+      d.report("/grains/count", std::to_string(s.grains.count) + " grains of diameter " + exact(dia) +
+                                    " cm fill " + approx(grains_volume) +
+                                    " cm^3, more than the box holds at the densest packing: 0.74 L^2 "
+                                    "(max_height - d) = " + approx(room) + " cm^3");
+  }
+
+  const bool box_ok = d.usable({"/box/side", "/grains/diameter"});
+  const bool rough = s.floor.type == engine::FloorType::rough;
+
+  // Floor grains.
+  if (!s.floor.positions.empty()) {
+    if (!rough && d.usable({"/floor/type"}))
+      d.report("/floor/positions", "explicit floor grains need floor.type \"rough\", but it is \"" +
+                                       std::string(name_of(s.floor.type).value_or("?")) + "\"");
+    if (box_ok) {
+      CappedList outside(d, "/floor/positions", "floor grains outside the periodic cell");
+      for (std::size_t i = 0; i < s.floor.positions.size(); ++i) {
+        const Vec3& p = s.floor.positions[i];
+        if (finite(p) && !(p.x >= 0 && p.x < side && p.y >= 0 && p.y < side))
+          outside.add(child("/floor/positions", i),
+                      "x and y must be in [0, " + exact(side) + ") cm (the periodic cell), got " + triple(p));
+      }
+      outside.finish();
+      check_overlaps(s.floor.positions, nullptr, "/floor/positions", "/floor/positions", "", side, dia, d);
+    }
+  }
+
+  if (!s.initial) return;
+  const auto& initial = *s.initial;
+  const auto& positions = initial.positions;
+
+  if (d.usable({"/grains/count", "/initial/positions"}) &&
+      positions.size() != static_cast<std::size_t>(s.grains.count))
+    d.report("/initial/positions", "has " + std::to_string(positions.size()) +
+                                       " entries but grains.count is " + std::to_string(s.grains.count) +
+                                       " (one centre per mobile grain)");
+  auto same_length = [&](const std::vector<Vec3>& list, const char* pointer) {
+    if (!list.empty() && list.size() != positions.size() && d.usable({pointer, "/initial/positions"}))
+      d.report(pointer, "has " + std::to_string(list.size()) + " entries but initial.positions has " +
+                            std::to_string(positions.size()) + " (give one per grain, or [] for all zero)");
+  };
+  same_length(initial.velocities, "/initial/velocities");
+  same_length(initial.angular_velocities, "/initial/angular_velocities");
+
+  if (!box_ok || !d.usable({"/box/max_height", "/floor/type"})) return;
+
+  // Heights: inside the box, and not through the floor (flat wall at z = 0, or the plane of the
+  // rough floor's centres at z = d/2), within the overlap tolerance.
+  const bool has_floor = s.floor.type != engine::FloorType::none;
+  const double z_min = has_floor ? 0.5 * dia * (1 - kOverlapTolerance) : 0.0;
+  CappedList outside(d, "/initial/positions", "grains outside the box");
+  for (std::size_t i = 0; i < positions.size(); ++i) {
+    const Vec3& p = positions[i];
+    if (!finite(p)) continue;  // reported by the range check
+    std::string problem;
+    if (!(p.x >= 0 && p.x < side && p.y >= 0 && p.y < side))
+      problem = "x and y must be in [0, " + exact(side) + ") cm (the periodic cell)";
+    const bool z_ok = (has_floor ? p.z >= z_min : p.z > 0) && p.z < height;
+    if (!z_ok) {
+      if (!problem.empty()) problem += "; ";
+      if (has_floor)
+        problem += "z must be in [" + exact(z_min) + ", " + exact(height) + ") cm (" +
+                   (rough ? "not below the centres of the floor grains at d/2"
+                          : "not through the flat floor at z = 0") +
+                   ", below box.max_height)";
+      else
+        problem += "z must be in (0, " + exact(height) + ") cm (below box.max_height)";
+    }
+    if (!problem.empty()) outside.add(child("/initial/positions", i), problem + ", got " + triple(p));
+  }
+  outside.finish();
+
+  check_overlaps(positions, nullptr, "/initial/positions", "/initial/positions", "", side, dia, d);
+  if (rough && !s.floor.positions.empty())
+    check_overlaps(positions, &s.floor.positions, "/initial/positions", "/floor/positions", "floor grain ",
+                   side, dia, d);
+}
+
+void check_protocol(const Scene& s, Diagnostics& d) {
+  const auto& p = s.protocol;
+  if (p.type == engine::ProtocolType::run && d.usable({"/protocol/type", "/protocol/duration"}) &&
+      !(p.duration > 0))
+    d.report("/protocol/duration", "must be > 0 when protocol.type is \"run\", got " + exact(p.duration));
+  if (d.usable({"/protocol/min_settle_time", "/protocol/max_settle_time"}) &&
+      !(p.max_settle_time > p.min_settle_time))
+    d.report("/protocol/max_settle_time", "must be > protocol.min_settle_time = " + exact(p.min_settle_time) +
+                                              " s, got " + exact(p.max_settle_time));
+}
+
+void check_scene(const Scene& s, Diagnostics& d) {
+  Checker checker(d, "");
+  visit_scene(checker, s);
+  check_effects(s, d);
+  check_protocol(s, d);
+  check_geometry(s, d);
+}
+
+Scene build_scene(const json& j, Diagnostics& d) {
+  if (!j.is_object()) {
+    d.fail("", "a scene must be a JSON object, got " + describe(j));
+    throw SceneErrors(d.take());
+  }
+  Scene s;
+  Reader reader(j, "", d);
+  visit_scene(reader, s);
+  reader.finish();
+  check_scene(s, d);
+  if (!d.empty()) throw SceneErrors(d.take());
+  return s;
+}
+
+// nlohmann::json keeps the last of two equal keys without a word; in a scene that is almost
+// certainly a mistake, so the parse callback tracks the path and reports it.
+class DuplicateKeys {
+ public:
+  explicit DuplicateKeys(Diagnostics& d) : d_(d) {}
+
+  void on(json::parse_event_t event, const json& parsed) {
+    switch (event) {
+      case json::parse_event_t::object_start: frames_.push_back(Frame{.object = true}); break;
+      case json::parse_event_t::array_start: frames_.push_back(Frame{.object = false}); break;
+      case json::parse_event_t::key: {
+        Frame& top = frames_.back();
+        top.key = parsed.get<std::string>();
+        if (!top.keys.insert(top.key).second)
+          d_.note(pointer(), "duplicate key (a JSON parser keeps only one of the values)");
+        break;
+      }
+      case json::parse_event_t::value: next_element(); break;
+      case json::parse_event_t::object_end:
+      case json::parse_event_t::array_end:
+        frames_.pop_back();
+        next_element();
+        break;
+    }
+  }
+
+ private:
+  struct Frame {
+    bool object;
+    std::string key;          // object: the key being read
+    std::size_t index = 0;    // array: the element being read
+    std::unordered_set<std::string> keys;
+  };
+  void next_element() {
+    if (!frames_.empty() && !frames_.back().object) ++frames_.back().index;
+  }
+  std::string pointer() const {
+    std::string p;
+    for (const auto& f : frames_) p = f.object ? child(p, f.key) : child(p, f.index);
+    return p;
+  }
+
+  Diagnostics& d_;
+  std::vector<Frame> frames_;
+};
+
+// "[json.exception.parse_error.101] parse error at ..." -> "parse error at ...".
+std::string without_exception_id(std::string_view what) {
+  if (!what.empty() && what.front() == '[') {
+    auto close = what.find("] ");
+    if (close != std::string_view::npos) what.remove_prefix(close + 2);
+  }
+  return std::string(what);
+}
+
+// nlohmann reports an overflowing number ("number overflow parsing '1e999'") without a position:
+// find the quoted token in the text.
+std::string with_position(std::string message, std::string_view text) {
+  const auto open = message.find('\'');
+  const auto close = message.rfind('\'');
+  if (open == std::string::npos || close <= open + 1) return message;
+  const auto at = text.find(std::string_view(message).substr(open + 1, close - open - 1));
+  if (at == std::string_view::npos) return message;
+  std::size_t line = 1, column = 1;
+  for (std::size_t k = 0; k < at; ++k) {
+    if (text[k] == '\n') {
+      ++line;
+      column = 1;
+    } else {
+      ++column;
+    }
+  }
+  return message + " at line " + std::to_string(line) + ", column " + std::to_string(column);
+}
+
+std::string joined(const std::vector<FieldError>& errors) {
+  std::string s;
+  for (const auto& e : errors) {
+    if (!s.empty()) s += "; ";
+    s += e.pointer.empty() ? e.message : e.pointer + ": " + e.message;
+  }
+  return s;
+}
+
+}  // namespace
+
+SceneErrors::SceneErrors(std::vector<FieldError> list)
+    : std::runtime_error(joined(list)), errors(std::move(list)) {}
+
+Scene parse_scene(std::string_view json_text) {
+  Diagnostics d;
+  json j;
+  try {
+    DuplicateKeys duplicates(d);
+    j = json::parse(json_text.begin(), json_text.end(),
+                    [&](int, json::parse_event_t event, json& parsed) {
+                      duplicates.on(event, parsed);
+                      return true;
+                    });
+  } catch (const json::parse_error& e) {
+    throw SceneErrors({{"", without_exception_id(e.what())}});
+  } catch (const json::exception& e) {  // out_of_range.406: a number too large for a double
+    throw SceneErrors({{"", with_position(without_exception_id(e.what()), json_text)}});
+  }
+  return build_scene(j, d);
+}
+
+Scene scene_from_json(const json& j) {
+  Diagnostics d;
+  return build_scene(j, d);
+}
+
+json scene_to_json(const Scene& s) {
+  json out = json::object();
+  Writer writer(out);
+  visit_scene(writer, s);
+  return out;
+}
+
+std::vector<FieldError> validate_scene(const Scene& s) {
+  Diagnostics d;
+  check_scene(s, d);
+  return d.take();
+}
+
+std::string_view scene_schema_path() { return TAPLAB_SCENE_SCHEMA_PATH; }
+
+}  // namespace taplab::api

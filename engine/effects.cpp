@@ -1,0 +1,61 @@
+#include "engine/effects.hpp"
+
+#include <array>
+
+namespace taplab::engine {
+namespace {
+
+constexpr ParamInfo kGravityParams[] = {
+    {"/gravity/acceleration", "cm/s^2", "981.0", "gravitational acceleration g, along -z"},
+};
+
+constexpr ParamInfo kContactParams[] = {
+    {"/contact/normal_stiffness", "dyn/cm", "1.962e8", "normal spring k_n (2e5 m g/d)"},
+    {"/contact/restitution", "1", "0.8",
+     "normal restitution e between two mobile grains; sets the damping gamma_n"},
+};
+
+constexpr ParamInfo kFrictionParams[] = {
+    {"/contact/friction", "1", "0.5", "Coulomb coefficient mu"},
+    {"/contact/tangential_ratio", "1", "0.2857142857", "k_t / k_n"},
+    {"/contact/tangential_damping", "1", "0.0", "gamma_t / gamma_n"},
+};
+
+constexpr ParamInfo kFluidParams[] = {
+    {"/fluid/gamma", "g/s", "1000.0", "drag prefactor: A = gamma (1 - Phi_l)^(-exponent)"},
+    {"/fluid/exponent", "1", "3.65", "voidage exponent (Wen-Yu / Di Felice)"},
+    {"/fluid/local_cube", "d", "3.0", "side of the cube around a grain in which Phi_l is taken"},
+    {"/fluid/local_fraction", "-", "\"exact\"",
+     "Phi_l method: exact sphere-cube volumes, centres counted, or none (A = gamma)"},
+    {"/fluid/max_local_fraction", "1", "0.74", "cap on Phi_l so that A stays finite"},
+    {"/fluid/refresh_steps", "steps", "10", "Phi_l and A are recomputed every this many steps"},
+    {"/protocol/fluid_velocity", "cm/s", "0.2", "fluid velocity V during a pulse"},
+};
+
+constexpr std::array kRegistry = {
+    EffectInfo{"gravity", "uniform gravity on the mobile grains", nullptr, kGravityParams, Needs{}},
+    EffectInfo{"contact",
+               "linear spring-dashpot normal contact between grains and with the floor "
+               "(Silbert et al. 2001, model L)",
+               nullptr, kContactParams, Needs{.neighbors = true}},
+    EffectInfo{"friction",
+               "tangential spring with shear history and Coulomb cap; grains rotate",
+               "contact", kFrictionParams,
+               Needs{.neighbors = true, .rotation = true, .shear_history = true}},
+    EffectInfo{"fluid_drag",
+               "drag -A(v - V_f) from a vertical flow, A set by the local packing fraction; "
+               "integrated exactly over each step",
+               nullptr, kFluidParams, Needs{.local_fraction = true}},
+};
+
+}  // namespace
+
+std::span<const EffectInfo> effect_registry() { return kRegistry; }
+
+const EffectInfo* find_effect(std::string_view name) {
+  for (const auto& e : kRegistry)
+    if (name == e.name) return &e;
+  return nullptr;
+}
+
+}  // namespace taplab::engine

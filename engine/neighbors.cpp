@@ -1,0 +1,116 @@
+#include "engine/neighbors.hpp"
+
+#include <algorithm>
+#include <cassert>
+#include <numeric>
+
+namespace taplab::engine {
+
+void CellGrid::build(std::span<const Vec3> pos, double L, double cell_min) {
+  assert(L > 0 && cell_min > 0);
+  L_ = L;
+  nxy_ = std::max(1, static_cast<int>(std::floor(L / cell_min)));
+  cell_xy_ = L / nxy_;
+  double zmin = 0, zmax = 0;
+  if (!pos.empty()) {
+    zmin = zmax = pos[0].z;
+    for (const auto& p : pos) { zmin = std::min(zmin, p.z); zmax = std::max(zmax, p.z); }
+  }
+  zmin_ = zmin;
+  cell_z_ = cell_min;
+  nz_ = std::max(1, static_cast<int>(std::floor((zmax - zmin) / cell_min)) + 1);
+  const std::size_t ncell = static_cast<std::size_t>(nxy_) * nxy_ * nz_;
+  cell_start_.assign(ncell + 1, 0);
+  items_.resize(pos.size());
+  wrap_x_.resize(pos.size());
+  wrap_y_.resize(pos.size());
+  std::vector<int> cell_of(pos.size());
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    const double fx = std::floor(pos[i].x / L), fy = std::floor(pos[i].y / L);
+    wrap_x_[i] = static_cast<std::int32_t>(fx);
+    wrap_y_[i] = static_cast<std::int32_t>(fy);
+    const double wx = pos[i].x - L * fx, wy = pos[i].y - L * fy;
+    const int cx = std::min(nxy_ - 1, static_cast<int>(wx / cell_xy_));
+    const int cy = std::min(nxy_ - 1, static_cast<int>(wy / cell_xy_));
+    const int cz = std::min(nz_ - 1, static_cast<int>((pos[i].z - zmin) / cell_z_));
+    cell_of[i] = cell_index(cx, cy, cz);
+    ++cell_start_[cell_of[i] + 1];
+  }
+  std::partial_sum(cell_start_.begin(), cell_start_.end(), cell_start_.begin());
+  std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
+  for (std::size_t i = 0; i < pos.size(); ++i) items_[fill[cell_of[i]]++] = static_cast<int>(i);
+}
+
+namespace {
+
+struct Entry {
+  int j;
+  std::int32_t kx, ky;
+};
+
+// Carries the shear of pairs present in `old` over to `fresh` (both sorted by j within each i).
+void carry_history(const PairList& old, PairList& fresh, int n_mobile) {
+  fresh.shear.assign(fresh.size(), Vec3{});
+  if (old.shear.empty() || old.start.size() != fresh.start.size()) return;
+  for (int i = 0; i < n_mobile; ++i) {
+    int a = old.start[i];
+    const int a_end = old.start[i + 1];
+    for (int b = fresh.start[i]; b < fresh.start[i + 1] && a < a_end; ++b) {
+      while (a < a_end && old.j[a] < fresh.j[b]) ++a;
+      if (a < a_end && old.j[a] == fresh.j[b]) fresh.shear[b] = old.shear[a];
+    }
+  }
+}
+
+}  // namespace
+
+void NeighborList::build(std::span<const Vec3> pos, int n_mobile, double L, double cutoff,
+                         double skin, bool history) {
+  grid_.build(pos, L, cutoff);
+  const double cut2 = cutoff * cutoff;
+  PairList next_mobile, next_frozen;
+  next_mobile.start.assign(static_cast<std::size_t>(n_mobile) + 1, 0);
+  next_frozen.start.assign(static_cast<std::size_t>(n_mobile) + 1, 0);
+  std::vector<Entry> near_mobile, near_frozen;
+  for (int i = 0; i < n_mobile; ++i) {
+    near_mobile.clear();
+    near_frozen.clear();
+    const Vec3 p = pos[i];
+    grid_.for_each_near(p, cutoff, [&](int j, std::int32_t kx, std::int32_t ky) {
+      if (j == i || (j < n_mobile && j < i)) return;
+      const Vec3 d{p.x - (pos[j].x + kx * L), p.y - (pos[j].y + ky * L), p.z - pos[j].z};
+      if (norm2(d) >= cut2) return;
+      (j < n_mobile ? near_mobile : near_frozen).push_back({j, kx, ky});
+    });
+    auto by_j = [](const Entry& a, const Entry& b) { return a.j < b.j; };
+    std::sort(near_mobile.begin(), near_mobile.end(), by_j);
+    std::sort(near_frozen.begin(), near_frozen.end(), by_j);
+    for (const auto& e : near_mobile) {
+      next_mobile.j.push_back(e.j); next_mobile.kx.push_back(e.kx); next_mobile.ky.push_back(e.ky);
+    }
+    for (const auto& e : near_frozen) {
+      next_frozen.j.push_back(e.j); next_frozen.kx.push_back(e.kx); next_frozen.ky.push_back(e.ky);
+    }
+    next_mobile.start[i + 1] = static_cast<int>(next_mobile.j.size());
+    next_frozen.start[i + 1] = static_cast<int>(next_frozen.j.size());
+  }
+  if (history) {
+    carry_history(mobile, next_mobile, n_mobile);
+    carry_history(frozen, next_frozen, n_mobile);
+  }
+  mobile = std::move(next_mobile);
+  frozen = std::move(next_frozen);
+  at_build_.assign(pos.begin(), pos.begin() + n_mobile);
+  half_skin2_ = 0.25 * skin * skin;
+  ++builds;
+}
+
+bool NeighborList::stale(std::span<const Vec3> pos) const {
+  if (at_build_.empty() && !pos.empty()) return true;
+  const std::size_t n = at_build_.size();
+  for (std::size_t i = 0; i < n; ++i)
+    if (norm2(pos[i] - at_build_[i]) > half_skin2_) return true;
+  return false;
+}
+
+}  // namespace taplab::engine

@@ -1,0 +1,101 @@
+// Spatial bookkeeping: a cell grid periodic in x and y, and the Verlet neighbour list built from it
+// with per-contact shear history that survives rebuilds (ARCHITECTURE.md, "The engine inside").
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "engine/vec3.hpp"
+
+namespace taplab::engine {
+
+// Bins points into cells of side >= cell_min; x and y periodic with period L, z bounded.
+// Positions need not lie in [0, L): they are wrapped for binning only.
+class CellGrid {
+ public:
+  void build(std::span<const Vec3> pos, double L, double cell_min);
+
+  // Calls f(j, kx, ky) for every grain j and every periodic image of it (j's stored position plus
+  // (kx L, ky L)) that may lie within `reach` of p along every axis. Candidates only: the caller
+  // tests the distance. Each (j, image) is visited at most once.
+  template <class F>
+  void for_each_near(const Vec3& p, double reach, F&& f) const;
+
+  double period() const { return L_; }
+
+ private:
+  double L_ = 0, cell_xy_ = 0, cell_z_ = 0, zmin_ = 0;
+  int nxy_ = 1, nz_ = 1;
+  std::vector<int> cell_start_;  // CSR over cells
+  std::vector<int> items_;       // grain indices, by cell
+  std::vector<std::int32_t> wrap_x_, wrap_y_;  // floor(x / L) of each grain's stored position
+
+  int cell_index(int cx, int cy, int cz) const { return (cz * nxy_ + cy) * nxy_ + cx; }
+};
+
+template <class F>
+void CellGrid::for_each_near(const Vec3& p, double reach, F&& f) const {
+  const double px = p.x - L_ * std::floor(p.x / L_);
+  const double py = p.y - L_ * std::floor(p.y / L_);
+  const int pwx = static_cast<int>(std::floor(p.x / L_));
+  const int pwy = static_cast<int>(std::floor(p.y / L_));
+  int cx = std::min(nxy_ - 1, static_cast<int>(px / cell_xy_));
+  int cy = std::min(nxy_ - 1, static_cast<int>(py / cell_xy_));
+  const int mxy = static_cast<int>(std::ceil(reach / cell_xy_));
+  const int czlo = std::max(0, static_cast<int>(std::floor((p.z - reach - zmin_) / cell_z_)));
+  const int czhi = std::min(nz_ - 1, static_cast<int>(std::floor((p.z + reach - zmin_) / cell_z_)));
+  if (czlo > czhi) return;
+  // When the reach spans the whole period, every image offset is enumerated explicitly.
+  for (int dy = -mxy; dy <= mxy; ++dy) {
+    const int ry = cy + dy;
+    const int wy = static_cast<int>(std::floor(static_cast<double>(ry) / nxy_));
+    const int ccy = ry - wy * nxy_;
+    for (int dx = -mxy; dx <= mxy; ++dx) {
+      const int rx = cx + dx;
+      const int wx = static_cast<int>(std::floor(static_cast<double>(rx) / nxy_));
+      const int ccx = rx - wx * nxy_;
+      for (int cz = czlo; cz <= czhi; ++cz) {
+        const int c = cell_index(ccx, ccy, cz);
+        for (int k = cell_start_[c]; k < cell_start_[c + 1]; ++k) {
+          const int j = items_[k];
+          f(j, wx + pwx - wrap_x_[j], wy + pwy - wrap_y_[j]);
+        }
+      }
+    }
+  }
+}
+
+// Half list of pairs (i, j) closer than the cutoff at build time. Mobile grains are [0, n_mobile),
+// frozen grains [n_mobile, n). Pairs between two mobile grains have i < j; pairs with a frozen
+// grain are kept apart, since only i feels them. Frozen-frozen pairs are never listed.
+struct PairList {
+  std::vector<int> start;          // CSR over i: entries start[i] .. start[i+1]
+  std::vector<int> j;
+  std::vector<std::int32_t> kx, ky;  // periodic image of j: x_j + (kx L, ky L)
+  std::vector<Vec3> shear;         // tangential spring per pair (only with shear history)
+  std::size_t size() const { return j.size(); }
+};
+
+class NeighborList {
+ public:
+  // Rebuilds both lists from the positions; when `history` is set, the shear of every pair that
+  // was listed before is carried over (a contact keeps its spring across rebuilds).
+  void build(std::span<const Vec3> pos, int n_mobile, double L, double cutoff, double skin,
+             bool history);
+
+  // True once some mobile grain has moved more than half the skin since the last build.
+  bool stale(std::span<const Vec3> pos) const;
+
+  PairList mobile;  // mobile-mobile
+  PairList frozen;  // mobile-frozen
+  std::int64_t builds = 0;
+
+ private:
+  std::vector<Vec3> at_build_;
+  double half_skin2_ = 0;
+  CellGrid grid_;
+};
+
+}  // namespace taplab::engine

@@ -1,0 +1,397 @@
+#include "engine/protocol.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+namespace taplab::engine {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Points in the periodic square [0, L)^2 binned for nearest-distance queries.
+class Disks2D {
+ public:
+  Disks2D(double side, double cell) : L_(side) {
+    n_ = std::max(1, static_cast<int>(std::floor(side / cell)));
+    cell_ = side / n_;
+    bins_.resize(static_cast<std::size_t>(n_) * n_);
+  }
+  void add(double x, double y) {
+    x = wrap(x); y = wrap(y);
+    pts_.push_back({x, y, 0});
+    bins_[bin(x, y)].push_back(static_cast<int>(pts_.size()) - 1);
+  }
+  // Smallest squared distance from (x, y) to any point (minimum image), looking `reach` cells out.
+  double min_dist2(double x, double y, int reach = 2) const {
+    x = wrap(x); y = wrap(y);
+    const int cx = std::min(n_ - 1, static_cast<int>(x / cell_));
+    const int cy = std::min(n_ - 1, static_cast<int>(y / cell_));
+    double best = std::numeric_limits<double>::infinity();
+    for (int dy = -reach; dy <= reach; ++dy)
+      for (int dx = -reach; dx <= reach; ++dx) {
+        const int bx = ((cx + dx) % n_ + n_) % n_, by = ((cy + dy) % n_ + n_) % n_;
+        for (int k : bins_[static_cast<std::size_t>(by) * n_ + bx]) {
+          const double ddx = image(pts_[k].x - x), ddy = image(pts_[k].y - y);
+          best = std::min(best, ddx * ddx + ddy * ddy);
+        }
+      }
+    return best;
+  }
+  // Indices of points within `radius` of point i (minimum image), excluding i.
+  std::vector<int> near(int i, double radius) const {
+    std::vector<int> out;
+    const int reach = static_cast<int>(std::ceil(radius / cell_));
+    const double x = pts_[i].x, y = pts_[i].y;
+    const int cx = std::min(n_ - 1, static_cast<int>(x / cell_));
+    const int cy = std::min(n_ - 1, static_cast<int>(y / cell_));
+    for (int dy = -reach; dy <= reach; ++dy)
+      for (int dx = -reach; dx <= reach; ++dx) {
+        const int bx = ((cx + dx) % n_ + n_) % n_, by = ((cy + dy) % n_ + n_) % n_;
+        for (int k : bins_[static_cast<std::size_t>(by) * n_ + bx]) {
+          if (k == i) continue;
+          const double ddx = image(pts_[k].x - x), ddy = image(pts_[k].y - y);
+          if (ddx * ddx + ddy * ddy < radius * radius &&
+              std::find(out.begin(), out.end(), k) == out.end())
+            out.push_back(k);
+        }
+      }
+    std::sort(out.begin(), out.end());
+    return out;
+  }
+  const std::vector<Vec3>& points() const { return pts_; }
+  double wrap(double u) const { return u - L_ * std::floor(u / L_); }
+  double image(double du) const { return du - L_ * std::round(du / L_); }
+
+ private:
+  std::size_t bin(double x, double y) const {
+    const int cx = std::min(n_ - 1, static_cast<int>(x / cell_));
+    const int cy = std::min(n_ - 1, static_cast<int>(y / cell_));
+    return static_cast<std::size_t>(cy) * n_ + cx;
+  }
+  double L_, cell_;
+  int n_;
+  std::vector<Vec3> pts_;
+  std::vector<std::vector<int>> bins_;
+};
+
+// Circumcentre of the triangle (a, b, c) in the plane, or false when degenerate.
+bool circumcentre(double ax, double ay, double bx, double by, double cx, double cy, double& ox,
+                  double& oy) {
+  const double d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by));
+  if (std::abs(d) < 1e-14) return false;
+  const double a2 = ax * ax + ay * ay, b2 = bx * bx + by * by, c2 = cx * cx + cy * cy;
+  ox = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d;
+  oy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d;
+  return true;
+}
+
+// Calls f(x, y) at the circumcentre of every triple of points pairwise closer than `span`.
+template <class F>
+void for_each_vertex(const Disks2D& disks, double span, F&& f) {
+  const auto& p = disks.points();
+  for (int i = 0; i < static_cast<int>(p.size()); ++i) {
+    const std::vector<int> nb = disks.near(i, span);
+    for (std::size_t a = 0; a < nb.size(); ++a)
+      for (std::size_t b = a + 1; b < nb.size(); ++b) {
+        const int j = nb[a], k = nb[b];
+        if (j < i || k < i) continue;  // each triple once, from its lowest index
+        const double jx = disks.image(p[j].x - p[i].x);
+        const double jy = disks.image(p[j].y - p[i].y);
+        const double kx = disks.image(p[k].x - p[i].x), ky = disks.image(p[k].y - p[i].y);
+        if ((jx - kx) * (jx - kx) + (jy - ky) * (jy - ky) >= span * span) continue;
+        double ox, oy;
+        if (circumcentre(0, 0, jx, jy, kx, ky, ox, oy)) f(p[i].x + ox, p[i].y + oy);
+      }
+  }
+}
+
+}  // namespace
+
+std::vector<Vec3> make_rough_floor(double side, double d, Random& rng) {
+  const double tol = 1e-3 * d;  // floor grains may overlap by at most this much
+  const double min2 = (d - tol) * (d - tol);
+  Disks2D disks(side, d);
+  // Random sequential addition until many attempts in a row fail.
+  int failures = 0;
+  const int max_failures = 2000 + static_cast<int>(50 * side * side / (d * d));
+  while (failures < max_failures) {
+    const double x = rng.uniform(0, side), y = rng.uniform(0, side);
+    if (disks.min_dist2(x, y) >= d * d) { disks.add(x, y); failures = 0; }
+    else ++failures;
+  }
+  // Fill what random addition missed: first a scan on a fine grid, then every Voronoi vertex
+  // (where the distance to the nearest centre is largest) that still leaves room for a grain.
+  const int grid = static_cast<int>(std::ceil(side / (0.1 * d)));
+  for (int gy = 0; gy < grid; ++gy)
+    for (int gx = 0; gx < grid; ++gx) {
+      const double x = (gx + 0.5) * side / grid, y = (gy + 0.5) * side / grid;
+      if (disks.min_dist2(x, y) >= d * d) disks.add(x, y);
+    }
+  for (int pass = 0; pass < 100; ++pass) {
+    std::vector<std::pair<double, double>> holes;
+    for_each_vertex(disks, 2.5 * d, [&](double x, double y) {
+      if (disks.min_dist2(x, y, 3) >= min2) holes.emplace_back(x, y);
+    });
+    if (holes.empty()) break;
+    int added = 0;
+    for (const auto& [x, y] : holes)
+      if (disks.min_dist2(x, y, 3) >= min2) { disks.add(x, y); ++added; }
+    if (added == 0) break;
+  }
+  std::vector<Vec3> floor;
+  floor.reserve(disks.points().size());
+  for (const auto& p : disks.points()) floor.push_back({p.x, p.y, 0.5 * d});
+  return floor;
+}
+
+double largest_floor_gap(std::span<const Vec3> floor, double side, double d) {
+  Disks2D disks(side, d);
+  for (const auto& p : floor) disks.add(p.x, p.y);
+  double largest2 = 0;
+  for_each_vertex(disks, 2.5 * d, [&](double x, double y) {
+    largest2 = std::max(largest2, disks.min_dist2(x, y, 3));
+  });
+  // A hole larger than the vertex search spans is seen by a coarse scan.
+  const int grid = static_cast<int>(std::ceil(side / (0.25 * d)));
+  for (int gy = 0; gy < grid; ++gy)
+    for (int gx = 0; gx < grid; ++gx) {
+      const double x = (gx + 0.5) * side / grid, y = (gy + 0.5) * side / grid;
+      const double m2 = disks.min_dist2(x, y, 3);
+      if (m2 > 1.2 * 1.2 * d * d) largest2 = std::max(largest2, m2);
+    }
+  return std::sqrt(largest2);
+}
+
+std::vector<Vec3> make_loose_column(int count, double side, double d, double z0,
+                                    double fraction, Random& rng) {
+  const double grain_volume = std::numbers::pi / 6 * d * d * d;
+  double height = count * grain_volume / (fraction * side * side) + d;
+  std::vector<Vec3> out;
+  out.reserve(count);
+  // A cell grid (periodic in x, y) for the overlap test; cell side >= d.
+  const int nxy = std::max(1, static_cast<int>(std::floor(side / d)));
+  const double cxy = side / nxy;
+  std::vector<std::vector<int>> cells;
+  int nz = 0;
+  auto rebin = [&]() {
+    nz = static_cast<int>(std::ceil(height / d)) + 2;
+    cells.assign(static_cast<std::size_t>(nxy) * nxy * nz, {});
+    for (int k = 0; k < static_cast<int>(out.size()); ++k) {
+      const auto& p = out[k];
+      const int cx = std::min(nxy - 1, static_cast<int>(p.x / cxy));
+      const int cy = std::min(nxy - 1, static_cast<int>(p.y / cxy));
+      const int cz = std::min(nz - 1, static_cast<int>((p.z - z0) / d));
+      cells[(static_cast<std::size_t>(cz) * nxy + cy) * nxy + cx].push_back(k);
+    }
+  };
+  rebin();
+  int failures = 0;
+  while (static_cast<int>(out.size()) < count) {
+    const Vec3 p{rng.uniform(0, side), rng.uniform(0, side),
+                 z0 + 0.5 * d + rng.uniform(0, height - d)};
+    const int cx = std::min(nxy - 1, static_cast<int>(p.x / cxy));
+    const int cy = std::min(nxy - 1, static_cast<int>(p.y / cxy));
+    const int cz = std::min(nz - 1, static_cast<int>((p.z - z0) / d));
+    bool free = true;
+    for (int dz = -1; dz <= 1 && free; ++dz) {
+      const int zz = cz + dz;
+      if (zz < 0 || zz >= nz) continue;
+      for (int dy = -1; dy <= 1 && free; ++dy)
+        for (int dx = -1; dx <= 1 && free; ++dx) {
+          const int bx = ((cx + dx) % nxy + nxy) % nxy, by = ((cy + dy) % nxy + nxy) % nxy;
+          for (int k : cells[(static_cast<std::size_t>(zz) * nxy + by) * nxy + bx]) {
+            double ddx = out[k].x - p.x, ddy = out[k].y - p.y;
+            ddx -= side * std::round(ddx / side);
+            ddy -= side * std::round(ddy / side);
+            const double ddz = out[k].z - p.z;
+            if (ddx * ddx + ddy * ddy + ddz * ddz < d * d) { free = false; break; }
+          }
+        }
+    }
+    if (free) {
+      out.push_back(p);
+      cells[(static_cast<std::size_t>(cz) * nxy + cy) * nxy + cx].push_back(
+          static_cast<int>(out.size()) - 1);
+      failures = 0;
+    } else if (++failures > 10000) {
+      height *= 1.1;  // too dense to place more: loosen the column
+      rebin();
+      failures = 0;
+    }
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+Realization::Realization(const Scene& scene, int index) : scene_(scene), index_(index) {
+  const double d = scene.grains.diameter;
+  Random floor_rng(scene.seed, 2 * static_cast<std::uint64_t>(index));
+  Random pack_rng(scene.seed, 2 * static_cast<std::uint64_t>(index) + 1);
+  if (scene.floor.type == FloorType::rough)
+    floor_ = scene.floor.positions.empty() ? make_rough_floor(scene.box.side, d, floor_rng)
+                                           : scene.floor.positions;
+  double floor_top = 0;
+  for (const auto& p : floor_) floor_top = std::max(floor_top, p.z + 0.5 * d);
+
+  if (scene.initial) {
+    sim_ = std::make_unique<Simulation>(scene, floor_, scene.initial->positions,
+                                        scene.initial->velocities,
+                                        scene.initial->angular_velocities);
+  } else {
+    const double z0 = floor_top + 0.01 * d;
+    std::vector<Vec3> x = make_loose_column(scene.grains.count, scene.box.side, d, z0,
+                                            scene.protocol.prepare_fraction, pack_rng);
+    double top = z0;
+    for (const auto& p : x) top = std::max(top, p.z);
+    const double g = scene.gravity.acceleration;
+    column_fall_time_ = g > 0 ? std::sqrt(2.0 * (top - z0) / g) : 0.0;
+    sim_ = std::make_unique<Simulation>(scene, floor_, std::move(x));
+  }
+}
+
+std::vector<Vec3> Realization::mobile_positions() const {
+  const State& s = sim_->state();
+  return {s.x.begin(), s.x.begin() + s.n_mobile};
+}
+
+void Realization::poll(const std::string& context) {
+  sim_->check_sane(context);
+  if (cancelled_ && cancelled_()) throw Cancelled();
+}
+
+bool Realization::at_rest() const {
+  const Simulation& sim = *sim_;
+  const Model& md = sim.model();
+  double energy = sim.kinetic_energy_per_grain();
+  if (scene_.protocol.rest_includes_rotation) energy += sim.rotational_energy_per_grain();
+  if (!(energy < scene_.protocol.rest_energy)) return false;
+  if (scene_.protocol.rest_criterion == RestCriterion::strict) {
+    if (!(sim.max_speed() < scene_.protocol.rest_speed * std::sqrt(md.g_unit * md.diameter)))
+      return false;
+    if (!(sim.max_unbalanced_force() < scene_.protocol.rest_force * md.mass * md.g_unit))
+      return false;
+  }
+  return true;
+}
+
+// Steps until the pack is at rest (PHYSICS.md §4). Rest is checked only after `min_time`, and
+// only once the pack has started to sink: right after a pulse the grains reverse from rising to
+// sinking and their speeds pass through zero, which a naive check would take for rest. A pack that
+// was never lifted does not sink; it is checked once a pulse duration has passed.
+Realization::SettleResult Realization::settle(const std::string& context, double min_time,
+                                              double max_time, bool sinking_from_start) {
+  Simulation& sim = *sim_;
+  const int interval = scene_.protocol.rest_check_interval;
+  const double t0 = sim.state().time;
+  const double unlifted_after = std::max(min_time, scene_.protocol.pulse_duration);
+  bool sinking = sinking_from_start;
+  SettleResult r;
+  for (;;) {
+    sim.run(interval);
+    r.steps += interval;
+    poll(context);
+    const double elapsed = sim.state().time - t0;
+    if (sim.mean_vertical_velocity() < 0) sinking = true;
+    if (elapsed >= min_time && (sinking || elapsed >= unlifted_after) && at_rest()) break;
+    if (elapsed > max_time) {
+      std::ostringstream why;
+      why << context << ": not at rest after " << max_time << " s (kinetic energy per grain "
+          << sim.kinetic_energy_per_grain() << " m g d, largest speed " << sim.max_speed()
+          << " cm/s, largest unbalanced force " << sim.max_unbalanced_force() / (sim.model().mass * sim.model().g_unit)
+          << " m g)";
+      throw SimulationError(why.str());
+    }
+  }
+  r.time = sim.state().time - t0;
+  return r;
+}
+
+TapRecord Realization::record(int tap, double wall_seconds) const {
+  const Simulation& sim = *sim_;
+  TapRecord rec;
+  rec.realization = index_;
+  rec.tap = tap;
+  const PhiResult phi = sim.bulk_phi();
+  rec.phi = phi.phi;
+  rec.slab_lo = phi.slab_lo;
+  rec.slab_hi = phi.slab_hi;
+  rec.kinetic_energy = sim.kinetic_energy_per_grain();
+  rec.rotational_energy = sim.rotational_energy_per_grain();
+  rec.max_overlap = sim.max_overlap();
+  rec.wall_seconds = wall_seconds;
+  return rec;
+}
+
+TapRecord Realization::prepare() {
+  const auto t0 = Clock::now();
+  Simulation& sim = *sim_;
+  sim.reset_max_overlap();
+  SettleResult settled;
+  if (!scene_.initial) {
+    if (scene_.gravity.acceleration <= 0 || !scene_.has_effect("gravity"))
+      throw SimulationError("preparation: pouring needs the gravity effect with g > 0");
+    sim.set_drag_enabled(false);  // the pour is dry
+    sim.set_fluid_velocity(0);
+    sim.restart_bookkeeping();
+    settled = settle("preparation", column_fall_time_, scene_.protocol.prepare_max_time, true);
+    sim.set_drag_enabled(true);
+  }
+  sim.restart_bookkeeping();
+  sim.check_sane("preparation");
+  TapRecord rec = record(0, seconds_since(t0));
+  rec.settle_steps = settled.steps;
+  rec.settle_time = settled.time;
+  return rec;
+}
+
+TapRecord Realization::tap(int n) {
+  const auto t0 = Clock::now();
+  Simulation& sim = *sim_;
+  const std::string context = "tap " + std::to_string(n);
+  sim.reset_max_overlap();
+  sim.restart_bookkeeping();
+  const std::int64_t pulse_steps =
+      static_cast<std::int64_t>(std::llround(scene_.protocol.pulse_duration / sim.model().dt));
+  sim.set_fluid_velocity(scene_.protocol.fluid_velocity);
+  const int interval = scene_.protocol.rest_check_interval;
+  for (std::int64_t k = 0; k < pulse_steps; k += interval) {
+    sim.run(std::min<std::int64_t>(interval, pulse_steps - k));
+    poll(context);
+  }
+  sim.set_fluid_velocity(0);
+  const SettleResult settled = settle(context, scene_.protocol.min_settle_time,
+                                      scene_.protocol.max_settle_time, false);
+  TapRecord rec = record(n, seconds_since(t0));
+  rec.pulse_steps = pulse_steps;
+  rec.settle_steps = settled.steps;
+  rec.settle_time = settled.time;
+  return rec;
+}
+
+TapRecord Realization::run_for_duration() {
+  const auto t0 = Clock::now();
+  Simulation& sim = *sim_;
+  sim.reset_max_overlap();
+  sim.set_fluid_velocity(scene_.protocol.fluid_velocity);
+  const std::int64_t steps =
+      static_cast<std::int64_t>(std::llround(scene_.protocol.duration / sim.model().dt));
+  const int interval = scene_.protocol.rest_check_interval;
+  for (std::int64_t k = 0; k < steps; k += interval) {
+    sim.run(std::min<std::int64_t>(interval, steps - k));
+    poll("run");
+  }
+  TapRecord rec = record(1, seconds_since(t0));
+  rec.pulse_steps = steps;
+  return rec;
+}
+
+}  // namespace taplab::engine

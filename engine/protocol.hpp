@@ -1,0 +1,77 @@
+// Protocols drive a Simulation: the preparation (a dry pour from a loose random column, settled
+// to rest), the tap (a fluid pulse, then settling to rest), and a plain run for a duration.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "engine/random.hpp"
+#include "engine/records.hpp"
+#include "engine/scene.hpp"
+#include "engine/simulation.hpp"
+
+namespace taplab::engine {
+
+// Thrown from inside a protocol loop when the caller's cancellation check says stop.
+struct Cancelled : std::runtime_error {
+  Cancelled() : std::runtime_error("cancelled") {}
+};
+
+// A frozen random monolayer at z = d/2 (PHYSICS.md §1): random sequential addition, then every
+// hole a grain could pass through is filled, so that no point of the plane z = d/2 is farther
+// than d (to 1e-3 d) from a floor centre. Non-overlapping to the same tolerance.
+std::vector<Vec3> make_rough_floor(double side, double diameter, Random& rng);
+
+// The largest distance from any point of the floor plane to its nearest floor centre, evaluated
+// at every Voronoi vertex (where the maximum lies). A grain of diameter d can pass the floor only
+// where this exceeds d.
+double largest_floor_gap(std::span<const Vec3> floor, double side, double diameter);
+
+// Non-overlapping random positions at volume fraction `fraction` in a column above `z0`.
+std::vector<Vec3> make_loose_column(int count, double side, double diameter, double z0,
+                                    double fraction, Random& rng);
+
+class Realization {
+ public:
+  // Builds the floor and the initial pack of realization `index` (seeded from scene.seed and the
+  // index); nothing is integrated yet.
+  Realization(const Scene& scene, int index);
+
+  // Tap 0: with `initial` positions, the pack as given; otherwise the dry pour settled to rest.
+  TapRecord prepare();
+  // One tap: the fluid flows at V for the pulse duration, then the pack settles to rest.
+  TapRecord tap(int n);
+  // Protocol "run": plain integration for protocol.duration at a constant fluid velocity.
+  TapRecord run_for_duration();
+
+  // Checked every few steps inside the loops; return true to stop with Cancelled.
+  void set_cancel_check(std::function<bool()> cancelled) { cancelled_ = std::move(cancelled); }
+
+  int index() const { return index_; }
+  const Simulation& simulation() const { return *sim_; }
+  Simulation& simulation() { return *sim_; }
+  const std::vector<Vec3>& floor() const { return floor_; }
+  std::vector<Vec3> mobile_positions() const;  // unwrapped
+
+ private:
+  struct SettleResult {
+    std::int64_t steps = 0;
+    double time = 0;
+  };
+  SettleResult settle(const std::string& context, double min_time, double max_time,
+                      bool sinking_from_start);
+  bool at_rest() const;
+  void poll(const std::string& context);
+  TapRecord record(int tap, double wall_seconds) const;
+
+  Scene scene_;
+  int index_ = 0;
+  std::vector<Vec3> floor_;
+  std::unique_ptr<Simulation> sim_;
+  std::function<bool()> cancelled_;
+  double column_fall_time_ = 0;
+};
+
+}  // namespace taplab::engine

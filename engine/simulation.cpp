@@ -1,0 +1,546 @@
+#include "engine/simulation.hpp"
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "engine/geometry.hpp"
+
+namespace taplab::engine {
+
+using std::numbers::pi;
+
+double damping_for_restitution(double e, double kn, double m_eff) {
+  assert(e > 0 && e <= 1 && kn > 0 && m_eff > 0);
+  const double omega0 = std::sqrt(kn / m_eff);
+  const double log_e = std::log(e);
+  return 2.0 * omega0 * (-log_e) / std::sqrt(pi * pi + log_e * log_e);
+}
+
+double collision_time(double kn, double gamma_n, double m_eff) {
+  const double omega2 = kn / m_eff - 0.25 * gamma_n * gamma_n;
+  return omega2 > 0 ? pi / std::sqrt(omega2) : std::numeric_limits<double>::infinity();
+}
+
+double restitution_for(double gamma_n, double kn, double m_eff) {
+  const double omega2 = kn / m_eff - 0.25 * gamma_n * gamma_n;
+  if (omega2 <= 0) return 0.0;  // overdamped: the grains stop together
+  return std::exp(-0.5 * gamma_n * pi / std::sqrt(omega2));
+}
+
+Model derive_model(const Scene& sc) {
+  Model m;
+  m.diameter = sc.grains.diameter;
+  m.radius = 0.5 * sc.grains.diameter;
+  m.mass = sc.grains.mass;
+  m.inertia = 0.1 * m.mass * m.diameter * m.diameter;  // solid sphere: 2/5 m R^2
+  m.kn = sc.contact.normal_stiffness;
+  m.kt = sc.contact.tangential_ratio * m.kn;
+  m.mu = sc.contact.friction;
+  const double m_pair = 0.5 * m.mass;
+  m.gamma_n = damping_for_restitution(sc.contact.restitution, m.kn, m_pair);
+  m.gamma_t = sc.contact.tangential_damping * m.gamma_n;
+  m.collision_time = collision_time(m.kn, m.gamma_n, m_pair);
+  m.dt = sc.integrator.dt_fraction * m.collision_time;
+  m.g_unit = sc.gravity.acceleration;
+  m.g = sc.has_effect("gravity") ? sc.gravity.acceleration : 0.0;
+  m.side = sc.box.side;
+  m.skin = sc.integrator.skin * m.diameter;
+  m.cutoff = m.diameter + m.skin;
+  m.restitution_frozen = restitution_for(m.gamma_n, m.kn, m.mass);
+  return m;
+}
+
+namespace {
+
+// Exact-drag coefficients (PHYSICS.md §3). For dv/dt = -lambda (v - V_f) + F(t)/m with F linear
+// over the step, z = lambda dt:
+//   x1 = x0 + v0 dt phi1 + V_f dt (1 - phi1) + F0 dt^2 phi2 / m
+//   v1 = v0 e^-z + V_f (1 - e^-z) + F0 dt psi / m + F1 dt (phi1 - psi) / m
+// phi1 = (1 - e^-z)/z, phi2 = (z - 1 + e^-z)/z^2, psi = (1 - e^-z (1 + z))/z^2. Exact for any
+// z; at z = 0 it is velocity Verlet. Small z uses the series to avoid cancellation.
+struct DragCoefficients {
+  double decay, phi1, phi2, psi;
+};
+
+DragCoefficients exact_drag_coefficients(double z) {
+  DragCoefficients c;
+  if (z < 1e-3) {
+    c.decay = std::exp(-z);
+    c.phi1 = 1.0 - z / 2 + z * z / 6 - z * z * z / 24 + z * z * z * z / 120;
+    c.phi2 = 0.5 - z / 6 + z * z / 24 - z * z * z / 120 + z * z * z * z / 720;
+    c.psi = 0.5 - z / 3 + z * z / 8 - z * z * z / 30 + z * z * z * z / 144;
+  } else {
+    const double em1 = std::expm1(-z);  // e^-z - 1
+    c.decay = 1.0 + em1;
+    c.phi1 = -em1 / z;
+    c.phi2 = (z + em1) / (z * z);
+    c.psi = (-em1 - z * c.decay) / (z * z);
+  }
+  return c;
+}
+
+// One contact between grain i and a partner j (another grain, a frozen grain, or the flat floor).
+// n points from j to i, overlap > 0. Returns the force on i; adds the torque on i to `torque_i`
+// (the torque on j is the same vector: both lever arms point inward, PHYSICS.md §2).
+template <bool kFriction>
+inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double overlap,
+                          const Vec3& v_rel, const Vec3& w_sum, Vec3* shear, Vec3& torque) {
+  Vec3 vc = v_rel;
+  if constexpr (kFriction) vc -= md.radius * cross(w_sum, n);
+  const double vn = dot(vc, n);
+  const Vec3 fn = (md.kn * overlap - m_eff * md.gamma_n * vn) * n;
+  if constexpr (!kFriction) {
+    (void)shear;
+    (void)torque;
+    return fn;
+  } else {
+    const Vec3 vt = vc - vn * n;
+    Vec3 s = *shear + vt * md.dt;
+    // Keep the spring in the tangent plane with its length (the contact frame rotates).
+    const double len2 = norm2(s);
+    s -= dot(s, n) * n;
+    const double proj2 = norm2(s);
+    if (proj2 > 0 && len2 != proj2) s *= std::sqrt(len2 / proj2);
+    Vec3 ft = -md.kt * s - m_eff * md.gamma_t * vt;
+    const double ft2 = norm2(ft);
+    const double cap = md.mu * norm(fn);
+    if (ft2 > cap * cap) {
+      ft *= cap / std::sqrt(ft2);
+      // The spring is reset to the length consistent with the capped force.
+      s = md.kt > 0 ? (-1.0 / md.kt) * (ft + m_eff * md.gamma_t * vt) : Vec3{};
+    }
+    *shear = s;
+    torque -= md.radius * cross(n, ft);
+    return fn + ft;
+  }
+}
+
+}  // namespace
+
+Simulation::Simulation(const Scene& scene, std::vector<Vec3> floor, std::vector<Vec3> x,
+                       std::vector<Vec3> v, std::vector<Vec3> w)
+    : scene_(scene), model_(derive_model(scene)) {
+  gravity_ = scene.has_effect("gravity");
+  contact_ = scene.has_effect("contact");
+  friction_ = contact_ && scene.has_effect("friction");
+  drag_ = scene.has_effect("fluid_drag");
+  drag_on_ = drag_;
+  needs_ = needs_of(scene.effects);
+  if (!drag_ || scene.fluid.local_fraction == LocalFraction::none) needs_.local_fraction = false;
+
+  const int n_mobile = static_cast<int>(x.size());
+  s_.n_mobile = n_mobile;
+  s_.x = std::move(x);
+  s_.x.insert(s_.x.end(), floor.begin(), floor.end());
+  s_.v = v.empty() ? std::vector<Vec3>(n_mobile) : std::move(v);
+  if (needs_.rotation) s_.w = w.empty() ? std::vector<Vec3>(n_mobile) : std::move(w);
+  s_.f.assign(n_mobile, Vec3{});
+  if (needs_.rotation) s_.t.assign(n_mobile, Vec3{});
+  if (friction_ && scene.floor.type == FloorType::flat) s_.wall_shear.assign(n_mobile, Vec3{});
+
+  switch (scene.floor.type) {
+    case FloorType::rough: {
+      floor_min_z_ = floor.empty() ? 0.0 : floor[0].z;
+      for (const auto& p : floor) floor_min_z_ = std::min(floor_min_z_, p.z);
+      break;
+    }
+    case FloorType::flat: floor_min_z_ = 0.0; break;
+    case FloorType::none: floor_min_z_ = -scene.box.max_height; break;
+  }
+  restart_bookkeeping();
+}
+
+Simulation::~Simulation() = default;
+
+void Simulation::set_drag_enabled(bool on) {
+  const bool next = drag_ && on;
+  if (next == drag_on_) return;
+  drag_on_ = next;
+  if (drag_on_) refresh_drag();
+}
+
+void Simulation::restart_bookkeeping() {
+  if (needs_.neighbors)
+    nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin,
+                 needs_.shear_history);
+  if (drag_on_) refresh_drag();
+  compute_forces();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fluid drag: A_i = gamma (1 - Phi_l)^(-exponent), Phi_l in a cube of side local_cube d.
+
+void Simulation::refresh_drag() {
+  const int nm = s_.n_mobile;
+  phi_local_.assign(nm, 0.0);
+  drag_a_.assign(nm, scene_.fluid.gamma);
+  if (needs_.local_fraction) {
+    const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
+    const double r = model_.radius;
+    const double reach = half + r;
+    const double cube_volume = 8.0 * half * half * half;
+    const double sphere_volume = 4.0 / 3.0 * pi * r * r * r;
+    const double L = model_.side;
+    fluid_grid_.build(s_.x, L, reach);
+    const bool exact = scene_.fluid.local_fraction == LocalFraction::exact;
+    for (int i = 0; i < nm; ++i) {
+      const Vec3 p = s_.x[i];
+      double volume = 0;
+      fluid_grid_.for_each_near(p, reach, [&](int j, std::int32_t kx, std::int32_t ky) {
+        const Vec3 c{s_.x[j].x + kx * L - p.x, s_.x[j].y + ky * L - p.y, s_.x[j].z - p.z};
+        if (exact) {
+          if (std::abs(c.x) < reach && std::abs(c.y) < reach && std::abs(c.z) < reach)
+            volume += sphere_box_volume(c, r, Vec3{-half, -half, -half}, Vec3{half, half, half});
+        } else if (std::abs(c.x) < half && std::abs(c.y) < half && std::abs(c.z) < half) {
+          volume += sphere_volume;
+        }
+      });
+      phi_local_[i] = volume / cube_volume;
+    }
+  }
+  update_drag_coefficients();
+  steps_since_refresh_ = 0;
+}
+
+void Simulation::update_drag_coefficients() {
+  const int nm = s_.n_mobile;
+  const double dt = model_.dt, m = model_.mass;
+  c_decay_.resize(nm); c_x_v_.resize(nm); c_x_f_.resize(nm); c_x_flow_.resize(nm);
+  c_v_f0_.resize(nm); c_v_f1_.resize(nm); c_v_flow_.resize(nm);
+  const double cap = scene_.fluid.max_local_fraction;
+  for (int i = 0; i < nm; ++i) {
+    if (needs_.local_fraction) {
+      const double phi = std::min(phi_local_[i], cap);
+      drag_a_[i] = scene_.fluid.gamma * std::exp(-scene_.fluid.exponent * std::log1p(-phi));
+    }
+    const DragCoefficients c = exact_drag_coefficients(drag_a_[i] / m * dt);
+    c_decay_[i] = c.decay;
+    c_x_v_[i] = dt * c.phi1;
+    c_x_f_[i] = dt * dt * c.phi2 / m;
+    c_x_flow_[i] = dt * (1.0 - c.phi1);
+    c_v_f0_[i] = dt * c.psi / m;
+    c_v_f1_[i] = dt * (c.phi1 - c.psi) / m;
+    c_v_flow_[i] = 1.0 - c.decay;
+  }
+}
+
+double Simulation::mean_drag_coefficient() const {
+  if (drag_a_.empty()) return 0;
+  double sum = 0;
+  for (double a : drag_a_) sum += a;
+  return sum / static_cast<double>(drag_a_.size());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Forces.
+
+void Simulation::compute_forces() {
+  const int nm = s_.n_mobile;
+
+  const Vec3 weight{0, 0, -model_.mass * model_.g};
+  std::fill(s_.f.begin(), s_.f.end(), gravity_ ? weight : Vec3{});
+  if (needs_.rotation) std::fill(s_.t.begin(), s_.t.end(), Vec3{});
+  (void)nm;
+  if (contact_) {
+    if (friction_) contact_forces<true>(); else contact_forces<false>();
+    if (scene_.floor.type == FloorType::flat) {
+      if (friction_) flat_floor_forces<true>(); else flat_floor_forces<false>();
+    }
+  }
+}
+
+template <bool kFriction>
+void Simulation::contact_forces() {
+  const Model& md = model_;
+  const double L = md.side, d = md.diameter, d2 = d * d;
+  const double m_pair = md.mass * md.mass / (md.mass + md.mass);
+  const int nm = s_.n_mobile;
+  double max_overlap = max_overlap_;
+  Vec3* const x = s_.x.data();
+  const Vec3* const v = s_.v.data();
+  Vec3* const f = s_.f.data();
+  const Vec3* const w = kFriction ? s_.w.data() : nullptr;
+  Vec3* const t = kFriction ? s_.t.data() : nullptr;
+
+  // Mobile-mobile pairs: Newton's third law applied to both.
+  PairList& pm = nlist_.mobile;
+  for (int i = 0; i < nm; ++i) {
+    const Vec3 xi = x[i];
+    Vec3 fi{}, ti{};
+    for (int k = pm.start[i]; k < pm.start[i + 1]; ++k) {
+      const int j = pm.j[k];
+      const Vec3 dx{xi.x - x[j].x - pm.kx[k] * L, xi.y - x[j].y - pm.ky[k] * L, xi.z - x[j].z};
+      const double r2 = norm2(dx);
+      if (r2 >= d2) {
+        if constexpr (kFriction) pm.shear[k] = Vec3{};  // the contact opened
+        continue;
+      }
+      const double r = std::sqrt(r2);
+      const Vec3 n = dx * (1.0 / r);
+      const double overlap = d - r;
+      max_overlap = std::max(max_overlap, overlap);
+      Vec3 tq{};
+      const Vec3 fc = contact_force<kFriction>(md, m_pair, n, overlap, v[i] - v[j],
+                                               kFriction ? w[i] + w[j] : Vec3{},
+                                               kFriction ? &pm.shear[k] : nullptr, tq);
+      fi += fc;
+      f[j] -= fc;
+      if constexpr (kFriction) { ti += tq; t[j] += tq; }
+    }
+    f[i] += fi;
+    if constexpr (kFriction) t[i] += ti;
+  }
+
+  // Mobile-frozen pairs: the frozen grain is immovable, m_eff = m of the mobile grain.
+  PairList& pf = nlist_.frozen;
+  for (int i = 0; i < nm; ++i) {
+    const Vec3 xi = x[i];
+    for (int k = pf.start[i]; k < pf.start[i + 1]; ++k) {
+      const int j = pf.j[k];
+      const Vec3 dx{xi.x - x[j].x - pf.kx[k] * L, xi.y - x[j].y - pf.ky[k] * L, xi.z - x[j].z};
+      const double r2 = norm2(dx);
+      if (r2 >= d2) {
+        if constexpr (kFriction) pf.shear[k] = Vec3{};
+        continue;
+      }
+      const double r = std::sqrt(r2);
+      const Vec3 n = dx * (1.0 / r);
+      const double overlap = d - r;
+      max_overlap = std::max(max_overlap, overlap);
+      Vec3 tq{};
+      f[i] += contact_force<kFriction>(md, md.mass, n, overlap, v[i], kFriction ? w[i] : Vec3{},
+                                       kFriction ? &pf.shear[k] : nullptr, tq);
+      if constexpr (kFriction) t[i] += tq;
+    }
+  }
+  max_overlap_ = max_overlap;
+}
+
+template <bool kFriction>
+void Simulation::flat_floor_forces() {
+  const Model& md = model_;
+  const Vec3 n{0, 0, 1};
+  for (int i = 0; i < s_.n_mobile; ++i) {
+    const double overlap = md.radius - s_.x[i].z;
+    if (overlap <= 0) {
+      if constexpr (kFriction) s_.wall_shear[i] = Vec3{};
+      continue;
+    }
+    max_overlap_ = std::max(max_overlap_, overlap);
+    Vec3 tq{};
+    s_.f[i] += contact_force<kFriction>(md, md.mass, n, overlap, s_.v[i],
+                                        kFriction ? s_.w[i] : Vec3{},
+                                        kFriction ? &s_.wall_shear[i] : nullptr, tq);
+    if constexpr (kFriction) s_.t[i] += tq;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Integration: velocity Verlet, with the drag integrated exactly over the step.
+
+template <bool kDrag, bool kRotation>
+void Simulation::integrate_first_half() {
+  const int nm = s_.n_mobile;
+  const double dt = model_.dt;
+  const double half_dt_m = 0.5 * dt / model_.mass;
+  const double half_dt_i = 0.5 * dt / model_.inertia;
+  const double vf = fluid_velocity_;
+  for (int i = 0; i < nm; ++i) {
+    Vec3& x = s_.x[i];
+    Vec3& v = s_.v[i];
+    const Vec3 f = s_.f[i];
+    if constexpr (kDrag) {
+      x += v * c_x_v_[i] + f * c_x_f_[i];
+      x.z += vf * c_x_flow_[i];
+      v = v * c_decay_[i] + f * c_v_f0_[i];
+      v.z += vf * c_v_flow_[i];
+    } else {
+      v += f * half_dt_m;
+      x += v * dt;
+    }
+    if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
+  }
+}
+
+template <bool kDrag, bool kRotation>
+void Simulation::integrate_second_half() {
+  const int nm = s_.n_mobile;
+  const double half_dt_m = 0.5 * model_.dt / model_.mass;
+  const double half_dt_i = 0.5 * model_.dt / model_.inertia;
+  for (int i = 0; i < nm; ++i) {
+    if constexpr (kDrag) s_.v[i] += s_.f[i] * c_v_f1_[i];
+    else s_.v[i] += s_.f[i] * half_dt_m;
+    if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
+  }
+}
+
+void Simulation::step() {
+  const bool rot = needs_.rotation;
+  if (drag_on_) {
+    if (rot) integrate_first_half<true, true>(); else integrate_first_half<true, false>();
+  } else {
+    if (rot) integrate_first_half<false, true>(); else integrate_first_half<false, false>();
+  }
+  if (needs_.neighbors && nlist_.stale(s_.x))
+    nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin,
+                 needs_.shear_history);
+  if (drag_on_ && needs_.local_fraction && ++steps_since_refresh_ >= scene_.fluid.refresh_steps)
+    refresh_drag();
+  compute_forces();
+  if (drag_on_) {
+    if (rot) integrate_second_half<true, true>(); else integrate_second_half<true, false>();
+  } else {
+    if (rot) integrate_second_half<false, true>(); else integrate_second_half<false, false>();
+  }
+  s_.time += model_.dt;
+  ++steps_;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Measurements.
+
+double Simulation::kinetic_energy_per_grain() const {
+  if (s_.n_mobile == 0) return 0;
+  double sum = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) sum += norm2(s_.v[i]);
+  return 0.5 * model_.mass * sum / s_.n_mobile / (model_.mass * model_.g_unit * model_.diameter);
+}
+
+double Simulation::rotational_energy_per_grain() const {
+  if (s_.n_mobile == 0 || s_.w.empty()) return 0;
+  double sum = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) sum += norm2(s_.w[i]);
+  return 0.5 * model_.inertia * sum / s_.n_mobile /
+         (model_.mass * model_.g_unit * model_.diameter);
+}
+
+double Simulation::max_speed() const {
+  double m2 = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) m2 = std::max(m2, norm2(s_.v[i]));
+  return std::sqrt(m2);
+}
+
+double Simulation::max_unbalanced_force() const {
+  double m2 = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) m2 = std::max(m2, norm2(s_.f[i]));
+  return std::sqrt(m2);
+}
+
+double Simulation::mean_vertical_velocity() const {
+  if (s_.n_mobile == 0) return 0;
+  double sum = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) sum += s_.v[i].z;
+  return sum / s_.n_mobile;
+}
+
+Vec3 Simulation::total_momentum() const {
+  Vec3 p{};
+  for (int i = 0; i < s_.n_mobile; ++i) p += s_.v[i] * model_.mass;
+  return p;
+}
+
+double Simulation::total_energy() const {
+  const Model& md = model_;
+  double e = 0;
+  for (int i = 0; i < s_.n_mobile; ++i) {
+    e += 0.5 * md.mass * norm2(s_.v[i]) + md.mass * md.g * s_.x[i].z;
+    if (!s_.w.empty()) e += 0.5 * md.inertia * norm2(s_.w[i]);
+  }
+  if (!contact_) return e;
+  const double L = md.side, d = md.diameter;
+  auto springs = [&](const PairList& pl) {
+    for (int i = 0; i < s_.n_mobile; ++i)
+      for (int k = pl.start[i]; k < pl.start[i + 1]; ++k) {
+        const int j = pl.j[k];
+        const Vec3 dx{s_.x[i].x - s_.x[j].x - pl.kx[k] * L, s_.x[i].y - s_.x[j].y - pl.ky[k] * L,
+                      s_.x[i].z - s_.x[j].z};
+        const double r = norm(dx);
+        if (r < d) {
+          e += 0.5 * md.kn * (d - r) * (d - r);
+          if (!pl.shear.empty()) e += 0.5 * md.kt * norm2(pl.shear[k]);
+        }
+      }
+  };
+  springs(nlist_.mobile);
+  springs(nlist_.frozen);
+  if (scene_.floor.type == FloorType::flat)
+    for (int i = 0; i < s_.n_mobile; ++i) {
+      const double overlap = md.radius - s_.x[i].z;
+      if (overlap > 0) e += 0.5 * md.kn * overlap * overlap;
+      if (!s_.wall_shear.empty()) e += 0.5 * md.kt * norm2(s_.wall_shear[i]);
+    }
+  return e;
+}
+
+double Simulation::floor_top() const {
+  switch (scene_.floor.type) {
+    case FloorType::flat: return 0.0;
+    case FloorType::rough: {
+      if (s_.n() == s_.n_mobile) return 0.0;
+      double top = s_.x[s_.n_mobile].z;
+      for (int j = s_.n_mobile; j < s_.n(); ++j) top = std::max(top, s_.x[j].z);
+      return top + model_.radius;
+    }
+    case FloorType::none: break;
+  }
+  if (s_.n_mobile == 0) return 0.0;
+  double bottom = s_.x[0].z;
+  for (int i = 0; i < s_.n_mobile; ++i) bottom = std::min(bottom, s_.x[i].z);
+  return bottom - model_.radius;
+}
+
+double Simulation::pack_top() const {
+  if (s_.n_mobile == 0) return floor_top();
+  double top = s_.x[0].z;
+  for (int i = 0; i < s_.n_mobile; ++i) top = std::max(top, s_.x[i].z);
+  return top + model_.radius;
+}
+
+PhiResult Simulation::bulk_phi() const {
+  PhiResult r;
+  r.slab_lo = floor_top() + scene_.measure.slab_bottom * model_.diameter;
+  r.slab_hi = pack_top() - scene_.measure.slab_top * model_.diameter;
+  if (!(r.slab_hi > r.slab_lo)) {
+    r.slab_hi = r.slab_lo;
+    r.phi = 0;  // pack too thin for a bulk slab
+    return r;
+  }
+  double volume = 0;
+  for (int i = 0; i < s_.n(); ++i)
+    volume += sphere_slab_volume(s_.x[i].z, model_.radius, r.slab_lo, r.slab_hi);
+  r.phi = volume / (model_.side * model_.side * (r.slab_hi - r.slab_lo));
+  return r;
+}
+
+void Simulation::check_sane(const std::string& context) const {
+  const double zlo = floor_min_z_, zhi = scene_.box.max_height;
+  for (int i = 0; i < s_.n_mobile; ++i) {
+    const Vec3& x = s_.x[i];
+    const Vec3& v = s_.v[i];
+    const bool finite = std::isfinite(x.x) && std::isfinite(x.y) && std::isfinite(x.z) &&
+                        std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z) &&
+                        (s_.w.empty() || (std::isfinite(s_.w[i].x) && std::isfinite(s_.w[i].y) &&
+                                          std::isfinite(s_.w[i].z)));
+    std::ostringstream why;
+    if (!finite) {
+      why << context << ": grain " << i << " has a non-finite position or velocity at t = "
+          << s_.time << " s (the timestep is too large for the scene's stiffness or drag?)";
+      throw SimulationError(why.str());
+    }
+    if (x.z < zlo) {
+      why << context << ": grain " << i << " fell through the floor (z = " << x.z
+          << " cm, below " << zlo << " cm) at t = " << s_.time << " s";
+      throw SimulationError(why.str());
+    }
+    if (x.z > zhi) {
+      why << context << ": grain " << i << " left the domain (z = " << x.z << " cm above "
+          << "box.max_height = " << zhi << " cm) at t = " << s_.time << " s";
+      throw SimulationError(why.str());
+    }
+  }
+}
+
+}  // namespace taplab::engine

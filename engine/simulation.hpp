@@ -1,0 +1,146 @@
+// The DEM engine: state, effects and the integrator. A Simulation advances one pack of mobile
+// grains on a frozen floor; protocols (protocol.hpp) drive it through pulses and settling.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine/effects.hpp"
+#include "engine/neighbors.hpp"
+#include "engine/scene.hpp"
+#include "engine/vec3.hpp"
+
+namespace taplab::engine {
+
+// A job cannot go on: non-finite state, a grain out of the domain, a tap that never settles.
+struct SimulationError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// e in (0, 1], kn [dyn/cm], m_eff [g]  ->  gamma_n [1/s], the damping per unit mass that gives a
+// linear spring-dashpot restitution e (PHYSICS.md §2).
+double damping_for_restitution(double e, double kn, double m_eff);
+// Collision time of the linear spring-dashpot [s].
+double collision_time(double kn, double gamma_n, double m_eff);
+// The restitution that gamma_n gives for another m_eff (e.g. against a frozen grain).
+double restitution_for(double gamma_n, double kn, double m_eff);
+
+// Constants derived once from a scene.
+struct Model {
+  double radius = 0, diameter = 0, mass = 0, inertia = 0;
+  double kn = 0, kt = 0, gamma_n = 0, gamma_t = 0, mu = 0;
+  double collision_time = 0;  // t_c between two mobile grains [s]
+  double dt = 0;              // [s]
+  double g = 0;               // [cm/s^2] (0 without the gravity effect)
+  double g_unit = 0;          // g from the scene even without the gravity effect: energy unit m g d
+  double side = 0;            // L [cm]
+  double skin = 0;            // [cm]
+  double cutoff = 0;          // d + skin [cm]
+  double restitution_frozen = 0;  // e against a frozen grain or the flat floor
+  double lift_threshold = 0;      // V* = m g / A at the prepared pack's mean A [cm/s]; 0 if no drag
+};
+Model derive_model(const Scene& scene);
+
+// Hot state, one array per property. Mobile grains are [0, n_mobile), frozen floor grains
+// [n_mobile, n). Positions of mobile grains are unwrapped in x and y (the periodic images are
+// taken in the pair loop), so displacements and MSD read them directly.
+struct State {
+  int n_mobile = 0;
+  std::vector<Vec3> x;      // all grains
+  std::vector<Vec3> v, w;   // mobile: velocity [cm/s], angular velocity [1/s]
+  std::vector<Vec3> f, t;   // mobile: force from contacts and gravity [dyn], torque [dyn cm]
+  std::vector<Vec3> wall_shear;  // mobile: tangential spring against the flat floor
+  double time = 0;          // [s]
+  int n() const { return static_cast<int>(x.size()); }
+};
+
+// Bulk volume fraction in a horizontal slab, exact sphere-slab volumes (PHYSICS.md §4).
+struct PhiResult {
+  double phi = 0, slab_lo = 0, slab_hi = 0;
+};
+
+class Simulation {
+ public:
+  // `floor`: frozen grains' centres; `x`, `v`, `w`: the mobile grains (v, w may be empty = 0).
+  Simulation(const Scene& scene, std::vector<Vec3> floor, std::vector<Vec3> x,
+             std::vector<Vec3> v = {}, std::vector<Vec3> w = {});
+  ~Simulation();
+
+  // Fluid velocity along z [cm/s]; drag (if the scene has it) acts at all times, relative to it.
+  void set_fluid_velocity(double v) { fluid_velocity_ = v; }
+  double fluid_velocity() const { return fluid_velocity_; }
+  // Switches drag off or back on (the dry pour of the preparation runs without fluid).
+  void set_drag_enabled(bool on);
+
+  void step();
+  void run(std::int64_t steps) { for (std::int64_t k = 0; k < steps; ++k) step(); }
+
+  // Rebuilds the neighbour list and refreshes Phi_l now; done at the start of every tap so that a
+  // tap's result depends only on the state it starts from (checkpoints resume bit for bit).
+  void restart_bookkeeping();
+
+  const Model& model() const { return model_; }
+  const Needs& needs() const { return needs_; }
+  const State& state() const { return s_; }
+  State& mutable_state() { return s_; }
+  std::int64_t steps() const { return steps_; }
+  std::int64_t neighbor_builds() const { return nlist_.builds; }
+  const NeighborList& neighbors() const { return nlist_; }
+
+  // Per grain, in units of m g d; translational and rotational.
+  double kinetic_energy_per_grain() const;
+  double rotational_energy_per_grain() const;
+  double max_speed() const;              // [cm/s]
+  double max_unbalanced_force() const;   // largest |contact + gravity force| [dyn]
+  double mean_vertical_velocity() const; // [cm/s]
+  double total_energy() const;           // kinetic + rotational + gravity + springs [erg]
+  Vec3 total_momentum() const;
+
+  // Largest overlap / d seen since the last reset.
+  double max_overlap() const { return max_overlap_ / model_.diameter; }
+  void reset_max_overlap() { max_overlap_ = 0; }
+
+  // Drag coefficients A_i [g/s] and local fractions Phi_l as last refreshed (empty without drag).
+  std::span<const double> drag_coefficients() const { return drag_a_; }
+  std::span<const double> local_fractions() const { return phi_local_; }
+  double mean_drag_coefficient() const;
+
+  double floor_top() const;  // [cm] height of the top of the floor
+  double pack_top() const;   // [cm] highest top of a mobile grain
+  PhiResult bulk_phi() const;
+
+  // Throws SimulationError naming the first grain with a non-finite value or out of the domain.
+  void check_sane(const std::string& context) const;
+
+ private:
+  void compute_forces();
+  template <bool kFriction> void contact_forces();
+  template <bool kFriction> void flat_floor_forces();
+  void refresh_drag();
+  void update_drag_coefficients();
+  template <bool kDrag, bool kRotation> void integrate_first_half();
+  template <bool kDrag, bool kRotation> void integrate_second_half();
+
+  Scene scene_;
+  Model model_;
+  Needs needs_;
+  bool gravity_ = false, contact_ = false, friction_ = false, drag_ = false, drag_on_ = false;
+  State s_;
+  NeighborList nlist_;
+  CellGrid fluid_grid_;
+  double fluid_velocity_ = 0;
+  double max_overlap_ = 0;
+  std::int64_t steps_ = 0;
+  std::int64_t steps_since_refresh_ = 0;
+  double floor_min_z_ = 0;
+  // Drag: A_i and the exact-integration coefficients per grain, refreshed with Phi_l.
+  std::vector<double> phi_local_, drag_a_;
+  std::vector<double> c_decay_, c_x_v_, c_x_f_, c_x_flow_, c_v_f0_, c_v_f1_, c_v_flow_;
+};
+
+}  // namespace taplab::engine

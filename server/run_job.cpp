@@ -1,0 +1,219 @@
+#include "server/run_job.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "api/scene_json.hpp"
+#include "engine/protocol.hpp"
+#include "engine/xyz.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string format_duration(double s) {
+  char buf[32];
+  if (s < 120) std::snprintf(buf, sizeof buf, "%.1f s", s);
+  else if (s < 7200) std::snprintf(buf, sizeof buf, "%.1f min", s / 60);
+  else std::snprintf(buf, sizeof buf, "%.1f h", s / 3600);
+  return buf;
+}
+
+void print_errors(const api::SceneErrors& e, const std::string& path) {
+  for (const auto& fe : e.errors)
+    std::cerr << path << ": " << (fe.pointer.empty() ? "/" : fe.pointer) << ": " << fe.message
+              << '\n';
+}
+
+}  // namespace
+
+int validate_command(const std::string& scene_path) {
+  try {
+    const engine::Scene scene = api::parse_scene(read_file(scene_path));
+    const engine::Model md = engine::derive_model(scene);
+    std::cerr << scene_path << ": valid (" << scene.grains.count << " grains, dt = " << md.dt
+              << " s = t_c * " << scene.integrator.dt_fraction << ")\n";
+    return 0;
+  } catch (const api::SceneErrors& e) {
+    print_errors(e, scene_path);
+    std::cerr << scene_path << ": " << e.errors.size() << " problem"
+              << (e.errors.size() == 1 ? "" : "s") << '\n';
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << scene_path << ": " << e.what() << '\n';
+    return 2;
+  }
+}
+
+int run_command(const std::string& scene_path, const RunOptions& opt) {
+  std::string text;
+  engine::Scene scene;
+  try {
+    text = read_file(scene_path);
+    scene = api::parse_scene(text);
+  } catch (const api::SceneErrors& e) {
+    print_errors(e, scene_path);
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << scene_path << ": " << e.what() << '\n';
+    return 2;
+  }
+
+  const bool tap_protocol = scene.protocol.type == engine::ProtocolType::tap;
+  const int taps = tap_protocol ? scene.protocol.taps : 1;
+  const engine::Model md = engine::derive_model(scene);
+
+  store::Store db(opt.db);
+  const std::int64_t job = db.create_job({text, api::scene_to_json(scene).dump(), scene.seed,
+                                          scene.realizations, taps, scene.grains.count});
+  db.mark_running(job);
+  std::cerr << "job " << job << " in " << opt.db << ": " << scene.grains.count << " grains, "
+            << scene.realizations << " realization(s), " << taps << " tap(s); dt = " << md.dt
+            << " s (t_c / " << 1.0 / scene.integrator.dt_fraction << "), e against the floor "
+            << md.restitution_frozen << '\n';
+
+  std::mutex mu;  // guards db, stderr and the shared tallies below
+  std::atomic<int> next_realization{0};
+  std::atomic<bool> failed{false};
+  std::string failure;
+  std::vector<std::vector<double>> phis(scene.realizations);
+  std::int64_t total_steps = 0, total_particle_steps = 0;
+  int taps_done = 0;
+  const int taps_total = scene.realizations * (taps + (tap_protocol ? 1 : 0));
+  const auto t_start = Clock::now();
+  std::unique_ptr<engine::Realization> first;  // kept for --dump
+
+  auto worker = [&]() {
+    for (;;) {
+      const int r = next_realization.fetch_add(1);
+      if (r >= scene.realizations || failed) return;
+      try {
+        auto real = std::make_unique<engine::Realization>(scene, r);
+        real->set_cancel_check([&] { return failed.load(); });
+        {
+          std::lock_guard lock(mu);
+          db.put_floor(job, r, real->floor());
+        }
+        auto emit = [&](const engine::TapRecord& rec, std::int64_t steps) {
+          std::lock_guard lock(mu);
+          db.append_tap(job, rec, real->mobile_positions());
+          db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
+          total_steps += steps;
+          total_particle_steps += steps * scene.grains.count;
+          phis[r].push_back(rec.phi);
+          ++taps_done;
+          const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
+          const double eta = wall / taps_done * (taps_total - taps_done);
+          char line[320];
+          std::snprintf(line, sizeof line,
+                        "[job %lld r%d] %s %d/%d  phi=%.5f  settle %.4f s (%lld steps)  "
+                        "overlap %.2e d  wall %.2f s  ETA %s\n",
+                        static_cast<long long>(job), r, rec.tap == 0 ? "prepared" : "tap",
+                        rec.tap, taps, rec.phi, rec.settle_time,
+                        static_cast<long long>(rec.settle_steps), rec.max_overlap,
+                        rec.wall_seconds, format_duration(eta).c_str());
+          std::cerr << line << std::flush;
+        };
+        std::int64_t steps_before = 0;
+        auto steps_now = [&] {
+          const std::int64_t s = real->simulation().steps() - steps_before;
+          steps_before = real->simulation().steps();
+          return s;
+        };
+        if (tap_protocol) {
+          emit(real->prepare(), steps_now());
+          if (r == 0) {
+            const double a = real->simulation().mean_drag_coefficient();
+            if (a > 0) {
+              std::lock_guard lock(mu);
+              std::cerr << "[job " << job << " r0] lift threshold V* = m g / <A> = "
+                        << md.mass * md.g_unit / a << " cm/s (pulse V = "
+                        << scene.protocol.fluid_velocity << " cm/s)\n";
+            }
+          }
+          for (int n = 1; n <= taps; ++n) emit(real->tap(n), steps_now());
+        } else {
+          emit(real->run_for_duration(), steps_now());
+        }
+        if (r == 0) {
+          std::lock_guard lock(mu);
+          first = std::move(real);
+        }
+      } catch (const engine::Cancelled&) {
+        return;
+      } catch (const std::exception& e) {
+        std::lock_guard lock(mu);
+        if (!failed.exchange(true))
+          failure = "realization " + std::to_string(r) + ": " + e.what();
+        return;
+      }
+    }
+  };
+
+  const int threads = std::clamp(opt.threads, 1, std::max(1, scene.realizations));
+  std::vector<std::thread> pool;
+  for (int k = 1; k < threads; ++k) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+
+  const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
+  if (failed) {
+    db.finish_job(job, "failed", failure);
+    std::cerr << "job " << job << " failed: " << failure << '\n';
+    json out{{"job", job}, {"status", "failed"}, {"error", failure}};
+    std::cout << out.dump(2) << std::endl;
+    return 1;
+  }
+  db.finish_job(job, "done", std::nullopt);
+
+  if (opt.dump && first) {
+    std::ofstream out(*opt.dump);
+    engine::write_extended_xyz(out, first->simulation(),
+                               "taplab job " + std::to_string(job) + " realization 0");
+    if (!out) std::cerr << "cannot write " << *opt.dump << '\n';
+  }
+
+  json summary;
+  summary["job"] = job;
+  summary["status"] = "done";
+  summary["db"] = opt.db;
+  json reals = json::array();
+  for (int r = 0; r < scene.realizations; ++r) reals.push_back({{"realization", r}, {"phi", phis[r]}});
+  summary["realizations"] = reals;
+  if (first) {
+    const auto phi = first->simulation().bulk_phi();
+    summary["slab"] = {phi.slab_lo, phi.slab_hi};
+  }
+  summary["cost"] = {{"steps", total_steps},
+                     {"particle_steps", total_particle_steps},
+                     {"wall_seconds", wall},
+                     {"particle_steps_per_second", wall > 0 ? total_particle_steps / wall : 0.0}};
+  std::cout << summary.dump(2) << std::endl;
+  std::cerr << "job " << job << " done in " << format_duration(wall) << " ("
+            << total_particle_steps / std::max(wall, 1e-9) << " particle-steps/s)\n";
+  return 0;
+}
+
+}  // namespace taplab::server

@@ -1,0 +1,264 @@
+// Persistence of jobs and per-tap records in SQLite: the only layer that talks SQL.
+//
+// The file is shared: several Store objects (threads of one process, or several processes) may
+// open the same database at once. WAL lets readers run while one writer commits; the busy timeout
+// makes a second writer wait its turn instead of failing. One Store object, however, is used by
+// one thread at a time (callers lock): it caches prepared statements, which are not reentrant.
+// A SQLite file on a network filesystem is unsafe; that is what a PostgreSQL store is for.
+//
+// sqlite3.h stays out of this header: the handles are forward-declared.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "engine/records.hpp"
+#include "engine/vec3.hpp"
+
+struct sqlite3;
+struct sqlite3_stmt;
+
+namespace taplab::store {
+
+// Every failure of the store: SQLite's message (and the SQL it came from), or a rejected argument.
+class StoreError : public std::runtime_error {
+ public:
+  // code: SQLite's extended result code, or 0 when the store itself rejected the call.
+  explicit StoreError(const std::string& what, int code = 0);
+  int code() const noexcept { return code_; }
+
+ private:
+  int code_;
+};
+
+// ---- Thin RAII wrappers over the C API. Store is built on them; tests use them to reach past
+// ---- Store (to construct a damaged or future database). Other layers use Store.
+
+class Statement;
+
+// Owns one connection. Opens (creating the file if needed) with extended result codes on and
+// nothing else configured: the pragmas are Store's choice.
+class Database {
+ public:
+  explicit Database(const std::string& path);
+  ~Database();
+  Database(Database&& other) noexcept;
+  Database& operator=(Database&& other) noexcept;
+  Database(const Database&) = delete;
+  Database& operator=(const Database&) = delete;
+
+  // Runs one or more ;-separated statements that return nothing needed (DDL, pragmas).
+  void exec(std::string_view sql);
+  Statement prepare(std::string_view sql);
+
+  std::int64_t last_insert_rowid() const;
+  std::int64_t changes() const;        // rows changed by the last INSERT/UPDATE/DELETE
+  bool in_transaction() const;
+  std::string filename() const;        // "" for :memory: and temporary databases
+  sqlite3* handle() const { return db_; }
+
+ private:
+  sqlite3* db_ = nullptr;
+};
+
+// One prepared statement; bind parameters by their 1-based index. Meant to be prepared once and
+// reused: after use call reset() (or hold a StatementReset), so a cached SELECT never keeps a
+// read snapshot open.
+class Statement {
+ public:
+  Statement() = default;  // empty; assign a prepared one before use
+  Statement(sqlite3* db, std::string_view sql);
+  ~Statement();
+  Statement(Statement&& other) noexcept;
+  Statement& operator=(Statement&& other) noexcept;
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+
+  Statement& bind(int index, std::int64_t value);
+  Statement& bind(int index, int value);
+  Statement& bind(int index, double value);
+  Statement& bind(int index, std::string_view text);
+  Statement& bind(int index, std::span<const std::byte> blob);
+  Statement& bind(int index, std::nullptr_t);
+  template <class T>
+  Statement& bind(int index, const std::optional<T>& value) {
+    return value ? bind(index, *value) : bind(index, nullptr);
+  }
+
+  // Advances: true when a row is ready to read, false when the statement is done.
+  bool step();
+  // Executes a statement that returns no row, then resets it (also when it fails).
+  void run();
+  // Rewinds and clears every binding. Safe to call at any time, any number of times.
+  void reset() noexcept;
+
+  bool column_is_null(int column) const;
+  std::int64_t column_int64(int column) const;
+  double column_double(int column) const;
+  std::optional<double> column_optional_double(int column) const;
+  std::string column_text(int column) const;
+  std::optional<std::string> column_optional_text(int column) const;
+  std::vector<std::byte> column_blob(int column) const;
+
+  std::string sql() const;
+
+ private:
+  [[noreturn]] void fail(int rc, std::string_view doing) const;
+  void check_bind(int rc, int index) const;
+
+  sqlite3_stmt* stmt_ = nullptr;
+};
+
+// Resets a statement when the scope ends, whatever way it ends.
+class StatementReset {
+ public:
+  explicit StatementReset(Statement& s) noexcept : s_(s) {}
+  ~StatementReset() { s_.reset(); }
+  StatementReset(const StatementReset&) = delete;
+  StatementReset& operator=(const StatementReset&) = delete;
+
+ private:
+  Statement& s_;
+};
+
+// BEGIN IMMEDIATE: takes the write lock up front (waiting up to the busy timeout), so a
+// transaction never fails half-way for want of the lock. Rolls back unless commit() was called.
+class Transaction {
+ public:
+  explicit Transaction(Database& db);
+  ~Transaction();
+  Transaction(const Transaction&) = delete;
+  Transaction& operator=(const Transaction&) = delete;
+
+  void commit();
+
+ private:
+  Database& db_;
+  bool committed_ = false;
+};
+
+// ---- Encoding of point sets: N*3 little-endian IEEE-754 doubles, x0 y0 z0 x1 y1 z1 ...
+// ---- Exact: the bytes of each double are copied, never formatted or rounded.
+
+std::vector<std::byte> encode_points(std::span<const engine::Vec3> points);
+// Throws StoreError if the size is not a multiple of 24 bytes.
+std::vector<engine::Vec3> decode_points(std::span<const std::byte> bytes);
+
+// ---- The store.
+
+inline constexpr int kSchemaVersion = 1;  // the newest schema this build knows
+
+// Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
+struct JobRow {
+  std::int64_t id = 0;
+  double created_at = 0;                  // [s] Unix time
+  std::optional<double> started_at;       // [s] Unix time, once running
+  std::optional<double> finished_at;      // [s] Unix time, once done, failed or cancelled
+  std::string status;                     // queued | running | done | failed | cancelled
+  std::string scene_given;                // the scene as submitted (JSON text)
+  std::string scene_resolved;             // with every default filled in (JSON text)
+  std::uint64_t seed = 0;
+  int realizations = 0;
+  int taps = 0;
+  int grains = 0;
+  std::optional<std::string> error;       // why it failed (or was cancelled)
+  std::int64_t steps = 0;                 // integration steps so far, all realizations
+  std::int64_t particle_steps = 0;        // sum over steps of mobile grains
+  double wall_seconds = 0;                // [s] wall time spent simulating
+};
+
+struct NewJob {
+  std::string scene_given;
+  std::string scene_resolved;
+  std::uint64_t seed = 0;
+  int realizations = 0;
+  int taps = 0;
+  int grains = 0;
+};
+
+// Not thread-safe: one thread at a time per Store (callers lock), even for the const reads,
+// which reuse cached statements. For parallel access give each thread its own Store.
+class Store {
+ public:
+  // Opens or creates the database at path (":memory:" for a private in-memory one), sets WAL,
+  // synchronous=NORMAL, foreign keys and a 5 s busy timeout, and migrates the schema to
+  // kSchemaVersion. Refuses a database written by a newer build (its user_version is higher).
+  explicit Store(const std::string& path);
+  ~Store();
+  Store(Store&& other) noexcept;
+  Store& operator=(Store&& other) noexcept;  // a moved-from Store may only be destroyed or assigned
+  Store(const Store&) = delete;
+  Store& operator=(const Store&) = delete;
+
+  // Every write is one transaction.
+
+  // A new job, status 'queued', created_at = now. Returns its id.
+  std::int64_t create_job(const NewJob& job);
+  // queued -> running, started_at = now. Throws if the job does not exist or is not queued
+  // (for instance cancelled before a worker claimed it).
+  void mark_running(std::int64_t job);
+  // status: 'done' (from running), 'failed' or 'cancelled' (from queued or running);
+  // finished_at = now. Throws for any other status, or if the job already finished.
+  void finish_job(std::int64_t job, std::string_view status,
+                  const std::optional<std::string>& error);
+  // Adds to the job's cost counters. Counts must be >= 0, wall_seconds finite and >= 0.
+  void add_cost(std::int64_t job, std::int64_t steps, std::int64_t particle_steps,
+                double wall_seconds);
+  // The tap's record and the unwrapped positions of every mobile grain after it, together or
+  // not at all. Throws if (job, realization, tap) is already recorded (the first record stays),
+  // if the job does not exist, or if any double of the record or the positions is not finite
+  // (naming the field): nothing non-finite is ever stored.
+  void append_tap(std::int64_t job, const engine::TapRecord& rec,
+                  std::span<const engine::Vec3> positions);
+  // The centres of a realization's frozen floor grains. Throws if already stored for
+  // (job, realization), if the job does not exist, or if any value is not finite.
+  void put_floor(std::int64_t job, int realization, std::span<const engine::Vec3> floor);
+
+  // Reads. Each one is a single statement, so it sees one consistent snapshot.
+
+  std::optional<JobRow> job(std::int64_t id) const;
+  // Newest first; status (if given) must be one of the five statuses. limit, offset >= 0.
+  std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit, int offset) const;
+  // Ordered by realization, then tap; from_tap and to_tap are inclusive bounds.
+  std::vector<engine::TapRecord> taps(std::int64_t job, std::optional<int> realization = {},
+                                      std::optional<int> from_tap = {},
+                                      std::optional<int> to_tap = {}) const;
+  std::optional<std::vector<engine::Vec3>> positions(std::int64_t job, int realization,
+                                                     int tap) const;
+  std::optional<std::vector<engine::Vec3>> floor(std::int64_t job, int realization) const;
+
+  int schema_version() const;        // PRAGMA user_version
+  std::string journal_mode() const;  // "wal" for files, "memory" for ":memory:"
+
+ private:
+  void require_job_for_update(std::int64_t job, std::string_view doing,
+                              std::string_view expected_status);
+
+  // db_ first: members are destroyed in reverse order, so statements finalize before it closes.
+  Database db_;
+  Statement insert_job_;
+  Statement mark_running_;
+  Statement finish_job_;
+  Statement add_cost_;
+  Statement insert_tap_;
+  Statement insert_positions_;
+  Statement insert_floor_;
+  mutable Statement select_job_;
+  mutable Statement select_status_;
+  mutable Statement select_jobs_;
+  mutable Statement select_jobs_by_status_;
+  mutable Statement select_taps_;
+  mutable Statement select_taps_of_realization_;
+  mutable Statement select_positions_;
+  mutable Statement select_floor_;
+  mutable Statement user_version_;
+  mutable Statement journal_mode_;
+};
+
+}  // namespace taplab::store
