@@ -836,9 +836,9 @@ void check_geometry(const Scene& s, Diagnostics& d) {
       if (!problem.empty()) problem += "; ";
       if (has_floor)
         problem += "z must be in [" + exact(z_min) + ", " + exact(height) + ") cm (" +
-                   (rough ? "not below the centres of the floor grains at d/2"
-                          : "not through the flat floor at z = 0") +
-                   ", below box.max_height)";
+                   (rough ? "from the plane of the floor grains' centres, d/2 (1 - 1e-3),"
+                          : "from d/2 (1 - 1e-3) above the flat floor at z = 0,") +
+                   " to below box.max_height)";
       else
         problem += "z must be in (0, " + exact(height) + ") cm (below box.max_height)";
     }
@@ -893,8 +893,8 @@ class DuplicateKeys {
 
   void on(json::parse_event_t event, const json& parsed) {
     switch (event) {
-      case json::parse_event_t::object_start: frames_.push_back(Frame{.object = true}); break;
-      case json::parse_event_t::array_start: frames_.push_back(Frame{.object = false}); break;
+      case json::parse_event_t::object_start: frames_.emplace_back(true); break;
+      case json::parse_event_t::array_start: frames_.emplace_back(false); break;
       case json::parse_event_t::key: {
         Frame& top = frames_.back();
         top.key = parsed.get<std::string>();
@@ -913,6 +913,7 @@ class DuplicateKeys {
 
  private:
   struct Frame {
+    explicit Frame(bool is_object) : object(is_object) {}
     bool object;
     std::string key;          // object: the key being read
     std::size_t index = 0;    // array: the element being read

@@ -28,7 +28,7 @@ constexpr ParamInfo kFluidParams[] = {
     {"/fluid/local_fraction", "-", "\"exact\"",
      "Phi_l method: exact sphere-cube volumes, centres counted, or none (A = gamma)"},
     {"/fluid/max_local_fraction", "1", "0.74", "cap on Phi_l so that A stays finite"},
-    {"/fluid/refresh_steps", "steps", "10", "Phi_l and A are recomputed every this many steps"},
+    {"/fluid/refresh_steps", "steps", "100", "Phi_l and A are recomputed every this many steps"},
     {"/protocol/fluid_velocity", "cm/s", "0.2", "fluid velocity V during a pulse"},
 };
 

@@ -48,7 +48,7 @@ struct FluidSpec {
   double local_cube = 3.0;    // side of the cube for Phi_l, in units of d
   LocalFraction local_fraction = LocalFraction::exact;
   double max_local_fraction = 0.74;  // cap on Phi_l so that A stays finite
-  int refresh_steps = 10;            // Phi_l (and A) recomputed every this many steps
+  int refresh_steps = 100;           // Phi_l (and A) recomputed every this many steps
 };
 
 struct GravitySpec {
@@ -69,7 +69,7 @@ struct ProtocolSpec {
   bool rest_includes_rotation = false;  // count rotational kinetic energy too
   RestCriterion rest_criterion = RestCriterion::energy;
   double rest_speed = 1e-3;   // strict: largest grain speed, in units of sqrt(g d)
-  double rest_force = 1e-2;   // strict: largest |contact + gravity force| per grain, units of m g
+  double rest_force = 0.1;    // strict: largest |contact + gravity force| per grain, units of m g
   double min_settle_time = 0.0;   // [s] after the pulse before rest is checked
   double max_settle_time = 10.0;  // [s] a tap not at rest by then fails the job
   int rest_check_interval = 10;   // steps between rest checks

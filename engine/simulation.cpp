@@ -85,7 +85,9 @@ DragCoefficients exact_drag_coefficients(double z) {
 // One contact between grain i and a partner j (another grain, a frozen grain, or the flat floor).
 // n points from j to i, overlap > 0. Returns the force on i; adds the torque on i to `torque_i`
 // (the torque on j is the same vector: both lever arms point inward, PHYSICS.md §2).
-template <bool kFriction>
+// With kAdvance false the shear spring is read, not advanced: recomputing the forces of a state
+// (at the start of a tap) must not stretch the springs a second time.
+template <bool kFriction, bool kAdvance = true>
 inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double overlap,
                           const Vec3& v_rel, const Vec3& w_sum, Vec3* shear, Vec3& torque) {
   Vec3 vc = v_rel;
@@ -98,12 +100,15 @@ inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double o
     return fn;
   } else {
     const Vec3 vt = vc - vn * n;
-    Vec3 s = *shear + vt * md.dt;
-    // Keep the spring in the tangent plane with its length (the contact frame rotates).
-    const double len2 = norm2(s);
-    s -= dot(s, n) * n;
-    const double proj2 = norm2(s);
-    if (proj2 > 0 && len2 != proj2) s *= std::sqrt(len2 / proj2);
+    Vec3 s = *shear;
+    if constexpr (kAdvance) {
+      s += vt * md.dt;
+      // Keep the spring in the tangent plane with its length (the contact frame rotates).
+      const double len2 = norm2(s);
+      s -= dot(s, n) * n;
+      const double proj2 = norm2(s);
+      if (proj2 > 0 && len2 != proj2) s *= std::sqrt(len2 / proj2);
+    }
     Vec3 ft = -md.kt * s - m_eff * md.gamma_t * vt;
     const double ft2 = norm2(ft);
     const double cap = md.mu * norm(fn);
@@ -112,7 +117,7 @@ inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double o
       // The spring is reset to the length consistent with the capped force.
       s = md.kt > 0 ? (-1.0 / md.kt) * (ft + m_eff * md.gamma_t * vt) : Vec3{};
     }
-    *shear = s;
+    if constexpr (kAdvance) *shear = s;
     torque -= md.radius * cross(n, ft);
     return fn + ft;
   }
@@ -167,7 +172,7 @@ void Simulation::restart_bookkeeping() {
     nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin,
                  needs_.shear_history);
   if (drag_on_) refresh_drag();
-  compute_forces();
+  compute_forces(/*advance_springs=*/false);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -237,7 +242,7 @@ double Simulation::mean_drag_coefficient() const {
 // ---------------------------------------------------------------------------------------------
 // Forces.
 
-void Simulation::compute_forces() {
+void Simulation::compute_forces(bool advance_springs) {
   const int nm = s_.n_mobile;
 
   const Vec3 weight{0, 0, -model_.mass * model_.g};
@@ -245,14 +250,21 @@ void Simulation::compute_forces() {
   if (needs_.rotation) std::fill(s_.t.begin(), s_.t.end(), Vec3{});
   (void)nm;
   if (contact_) {
-    if (friction_) contact_forces<true>(); else contact_forces<false>();
-    if (scene_.floor.type == FloorType::flat) {
-      if (friction_) flat_floor_forces<true>(); else flat_floor_forces<false>();
+    const bool flat = scene_.floor.type == FloorType::flat;
+    if (!friction_) {
+      contact_forces<false, true>();
+      if (flat) flat_floor_forces<false, true>();
+    } else if (advance_springs) {
+      contact_forces<true, true>();
+      if (flat) flat_floor_forces<true, true>();
+    } else {
+      contact_forces<true, false>();
+      if (flat) flat_floor_forces<true, false>();
     }
   }
 }
 
-template <bool kFriction>
+template <bool kFriction, bool kAdvance>
 void Simulation::contact_forces() {
   const Model& md = model_;
   const double L = md.side, d = md.diameter, d2 = d * d;
@@ -275,7 +287,7 @@ void Simulation::contact_forces() {
       const Vec3 dx{xi.x - x[j].x - pm.kx[k] * L, xi.y - x[j].y - pm.ky[k] * L, xi.z - x[j].z};
       const double r2 = norm2(dx);
       if (r2 >= d2) {
-        if constexpr (kFriction) pm.shear[k] = Vec3{};  // the contact opened
+        if constexpr (kFriction && kAdvance) pm.shear[k] = Vec3{};  // the contact opened
         continue;
       }
       const double r = std::sqrt(r2);
@@ -283,7 +295,7 @@ void Simulation::contact_forces() {
       const double overlap = d - r;
       max_overlap = std::max(max_overlap, overlap);
       Vec3 tq{};
-      const Vec3 fc = contact_force<kFriction>(md, m_pair, n, overlap, v[i] - v[j],
+      const Vec3 fc = contact_force<kFriction, kAdvance>(md, m_pair, n, overlap, v[i] - v[j],
                                                kFriction ? w[i] + w[j] : Vec3{},
                                                kFriction ? &pm.shear[k] : nullptr, tq);
       fi += fc;
@@ -303,7 +315,7 @@ void Simulation::contact_forces() {
       const Vec3 dx{xi.x - x[j].x - pf.kx[k] * L, xi.y - x[j].y - pf.ky[k] * L, xi.z - x[j].z};
       const double r2 = norm2(dx);
       if (r2 >= d2) {
-        if constexpr (kFriction) pf.shear[k] = Vec3{};
+        if constexpr (kFriction && kAdvance) pf.shear[k] = Vec3{};
         continue;
       }
       const double r = std::sqrt(r2);
@@ -311,7 +323,7 @@ void Simulation::contact_forces() {
       const double overlap = d - r;
       max_overlap = std::max(max_overlap, overlap);
       Vec3 tq{};
-      f[i] += contact_force<kFriction>(md, md.mass, n, overlap, v[i], kFriction ? w[i] : Vec3{},
+      f[i] += contact_force<kFriction, kAdvance>(md, md.mass, n, overlap, v[i], kFriction ? w[i] : Vec3{},
                                        kFriction ? &pf.shear[k] : nullptr, tq);
       if constexpr (kFriction) t[i] += tq;
     }
@@ -319,19 +331,19 @@ void Simulation::contact_forces() {
   max_overlap_ = max_overlap;
 }
 
-template <bool kFriction>
+template <bool kFriction, bool kAdvance>
 void Simulation::flat_floor_forces() {
   const Model& md = model_;
   const Vec3 n{0, 0, 1};
   for (int i = 0; i < s_.n_mobile; ++i) {
     const double overlap = md.radius - s_.x[i].z;
     if (overlap <= 0) {
-      if constexpr (kFriction) s_.wall_shear[i] = Vec3{};
+      if constexpr (kFriction && kAdvance) s_.wall_shear[i] = Vec3{};
       continue;
     }
     max_overlap_ = std::max(max_overlap_, overlap);
     Vec3 tq{};
-    s_.f[i] += contact_force<kFriction>(md, md.mass, n, overlap, s_.v[i],
+    s_.f[i] += contact_force<kFriction, kAdvance>(md, md.mass, n, overlap, s_.v[i],
                                         kFriction ? s_.w[i] : Vec3{},
                                         kFriction ? &s_.wall_shear[i] : nullptr, tq);
     if constexpr (kFriction) s_.t[i] += tq;
@@ -389,7 +401,7 @@ void Simulation::step() {
                  needs_.shear_history);
   if (drag_on_ && needs_.local_fraction && ++steps_since_refresh_ >= scene_.fluid.refresh_steps)
     refresh_drag();
-  compute_forces();
+  compute_forces(/*advance_springs=*/true);
   if (drag_on_) {
     if (rot) integrate_second_half<true, true>(); else integrate_second_half<true, false>();
   } else {

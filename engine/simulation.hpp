@@ -118,9 +118,9 @@ class Simulation {
   void check_sane(const std::string& context) const;
 
  private:
-  void compute_forces();
-  template <bool kFriction> void contact_forces();
-  template <bool kFriction> void flat_floor_forces();
+  void compute_forces(bool advance_springs);
+  template <bool kFriction, bool kAdvance> void contact_forces();
+  template <bool kFriction, bool kAdvance> void flat_floor_forces();
   void refresh_drag();
   void update_drag_coefficients();
   template <bool kDrag, bool kRotation> void integrate_first_half();

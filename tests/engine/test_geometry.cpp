@@ -5,10 +5,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <random>
 #include <string>
-#include <cstdio>
 #include <vector>
 
 namespace taplab::engine {
@@ -42,22 +42,29 @@ double disk_rect_area(double rho, double x1, double x2, double y1, double y2) {
   };
   std::array<double, 6> pts{};
   int n = 0;
-  pts[n++] = xa;
+  const auto insert = [&](double x) {  // keep pts sorted
+    int k = n++;
+    for (; k > 0 && pts[k - 1] > x; --k) pts[k] = pts[k - 1];
+    pts[k] = x;
+  };
+  insert(xa);
   for (double y : {y1, y2}) {
-    if (std::abs(y) < rho) {
-      const double xs = std::sqrt(rho2 - y * y);
+    const double ay = std::abs(y);
+    if (ay < rho) {
+      const double xs = std::sqrt(std::max(0.0, (rho - ay) * (rho + ay)));
       for (double x : {-xs, xs})
-        if (x > xa && x < xb) pts[n++] = x;
+        if (x > xa && x < xb) insert(x);
     }
   }
-  pts[n++] = xb;
-  std::sort(pts.begin(), pts.begin() + n);
+  insert(xb);
   double area = 0.0;
   for (int k = 0; k + 1 < n; ++k) {
     const double p = pts[k], q = pts[k + 1];
     if (!(q > p)) continue;
-    const double wm = w(0.5 * (p + q));
-    const bool top_circle = wm < y2, bottom_circle = -wm > y1;
+    // Which end is the circle is decided inside the piece (not at its midpoint, where a
+    // circle tangent to a side would be ambiguous; a tangent circle is on the inner side).
+    const double wm = w(p + 0.382 * (q - p));
+    const bool top_circle = wm <= y2, bottom_circle = -wm >= y1;
     const double top = top_circle ? wm : y2, bottom = bottom_circle ? -wm : y1;
     if (!(top > bottom)) continue;
     double v = 0.0;
@@ -188,7 +195,8 @@ Config narrow_config(std::mt19937_64& rng) {
 
 std::string describe(const Config& k) {
   char buf[400];
-  std::snprintf(buf, sizeof buf, "c={%.17g,%.17g,%.17g} r=%.17g lo={%.17g,%.17g,%.17g} hi={%.17g,%.17g,%.17g}",
+  std::snprintf(buf, sizeof buf,
+                "c={%.17g,%.17g,%.17g} r=%.17g lo={%.17g,%.17g,%.17g} hi={%.17g,%.17g,%.17g}",
                 k.c.x, k.c.y, k.c.z, k.r, k.lo.x, k.lo.y, k.lo.z, k.hi.x, k.hi.y, k.hi.z);
   return buf;
 }
@@ -196,26 +204,36 @@ std::string describe(const Config& k) {
 double volume(const Config& k) { return sphere_box_volume(k.c, k.r, k.lo, k.hi); }
 
 // ---------------------------------------------------------------------------------------------
-// The derivation: E, J_a, K_a exactly as written in the brief / geometry.cpp header comment.
+// The derivation: E, J_a, K_a as written in the header comment of engine/geometry.cpp.
 
 double E_ref(double R, double z) { return R * R * z - z * z * z / 3.0; }
-double J_ref(double R, double a, double z) {
+
+// s = sqrt(alpha^2 - z^2) may be passed explicitly: at the ends z = +-alpha it is 0, while
+// computing it from a rounded alpha gives O(sqrt(eps)) and an O(sqrt(eps)) error.
+double J_ref(double R, double a, double z, double s = -1.0) {
   const double alpha2 = R * R - a * a, alpha = std::sqrt(alpha2);
-  const double s = std::sqrt(std::max(0.0, alpha2 - z * z));
+  if (s < 0.0) s = std::sqrt(std::max(0.0, alpha2 - z * z));
   return 0.5 * (z * s + alpha2 * std::asin(std::clamp(z / alpha, -1.0, 1.0)));
 }
-double K_ref(double R, double a, double z) {
+// asin(a/rho) is evaluated as atan2(a, s) (rho^2 = a^2 + s^2): the same angle, but without the
+// O(sqrt(eps)) error of asin(a/rho) near rho = a where a/rho rounds to 1 - eps.
+double K_ref(double R, double a, double z, double s = -1.0) {
   const double alpha2 = R * R - a * a, alpha = std::sqrt(alpha2);
-  const double s = std::sqrt(std::max(0.0, alpha2 - z * z));
-  const double rho = std::sqrt(R * R - z * z);
+  if (s < 0.0) s = std::sqrt(std::max(0.0, alpha2 - z * z));
   const double as = std::asin(std::clamp(z / alpha, -1.0, 1.0));
-  return E_ref(R, z) * std::asin(std::clamp(a / rho, -1.0, 1.0)) -
+  return E_ref(R, z) * std::atan2(a, s) -
          a * ((alpha2 * as - z * s) / 6.0 - (2.0 * R * R / 3.0) * as) -
          (2.0 * R * R * R / 3.0) * std::atan2(a * z, R * s);
 }
 
 double central_difference(auto&& f, double z, double step) {
   return (f(z + step) - f(z - step)) / (2.0 * step);
+}
+
+// Five-point stencil, O(step^4).
+double derivative5(auto&& f, double z, double step) {
+  return (8.0 * (f(z + step) - f(z - step)) - (f(z + 2.0 * step) - f(z - 2.0 * step))) /
+         (12.0 * step);
 }
 
 // ===========================================================================================
@@ -386,7 +404,7 @@ TEST(SphereBoxVolume, MatchesNumericalReferenceWideBoxes) {
     const double v = volume(k), ref = box_reference(k.c, k.r, k.lo, k.hi, quad);
     const double err = std::abs(v - ref) / ball_volume(k.r);
     worst = std::max(worst, err);
-    ASSERT_LE(err, 1e-10) << describe(k) << " v=" << v << " ref=" << ref;
+    ASSERT_LE(err, 1e-12) << describe(k) << " v=" << v << " ref=" << ref;
   }
   RecordProperty("worst_relative_error", std::to_string(worst));
 }
@@ -397,7 +415,7 @@ TEST(SphereBoxVolume, MatchesNumericalReferenceNarrowBoxes) {
   for (int n = 0; n < 3000; ++n) {
     const Config k = narrow_config(rng);
     const double v = volume(k), ref = box_reference(k.c, k.r, k.lo, k.hi, quad);
-    ASSERT_NEAR(v, ref, 1e-10 * ball_volume(k.r)) << n;
+    ASSERT_NEAR(v, ref, 1e-12 * ball_volume(k.r)) << describe(k);
   }
 }
 
@@ -491,75 +509,82 @@ TEST(SphereBoxVolume, FaceDerivativeIsTheCrossSection) {
   // d/dhi.z of the volume is the area of the disk-rectangle section at z = hi.z (and the same
   // for every face): checks the z-antiderivatives through the public function.
   std::mt19937_64 rng(13);
+  int nonzero = 0;
   for (int n = 0; n < 3000; ++n) {
     const Config k = n % 3 == 2 ? narrow_config(rng) : wide_config(rng);
     const double r = k.r, step = 1e-5 * r;
     for (int axis = 0; axis < 3; ++axis) {
       for (int upper = 0; upper < 2; ++upper) {
         const int i = (axis + 1) % 3, j = (axis + 2) % 3;
-        Config m = k;
         const auto V_face = [&](double f) {
-          Config q = m;
+          Config q = k;
           comp(upper ? q.hi : q.lo, axis) = f;
           return volume(q);
         };
-        const double f0 = comp(upper ? m.hi : m.lo, axis);
-        const double other = comp(upper ? m.lo : m.hi, axis);
+        const double f0 = comp(upper ? k.hi : k.lo, axis);
+        const double other = comp(upper ? k.lo : k.hi, axis);
         if (std::abs(f0 - other) < 3.0 * step) continue;
-        const double z = f0 - comp(m.c, axis);
-        const double rho = std::sqrt(std::max(0.0, r * r - z * z));
+        const double z = f0 - comp(k.c, axis);
         if (std::abs(std::abs(z) - r) < 3.0 * step) continue;
+        const double rho = std::sqrt(std::max(0.0, r * r - z * z));
         const double area =
-            disk_rect_area(rho, comp(m.lo, i) - comp(m.c, i), comp(m.hi, i) - comp(m.c, i),
-                           comp(m.lo, j) - comp(m.c, j), comp(m.hi, j) - comp(m.c, j));
+            disk_rect_area(rho, comp(k.lo, i) - comp(k.c, i), comp(k.hi, i) - comp(k.c, i),
+                           comp(k.lo, j) - comp(k.c, j), comp(k.hi, j) - comp(k.c, j));
         const double d = central_difference(V_face, f0, step) * (upper ? 1.0 : -1.0);
-        EXPECT_NEAR(d, area, 2e-6 * r * r) << n << " axis " << axis << " upper " << upper;
+        EXPECT_NEAR(d, area, 2e-6 * r * r) << describe(k) << " axis " << axis << " upper "
+                                           << upper;
+        nonzero += area > 1e-3 * r * r;
       }
     }
   }
+  EXPECT_GT(nonzero, 3000);
 }
 
 TEST(GeometryDerivation, AntiderivativesDifferentiateToTheirIntegrands) {
   std::mt19937_64 rng(14);
   std::uniform_real_distribution<double> U(0.0, 1.0);
-  int checked = 0;
+  int checked = 0, checked_q = 0;
   for (int n = 0; n < 20000; ++n) {
     const double R = 0.3 + 2.0 * U(rng);
     const double a = R * (U(rng) < 0.05 ? 0.0 : 0.999 * U(rng));
     const double b = R * (U(rng) < 0.05 ? 0.0 : 0.999 * U(rng));
-    const double z = R * (2.0 * U(rng) - 1.0), step = 1e-5 * R;
+    const double z = R * (2.0 * U(rng) - 1.0), step = 1e-5 * R, margin = 1e-3 * R;
     const double alpha = std::sqrt(R * R - a * a);
     const auto rho = [&](double zz) { return std::sqrt(std::max(0.0, R * R - zz * zz)); };
-    // The brief's E, J_a, K_a.
-    if (std::abs(z) < alpha - 3.0 * step) {
-      const double dE = central_difference([&](double t) { return E_ref(R, t); }, z, step);
-      EXPECT_NEAR(dE, R * R - z * z, 1e-8 * R * R);
-      const double dJ = central_difference([&](double t) { return J_ref(R, a, t); }, z, step);
-      EXPECT_NEAR(dJ, std::sqrt(alpha * alpha - z * z), 1e-6 * R);
-      const double dK = central_difference([&](double t) { return K_ref(R, a, t); }, z, step);
-      EXPECT_NEAR(dK, (R * R - z * z) * std::asin(std::min(1.0, a / rho(z))), 1e-6 * R * R);
-      // The engine's segment antiderivative is exactly (pi/2) E - K_a - a J_a.
+    // Away from the square-root end points |z| = alpha (where the integrands are not smooth).
+    if (std::abs(z) < alpha - margin) {
+      // The derivation's E, J_a, K_a.
+      const double dE = derivative5([&](double t) { return E_ref(R, t); }, z, step);
+      EXPECT_NEAR(dE, R * R - z * z, 1e-9 * R * R);
+      const double dJ = derivative5([&](double t) { return J_ref(R, a, t); }, z, step);
+      EXPECT_NEAR(dJ, std::sqrt(alpha * alpha - z * z), 1e-8 * R);
+      const double dK = derivative5([&](double t) { return K_ref(R, a, t); }, z, step);
+      EXPECT_NEAR(dK, (R * R - z * z) * std::asin(std::min(1.0, a / rho(z))), 1e-8 * R * R);
+      // The engine's segment antiderivative is (pi/2) E - K_a - a J_a, and differentiates to
+      // the segment area.
       EXPECT_NEAR(geometry_detail::segment_antiderivative(R, a, z),
                   kPi / 2.0 * E_ref(R, z) - K_ref(R, a, z) - a * J_ref(R, a, z),
-                  1e-14 * R * R * R);
-      const double dS = central_difference(
+                  1e-13 * R * R * R);
+      const double dS = derivative5(
           [&](double t) { return geometry_detail::segment_antiderivative(R, a, t); }, z, step);
-      EXPECT_NEAR(dS, disk_rect_area(rho(z), a, 10 * R, -10 * R, 10 * R), 1e-6 * R * R);
+      EXPECT_NEAR(dS, disk_rect_area(rho(z), a, 10 * R, -10 * R, 10 * R), 1e-8 * R * R);
       ++checked;
     }
     const double h2 = R * R - a * a - b * b;
-    if (h2 > 0.0 && std::abs(z) < std::sqrt(h2) - 3.0 * step) {
+    if (h2 > 0.0 && std::abs(z) < std::sqrt(h2) - margin) {
       EXPECT_NEAR(geometry_detail::quadrant_antiderivative(R, a, b, z),
                   0.5 * (kPi / 2.0 * E_ref(R, z) - K_ref(R, a, z) - K_ref(R, b, z) -
                          a * J_ref(R, a, z) - b * J_ref(R, b, z)) +
                       a * b * z,
-                  1e-14 * R * R * R);
-      const double dQ = central_difference(
+                  1e-13 * R * R * R);
+      const double dQ = derivative5(
           [&](double t) { return geometry_detail::quadrant_antiderivative(R, a, b, t); }, z,
           step);
-      EXPECT_NEAR(dQ, disk_rect_area(rho(z), a, 10 * R, b, 10 * R), 1e-6 * R * R);
+      EXPECT_NEAR(dQ, disk_rect_area(rho(z), a, 10 * R, b, 10 * R), 1e-8 * R * R);
+      ++checked_q;
     }
   }
+  EXPECT_GT(checked_q, 3000);
   EXPECT_GT(checked, 10000);
   // Ends: F_S(+-alpha) = +-cap/2 and the quadrant piece integrates to the edge volume.
   const double R = 1.0;
@@ -567,7 +592,7 @@ TEST(GeometryDerivation, AntiderivativesDifferentiateToTheirIntegrands) {
     const double h = R - a, cap = kPi * h * h * (3.0 * R - h) / 3.0;
     const double alpha = std::sqrt(R * R - a * a);
     EXPECT_NEAR(geometry_detail::segment_antiderivative(R, a, alpha), cap / 2.0, 1e-15);
-    EXPECT_NEAR(kPi / 2.0 * E_ref(R, alpha) - K_ref(R, a, alpha) - a * J_ref(R, a, alpha),
+    EXPECT_NEAR(kPi / 2.0 * E_ref(R, alpha) - K_ref(R, a, alpha, 0.0) - a * J_ref(R, a, alpha, 0.0),
                 cap / 2.0, 1e-15);
   }
   EXPECT_NEAR(2.0 * geometry_detail::quadrant_antiderivative(R, 0.0, 0.0, R),

@@ -1,0 +1,819 @@
+// The scene wire format: parsing, validation with JSON pointers, the round trip, and the schema
+// kept in step with the parser.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "api/scene_json.hpp"
+#include "engine/effects.hpp"
+
+namespace taplab::api {
+namespace {
+
+using engine::Scene;
+using engine::Vec3;
+using nlohmann::json;
+
+// ---- helpers
+
+std::vector<FieldError> errors_of_text(std::string_view text) {
+  try {
+    (void)parse_scene(text);
+  } catch (const SceneErrors& e) {
+    return e.errors;
+  }
+  return {};
+}
+std::vector<FieldError> errors_of(const json& j) { return errors_of_text(j.dump()); }
+
+std::vector<std::string> pointers(const std::vector<FieldError>& errors) {
+  std::vector<std::string> out;
+  for (const auto& e : errors) out.push_back(e.pointer);
+  return out;
+}
+std::multiset<std::string> pointer_set(const std::vector<FieldError>& errors) {
+  auto p = pointers(errors);
+  return {p.begin(), p.end()};
+}
+
+std::string listing(const std::vector<FieldError>& errors) {
+  std::string s;
+  for (const auto& e : errors) s += "  " + e.pointer + ": " + e.message + "\n";
+  return s;
+}
+
+int errors_at(const std::vector<FieldError>& errors, std::string_view pointer) {
+  int n = 0;
+  for (const auto& e : errors) n += e.pointer == pointer;
+  return n;
+}
+
+// A document with one field set (intermediate objects created).
+json with(std::string_view pointer, json value, json doc = json::object()) {
+  doc[json::json_pointer(std::string(pointer))] = std::move(value);
+  return doc;
+}
+
+// Expects exactly one error, at `pointer`; returns its message.
+std::string single_error(const json& doc, std::string_view pointer) {
+  auto errors = errors_of(doc);
+  EXPECT_EQ(errors.size(), 1u) << doc.dump() << "\n" << listing(errors);
+  EXPECT_EQ(errors_at(errors, pointer), 1) << doc.dump() << "\n" << listing(errors);
+  return errors.empty() ? "" : errors.front().message;
+}
+
+void expect_scenes_equal(const Scene& a, const Scene& b) {
+  EXPECT_EQ(a.seed, b.seed);
+  EXPECT_EQ(a.realizations, b.realizations);
+  EXPECT_EQ(a.grains.count, b.grains.count);
+  EXPECT_EQ(a.grains.diameter, b.grains.diameter);
+  EXPECT_EQ(a.grains.mass, b.grains.mass);
+  EXPECT_EQ(a.box.side, b.box.side);
+  EXPECT_EQ(a.box.max_height, b.box.max_height);
+  EXPECT_EQ(a.floor.type, b.floor.type);
+  EXPECT_EQ(a.floor.positions, b.floor.positions);
+  EXPECT_EQ(a.effects, b.effects);
+  EXPECT_EQ(a.contact.normal_stiffness, b.contact.normal_stiffness);
+  EXPECT_EQ(a.contact.restitution, b.contact.restitution);
+  EXPECT_EQ(a.contact.friction, b.contact.friction);
+  EXPECT_EQ(a.contact.tangential_ratio, b.contact.tangential_ratio);
+  EXPECT_EQ(a.contact.tangential_damping, b.contact.tangential_damping);
+  EXPECT_EQ(a.fluid.gamma, b.fluid.gamma);
+  EXPECT_EQ(a.fluid.exponent, b.fluid.exponent);
+  EXPECT_EQ(a.fluid.local_cube, b.fluid.local_cube);
+  EXPECT_EQ(a.fluid.local_fraction, b.fluid.local_fraction);
+  EXPECT_EQ(a.fluid.max_local_fraction, b.fluid.max_local_fraction);
+  EXPECT_EQ(a.fluid.refresh_steps, b.fluid.refresh_steps);
+  EXPECT_EQ(a.gravity.acceleration, b.gravity.acceleration);
+  EXPECT_EQ(a.protocol.type, b.protocol.type);
+  EXPECT_EQ(a.protocol.taps, b.protocol.taps);
+  EXPECT_EQ(a.protocol.pulse_duration, b.protocol.pulse_duration);
+  EXPECT_EQ(a.protocol.fluid_velocity, b.protocol.fluid_velocity);
+  EXPECT_EQ(a.protocol.duration, b.protocol.duration);
+  EXPECT_EQ(a.protocol.rest_energy, b.protocol.rest_energy);
+  EXPECT_EQ(a.protocol.rest_includes_rotation, b.protocol.rest_includes_rotation);
+  EXPECT_EQ(a.protocol.rest_criterion, b.protocol.rest_criterion);
+  EXPECT_EQ(a.protocol.rest_speed, b.protocol.rest_speed);
+  EXPECT_EQ(a.protocol.rest_force, b.protocol.rest_force);
+  EXPECT_EQ(a.protocol.min_settle_time, b.protocol.min_settle_time);
+  EXPECT_EQ(a.protocol.max_settle_time, b.protocol.max_settle_time);
+  EXPECT_EQ(a.protocol.rest_check_interval, b.protocol.rest_check_interval);
+  EXPECT_EQ(a.protocol.prepare_fraction, b.protocol.prepare_fraction);
+  EXPECT_EQ(a.protocol.prepare_max_time, b.protocol.prepare_max_time);
+  EXPECT_EQ(a.integrator.dt_fraction, b.integrator.dt_fraction);
+  EXPECT_EQ(a.integrator.skin, b.integrator.skin);
+  EXPECT_EQ(a.measure.slab_bottom, b.measure.slab_bottom);
+  EXPECT_EQ(a.measure.slab_top, b.measure.slab_top);
+  ASSERT_EQ(a.initial.has_value(), b.initial.has_value());
+  if (a.initial) {
+    EXPECT_EQ(a.initial->positions, b.initial->positions);
+    EXPECT_EQ(a.initial->velocities, b.initial->velocities);
+    EXPECT_EQ(a.initial->angular_velocities, b.initial->angular_velocities);
+  }
+}
+
+// Simple cubic lattice, spacing d, nx * nx per layer, `layers` layers from z = z0.
+std::vector<Vec3> cubic_lattice(int nx, int layers, double d, double z0) {
+  std::vector<Vec3> p;
+  for (int k = 0; k < layers; ++k)
+    for (int j = 0; j < nx; ++j)
+      for (int i = 0; i < nx; ++i) p.push_back({i * d, j * d, z0 + k * d});
+  return p;
+}
+
+json triples(const std::vector<Vec3>& p) {
+  json a = json::array();
+  for (const auto& v : p) a.push_back({v.x, v.y, v.z});
+  return a;
+}
+
+// A scene with explicit grains: n grains on a simple cubic lattice in a box of side nx d.
+json lattice_scene(int nx, int layers) {
+  auto p = cubic_lattice(nx, layers, 1.0, 0.5);
+  return {{"grains", {{"count", p.size()}}},
+          {"box", {{"side", double(nx)}}},
+          {"initial", {{"positions", triples(p)}}}};
+}
+
+// Every pointer of the objects' keys in a document (arrays are leaves).
+void document_pointers(const json& j, const std::string& at, std::set<std::string>& out) {
+  if (!j.is_object()) return;
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    out.insert(at + "/" + it.key());
+    document_pointers(*it, at + "/" + it.key(), out);
+  }
+}
+
+// Every property of a schema, with its pointer in a scene document.
+void schema_properties(const json& node, const std::string& at,
+                       std::vector<std::pair<std::string, const json*>>& out) {
+  if (!node.contains("properties")) return;
+  for (auto it = node["properties"].begin(); it != node["properties"].end(); ++it) {
+    out.emplace_back(at + "/" + it.key(), &*it);
+    schema_properties(*it, at + "/" + it.key(), out);
+  }
+}
+
+json load_schema() {
+  std::ifstream in{std::string(scene_schema_path())};
+  EXPECT_TRUE(in.good()) << scene_schema_path();
+  std::stringstream text;
+  text << in.rdbuf();
+  return json::parse(text.str());  // throws (fails the test) when not JSON
+}
+
+// A scene with an explicit initial state, so that every field of the format is present.
+Scene full_scene() {
+  Scene s;
+  s.seed = std::numeric_limits<std::uint64_t>::max() - 12345;
+  s.realizations = 7;
+  s.grains.count = 8;
+  s.grains.diameter = 0.1 + 0.2;  // 0.30000000000000004
+  s.grains.mass = 2.0 / 3;
+  s.box.side = 10.0 / 3;
+  s.box.max_height = 123.456;
+  s.floor.type = engine::FloorType::rough;
+  for (int k = 0; k < 8; ++k) s.floor.positions.push_back({0.1 + 0.4 * k, 2.5, s.grains.diameter / 2});
+  s.effects = {"fluid_drag", "contact"};
+  s.contact = {1.234567890123e7, 0.9999999999999999, 0.0, 5e-324, 1e300};
+  s.fluid = {0.0, 3.7, 2.5, engine::LocalFraction::centres, 0.7400000000000001, 3};
+  s.gravity.acceleration = 978.49;
+  s.protocol.type = engine::ProtocolType::run;
+  s.protocol.taps = 12;
+  s.protocol.pulse_duration = 0.0;
+  s.protocol.fluid_velocity = -0.35;
+  s.protocol.duration = 1.5;
+  s.protocol.rest_energy = 2e-6;
+  s.protocol.rest_includes_rotation = true;
+  s.protocol.rest_criterion = engine::RestCriterion::strict;
+  s.protocol.rest_speed = 3e-3;
+  s.protocol.rest_force = 0.05;
+  s.protocol.min_settle_time = 0.01;
+  s.protocol.max_settle_time = 9.99;
+  s.protocol.rest_check_interval = 7;
+  s.protocol.prepare_fraction = 0.5;
+  s.protocol.prepare_max_time = 1e3;
+  s.integrator = {0.2, 1.0};
+  s.measure = {0.0, 3.5};
+  engine::InitialSpec init;
+  for (int i = 0; i < 8; ++i) {
+    init.positions.push_back({0.1 + 0.4 * i, 1.0 / 3, 1.7 + i / 7.0});
+    init.velocities.push_back({1e-310 * i, -0.0, std::sqrt(2.0) * i});
+    init.angular_velocities.push_back({std::exp(-i), 1e22 / 3, -1.0 / (i + 1)});
+  }
+  s.initial = init;
+  return s;
+}
+
+// ---- defaults and the round trip
+
+TEST(SceneJson, EmptyDocumentIsThePapersScene) {
+  const Scene parsed = parse_scene("{}");
+  expect_scenes_equal(parsed, Scene{});
+  EXPECT_FALSE(parsed.initial.has_value());
+  EXPECT_TRUE(validate_scene(Scene{}).empty()) << listing(validate_scene(Scene{}));
+  EXPECT_EQ(parsed.effects, (std::vector<std::string>{"gravity", "contact", "friction", "fluid_drag"}));
+}
+
+TEST(SceneJson, ToJsonWritesEveryFieldWithDefaults) {
+  const json j = scene_to_json(Scene{});
+  EXPECT_EQ(j.at("grains").at("count"), 1600);
+  EXPECT_EQ(j.at("fluid").at("gamma"), 1000.0);
+  EXPECT_EQ(j.at("floor").at("type"), "rough");
+  EXPECT_EQ(j.at("floor").at("positions"), json::array());
+  EXPECT_EQ(j.at("protocol").at("rest_criterion"), "energy");
+  EXPECT_FALSE(j.contains("initial"));  // absent initial means "prepare the pack"
+  EXPECT_EQ(j, scene_to_json(parse_scene("{}")));
+}
+
+TEST(SceneJson, RoundTripIsExact) {
+  const Scene s = full_scene();
+  ASSERT_TRUE(validate_scene(s).empty()) << listing(validate_scene(s));
+  const std::string text = scene_to_json(s).dump();
+  const Scene back = parse_scene(text);
+  expect_scenes_equal(back, s);
+  EXPECT_EQ(scene_to_json(back), scene_to_json(s));
+  EXPECT_TRUE(std::signbit(back.initial->velocities[0].y));  // -0.0 survives
+  // And with pretty printing.
+  expect_scenes_equal(parse_scene(scene_to_json(s).dump(2)), s);
+  // The default scene too.
+  expect_scenes_equal(parse_scene(scene_to_json(Scene{}).dump()), Scene{});
+}
+
+TEST(SceneJson, PartialSectionsKeepOtherDefaults) {
+  const Scene s = parse_scene(R"({"contact": {"restitution": 0.9}, "grains": {"count": 100}})");
+  EXPECT_EQ(s.contact.restitution, 0.9);
+  EXPECT_EQ(s.contact.friction, Scene{}.contact.friction);
+  EXPECT_EQ(s.grains.count, 100);
+  EXPECT_EQ(s.grains.diameter, 1.0);
+  // Numbers written as integers are accepted for real fields.
+  EXPECT_EQ(parse_scene(R"({"fluid": {"gamma": 100000}})").fluid.gamma, 1e5);
+}
+
+// ---- seed
+
+TEST(SceneJson, SeedIsUnsigned64Bit) {
+  EXPECT_EQ(parse_scene(R"({"seed": 18446744073709551615})").seed, std::numeric_limits<std::uint64_t>::max());
+  EXPECT_EQ(parse_scene(R"({"seed": 0})").seed, 0u);
+  EXPECT_EQ(parse_scene(R"({"seed": 9223372036854775808})").seed, 9223372036854775808ull);
+  EXPECT_EQ(scene_from_json(json{{"seed", 42}}).seed, 42u);  // a signed integer in a built document
+  for (const char* bad : {R"({"seed": -1})", R"({"seed": 1.5})", R"({"seed": 1.0})", R"({"seed": "1"})",
+                          R"({"seed": 18446744073709551616})", R"({"seed": null})"}) {
+    auto errors = errors_of_text(bad);
+    ASSERT_EQ(errors.size(), 1u) << bad << "\n" << listing(errors);
+    EXPECT_EQ(errors[0].pointer, "/seed") << bad;
+  }
+}
+
+// ---- malformed documents
+
+TEST(SceneJson, MalformedJsonIsOneErrorWithPosition) {
+  for (std::string_view bad : {"{\"seed\": 1,,}", "{\"grains\": {\"count\": 10}", "", "nul", "{'a': 1}"}) {
+    auto errors = errors_of_text(bad);
+    ASSERT_EQ(errors.size(), 1u) << bad << "\n" << listing(errors);
+    EXPECT_EQ(errors[0].pointer, "") << bad;
+    EXPECT_NE(errors[0].message.find("parse error"), std::string::npos) << errors[0].message;
+  }
+  auto errors = errors_of_text(("{\n  \"seed\": 1,,\n}"));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].message.find("line 2, column"), std::string::npos) << errors[0].message;
+}
+
+TEST(SceneJson, NumberOverflowIsAParseErrorWithPosition) {
+  auto errors = errors_of_text(("{\n \"fluid\": {\"gamma\": 1e999}}"));
+  ASSERT_EQ(errors.size(), 1u) << listing(errors);
+  EXPECT_EQ(errors[0].pointer, "");
+  EXPECT_NE(errors[0].message.find("1e999"), std::string::npos) << errors[0].message;
+  EXPECT_NE(errors[0].message.find("line 2, column 21"), std::string::npos) << errors[0].message;
+}
+
+TEST(SceneJson, TopLevelMustBeAnObject) {
+  for (std::string_view bad : {"[1, 2]", "3", "\"scene\"", "null", "true"}) {
+    auto errors = errors_of_text(bad);
+    ASSERT_EQ(errors.size(), 1u) << bad;
+    EXPECT_EQ(errors[0].pointer, "") << bad;
+  }
+}
+
+TEST(SceneJson, UnknownFieldsAtEveryLevel) {
+  auto errors = errors_of_text((
+      R"({"sed": 1, "grains": {"count": 10, "colour": "red"}, "initial": {"positions": [], "spin": []},
+          "a/b~c": 0, "protocol": {"taps": 3, "tapz": 4}})"));
+  EXPECT_EQ(pointer_set(errors),
+            (std::multiset<std::string>{"/sed", "/grains/colour", "/initial/spin", "/a~1b~0c", "/protocol/tapz",
+                                        "/initial/positions" /* 0 entries for 10 grains */}))
+      << listing(errors);
+  for (const auto& e : errors) {
+    if (e.pointer == "/initial/positions") continue;
+    EXPECT_EQ(e.message, "unknown field") << e.pointer;
+  }
+}
+
+TEST(SceneJson, DuplicateKeysAreReported) {
+  EXPECT_EQ(pointers(errors_of_text((R"({"seed": 1, "seed": 2})"))), (std::vector<std::string>{"/seed"}));
+  EXPECT_EQ(pointers(errors_of_text((R"({"grains": {"count": 10, "count": 20}})"))),
+            (std::vector<std::string>{"/grains/count"}));
+  // Inside an array: the tracker follows indices too (the element is also not a string).
+  auto errors = errors_of_text((R"({"effects": ["gravity", {"a": 1, "a": 2}]})"));
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/effects/1/a", "/effects/1"})) << listing(errors);
+}
+
+// ---- types
+
+TEST(SceneJson, WrongTypesNameTheField) {
+  EXPECT_NE(single_error(with("/grains/diameter", "1"), "/grains/diameter").find("must be a number"), std::string::npos);
+  EXPECT_NE(single_error(with("/grains/count", 2.5), "/grains/count").find("must be an integer"), std::string::npos);
+  single_error(with("/grains/count", 300.0), "/grains/count");  // written with a decimal point
+  single_error(with("/protocol/taps", "300"), "/protocol/taps");
+  single_error(with("/contact/friction", true), "/contact/friction");
+  single_error(with("/contact/friction", nullptr), "/contact/friction");
+  single_error(with("/protocol/rest_includes_rotation", 1), "/protocol/rest_includes_rotation");
+  single_error(with("/contact", 5), "/contact");
+  single_error(with("/gravity", json::array()), "/gravity");
+  single_error(with("/initial", "none"), "/initial");
+  single_error(with("/effects", "gravity"), "/effects");
+  single_error(with("/effects", json::array({"gravity", 3})), "/effects/1");
+  single_error(with("/floor/positions", 3), "/floor/positions");
+  single_error(with("/realizations", json::object()), "/realizations");
+}
+
+TEST(SceneJson, IntegerFieldsOutsideIntRange) {
+  EXPECT_EQ(single_error(with("/grains/count", 99999999999), "/grains/count"),
+            "must be in [1, 10000000], got 99999999999");
+  single_error(with("/fluid/refresh_steps", 2147483648), "/fluid/refresh_steps");
+  single_error(with("/protocol/rest_check_interval", -2147483649), "/protocol/rest_check_interval");
+  EXPECT_EQ(parse_scene(R"({"fluid": {"refresh_steps": 2147483647}})").fluid.refresh_steps, 2147483647);
+}
+
+TEST(SceneJson, EnumsListTheAllowedValues) {
+  EXPECT_EQ(single_error(with("/floor/type", "wavy"), "/floor/type"),
+            R"(must be one of "rough", "flat", "none", got the string "wavy")");
+  EXPECT_NE(single_error(with("/fluid/local_fraction", "center"), "/fluid/local_fraction").find(R"("centres")"),
+            std::string::npos);
+  EXPECT_NE(single_error(with("/protocol/type", 1), "/protocol/type").find(R"("tap", "run")"), std::string::npos);
+  EXPECT_NE(single_error(with("/protocol/rest_criterion", "Energy"), "/protocol/rest_criterion").find(R"("strict")"),
+            std::string::npos);
+  EXPECT_EQ(parse_scene(R"({"floor": {"type": "flat"}})").floor.type, engine::FloorType::flat);
+  EXPECT_EQ(parse_scene(R"({"fluid": {"local_fraction": "none"}})").fluid.local_fraction, engine::LocalFraction::none);
+}
+
+TEST(SceneJson, VectorListsNameTheElement) {
+  json doc = lattice_scene(4, 1);  // 16 grains
+  doc["initial"]["positions"][3] = {1.0, 2.0};
+  doc["initial"]["positions"][5] = {1.0, "y", 0.5};
+  doc["initial"]["positions"][7] = "here";
+  auto errors = errors_of(doc);
+  // The malformed entries are not checked again (no overlap, height or length errors follow).
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/initial/positions/3", "/initial/positions/5/1",
+                                                              "/initial/positions/7"}))
+      << listing(errors);
+}
+
+TEST(SceneJson, NonFiniteNumbersAreRejected) {
+  // A parsed text cannot hold NaN; a document built in code can.
+  for (double bad : {std::nan(""), std::numeric_limits<double>::infinity()}) {
+    try {
+      (void)scene_from_json(json{{"grains", {{"diameter", bad}}}, {"initial", {{"velocities", {{0, bad, 0}}}}}});
+      ADD_FAILURE() << "accepted " << bad;
+    } catch (const SceneErrors& e) {
+      EXPECT_EQ(errors_at(e.errors, "/grains/diameter"), 1) << listing(e.errors);
+      EXPECT_EQ(errors_at(e.errors, "/initial/velocities/0/1"), 1) << listing(e.errors);
+    }
+  }
+  // validate_scene on a scene built directly.
+  Scene s;
+  s.contact.restitution = std::nan("");
+  s.floor.type = static_cast<engine::FloorType>(7);
+  auto errors = validate_scene(s);
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/contact/restitution", "/floor/type"})) << listing(errors);
+}
+
+// ---- ranges
+
+TEST(SceneJson, RangeMessage) {
+  EXPECT_EQ(single_error(with("/contact/restitution", 1.5), "/contact/restitution"), "must be in (0, 1], got 1.5");
+  EXPECT_EQ(single_error(with("/grains/mass", -2), "/grains/mass"), "must be > 0, got -2");
+  EXPECT_EQ(single_error(with("/realizations", 0), "/realizations"), "must be in [1, 10000], got 0");
+}
+
+TEST(SceneJson, EveryRangeIsChecked) {
+  const std::vector<std::pair<const char*, json>> bad = {
+      {"/realizations", 0},
+      {"/realizations", 10001},
+      {"/grains/count", 0},
+      {"/grains/count", 10000001},
+      {"/grains/diameter", 0.0},
+      {"/grains/mass", 0.0},
+      {"/box/side", 0.0},
+      {"/box/max_height", -1.0},
+      {"/contact/normal_stiffness", 0.0},
+      {"/contact/restitution", 0.0},
+      {"/contact/restitution", 1.0000000000000002},
+      {"/contact/friction", -0.1},
+      {"/contact/tangential_ratio", -1e-9},
+      {"/contact/tangential_damping", -1.0},
+      {"/fluid/gamma", -1.0},
+      {"/fluid/exponent", -3.65},
+      {"/fluid/local_cube", 0.0},
+      {"/fluid/max_local_fraction", 0.0},
+      {"/fluid/max_local_fraction", 1.0},
+      {"/fluid/refresh_steps", 0},
+      {"/gravity/acceleration", -981.0},
+      {"/protocol/taps", 0},
+      {"/protocol/taps", 1000001},
+      {"/protocol/pulse_duration", -0.03},
+      {"/protocol/duration", -1.0},
+      {"/protocol/rest_energy", 0.0},
+      {"/protocol/rest_speed", 0.0},
+      {"/protocol/rest_force", -1.0},
+      {"/protocol/min_settle_time", -1.0},
+      {"/protocol/max_settle_time", 0.0},
+      {"/protocol/rest_check_interval", 0},
+      {"/protocol/prepare_fraction", 0.0},
+      {"/protocol/prepare_fraction", 0.51},
+      {"/protocol/prepare_max_time", 0.0},
+      {"/integrator/dt_fraction", 0.0},
+      {"/integrator/dt_fraction", 0.21},
+      {"/integrator/skin", 0.0},
+      {"/integrator/skin", 1.5},
+      {"/measure/slab_bottom", -1.0},
+      {"/measure/slab_top", -0.5},
+  };
+  for (const auto& [pointer, value] : bad) single_error(with(pointer, value), pointer);
+
+  const std::vector<std::pair<const char*, json>> good = {
+      {"/realizations", 10000},        {"/grains/count", 1},
+      {"/contact/restitution", 1.0},   {"/contact/friction", 0.0},
+      {"/fluid/gamma", 0.0},           {"/fluid/exponent", 0.0},
+      {"/gravity/acceleration", 0.0},  {"/protocol/taps", 1000000},
+      {"/protocol/pulse_duration", 0}, {"/protocol/prepare_fraction", 0.5},
+      {"/integrator/dt_fraction", 0.2}, {"/integrator/skin", 1.0},
+      {"/measure/slab_bottom", 0.0},   {"/protocol/fluid_velocity", -2.0},
+  };
+  for (const auto& [pointer, value] : good)
+    EXPECT_TRUE(errors_of(with(pointer, value)).empty()) << pointer << " = " << value.dump();
+}
+
+TEST(SceneJson, AllErrorsOfADocumentAreReported) {
+  auto errors = errors_of_text((R"({
+      "sede": 3,
+      "grains": {"diameter": -1, "count": "many"},
+      "contact": {"restitution": 2, "friction": -1},
+      "floor": {"type": "wavy"},
+      "effects": ["friction", "warp", "gravity", "gravity"],
+      "fluid": {"max_local_fraction": 1},
+      "integrator": {"dt_fraction": 1},
+      "protocol": {"type": "run", "taps": 0, "min_settle_time": 20}
+  })"));
+  EXPECT_EQ(pointer_set(errors),
+            (std::multiset<std::string>{"/sede", "/grains/diameter", "/grains/count", "/contact/restitution",
+                                        "/contact/friction", "/floor/type", "/effects/0", "/effects/1", "/effects/3",
+                                        "/fluid/max_local_fraction", "/integrator/dt_fraction", "/protocol/taps",
+                                        "/protocol/duration", "/protocol/max_settle_time"}))
+      << listing(errors);
+  // what() carries every one of them.
+  try {
+    (void)parse_scene(R"({"grains": {"mass": 0}, "box": {"side": -1}})");
+    ADD_FAILURE();
+  } catch (const SceneErrors& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("/grains/mass: must be > 0, got 0"), std::string::npos) << what;
+    EXPECT_NE(what.find("/box/side: must be > 0, got -1"), std::string::npos) << what;
+  }
+}
+
+TEST(SceneJson, ABadValueDoesNotCascade) {
+  // grains unreadable: the length of initial.positions is not compared with the default count.
+  EXPECT_EQ(pointers(errors_of(with("/initial/positions", triples({{1, 1, 1}}), with("/grains", "abc")))),
+            (std::vector<std::string>{"/grains"}));
+  // A bad skin or diameter does not also fail the box-side check.
+  single_error(with("/integrator/skin", 50.0), "/integrator/skin");
+  single_error(with("/grains/diameter", -1.0), "/grains/diameter");
+}
+
+// ---- effects
+
+TEST(SceneJson, Effects) {
+  EXPECT_TRUE(errors_of(with("/effects", json::array())).empty());
+  EXPECT_TRUE(errors_of(with("/effects", {"contact", "friction"})).empty());
+  EXPECT_TRUE(errors_of(with("/effects", {"fluid_drag"})).empty());
+  EXPECT_NE(single_error(with("/effects", {"gravity", "friction"}), "/effects/1").find("\"contact\""),
+            std::string::npos);
+  EXPECT_EQ(single_error(with("/effects", {"contact", "gravity", "contact"}), "/effects/2"), "duplicate of /effects/0");
+  EXPECT_NE(single_error(with("/effects", {"gravity", "lubrication"}), "/effects/1").find("\"fluid_drag\""),
+            std::string::npos);
+  EXPECT_EQ(parse_scene(R"({"effects": ["contact", "gravity"]})").effects,
+            (std::vector<std::string>{"contact", "gravity"}));
+}
+
+// ---- consistency
+
+TEST(SceneJson, BoxSideAgainstDiameterAndSkin) {
+  // 2 (1 + 0.1) 1 = 2.2 cm.
+  single_error(with("/box/side", 2.19), "/box/side");
+  EXPECT_TRUE(errors_of(json{{"box", {{"side", 2.2}}}, {"grains", {{"count", 10}}}}).empty());
+  single_error(json{{"box", {{"side", 3.0}}}, {"grains", {{"count", 10}}}, {"integrator", {{"skin", 0.6}}}},
+               "/box/side");
+}
+
+TEST(SceneJson, GrainsMustFitInTheBox) {
+  // 1e6 grains of 1 cm need 5.2e5 cm^3; 0.74 * 100 * 999 = 7.4e4 cm^3.
+  single_error(with("/grains/count", 1000000), "/grains/count");
+  single_error(with("/box/max_height", 1.0), "/grains/count");  // max_height - d = 0
+  EXPECT_TRUE(errors_of(json{{"grains", {{"count", 1000000}}}, {"box", {{"max_height", 1e5}}}}).empty());
+}
+
+TEST(SceneJson, ProtocolConsistency) {
+  single_error(with("/protocol/type", "run"), "/protocol/duration");
+  EXPECT_TRUE(errors_of(json{{"protocol", {{"type", "run"}, {"duration", 1.0}}}}).empty());
+  EXPECT_EQ(single_error(json{{"protocol", {{"min_settle_time", 5.0}, {"max_settle_time", 5.0}}}},
+                         "/protocol/max_settle_time"),
+            "must be > protocol.min_settle_time = 5 s, got 5");
+}
+
+TEST(SceneJson, InitialLengths) {
+  json doc = lattice_scene(4, 1);  // 16 grains
+  doc["grains"]["count"] = 17;
+  single_error(doc, "/initial/positions");
+  doc = lattice_scene(4, 1);
+  doc["initial"]["velocities"] = triples(std::vector<Vec3>(15));
+  doc["initial"]["angular_velocities"] = triples(std::vector<Vec3>(17));
+  auto errors = errors_of(doc);
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/initial/velocities", "/initial/angular_velocities"}))
+      << listing(errors);
+  doc["initial"]["velocities"] = triples(std::vector<Vec3>(16, Vec3{1, 2, 3}));
+  doc["initial"]["angular_velocities"] = json::array();
+  EXPECT_TRUE(errors_of(doc).empty()) << listing(errors_of(doc));
+  EXPECT_EQ(parse_scene(doc.dump()).initial->velocities[15], (Vec3{1, 2, 3}));
+}
+
+TEST(SceneJson, InitialPositionsInsideTheBox) {
+  auto scene_with = [](std::vector<Vec3> p, const char* floor) {
+    return json{{"grains", {{"count", p.size()}}},
+                {"floor", {{"type", floor}}},
+                {"initial", {{"positions", triples(p)}}}};
+  };
+  // Rough or flat floor: not below d/2 (1 - 1e-3).
+  single_error(scene_with({{1, 1, 3}, {5, 5, 0.3}}, "rough"), "/initial/positions/1");
+  single_error(scene_with({{1, 1, 3}, {5, 5, 0.4994}}, "flat"), "/initial/positions/1");
+  EXPECT_TRUE(errors_of(scene_with({{1, 1, 3}, {5, 5, 0.4996}}, "flat")).empty());
+  // No floor: any height in (0, max_height).
+  EXPECT_TRUE(errors_of(scene_with({{1, 1, 3}, {5, 5, 0.3}}, "none")).empty());
+  single_error(scene_with({{1, 1, 3}, {5, 5, -0.3}}, "none"), "/initial/positions/1");
+  single_error(scene_with({{1, 1, 3}, {5, 5, 0.0}}, "none"), "/initial/positions/1");
+  single_error(scene_with({{1, 1, 1000}, {5, 5, 3}}, "rough"), "/initial/positions/0");
+  // x and y in the periodic cell [0, L).
+  single_error(scene_with({{10, 1, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
+  single_error(scene_with({{1, -0.01, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
+  EXPECT_TRUE(errors_of(scene_with({{0, 9.999, 3}, {5, 5, 3}}, "rough")).empty());
+}
+
+TEST(SceneJson, OverlappingPairsNameBothGrains) {
+  auto pair_scene = [](Vec3 a, Vec3 b) {
+    return json{{"grains", {{"count", 2}}}, {"initial", {{"positions", triples({a, b})}}}};
+  };
+  const std::string message = single_error(pair_scene({2, 2, 3}, {2.5, 2, 3}), "/initial/positions/1");
+  EXPECT_NE(message.find("/initial/positions/0"), std::string::npos) << message;
+  EXPECT_NE(message.find("0.5 d"), std::string::npos) << message;
+  // Within the tolerance of 1e-3 d.
+  EXPECT_TRUE(errors_of(pair_scene({2, 2, 3}, {2.9995, 2, 3})).empty());
+  single_error(pair_scene({2, 2, 3}, {2.9985, 2, 3}), "/initial/positions/1");
+  // Across the periodic boundary (minimum image in x and in y), but not in z.
+  single_error(pair_scene({0.2, 5, 3}, {9.5, 5, 3}), "/initial/positions/1");
+  single_error(pair_scene({5, 9.9, 3}, {5, 0.3, 3}), "/initial/positions/1");
+  EXPECT_TRUE(errors_of(pair_scene({5, 5, 0.6}, {5, 5, 999.5})).empty());
+}
+
+TEST(SceneJson, OverlapErrorsAreCappedWithASummary) {
+  std::vector<Vec3> p;
+  for (int k = 0; k < 30; ++k) {  // 30 overlapping pairs
+    const double x = 0.5 + (k % 6) * 1.5, y = 0.5 + (k / 6) * 1.5;
+    p.push_back({x, y, 1.0});
+    p.push_back({x, y, 1.5});
+  }
+  auto errors = errors_of(json{{"grains", {{"count", p.size()}}}, {"initial", {{"positions", triples(p)}}}});
+  ASSERT_EQ(errors.size(), 21u) << listing(errors);
+  for (int k = 0; k < 20; ++k) EXPECT_EQ(errors[k].pointer, "/initial/positions/" + std::to_string(2 * k + 1));
+  EXPECT_EQ(errors[20].pointer, "/initial/positions");
+  EXPECT_NE(errors[20].message.find("10 more"), std::string::npos) << errors[20].message;
+}
+
+TEST(SceneJson, LatticeHasNoOverlapAndOneDisplacedGrainHasOne) {
+  const int nx = 20, layers = 10;  // 4000 grains, touching exactly (distance d)
+  json doc = lattice_scene(nx, layers);
+  ASSERT_EQ(doc["initial"]["positions"].size(), 4000u);
+  EXPECT_TRUE(errors_of(doc).empty()) << listing(errors_of(doc));
+
+  // Grain (ix = 7, iy = 3, layer 4) pushed 0.3 d towards its -x neighbour.
+  const int moved = (4 * nx + 3) * nx + 7;
+  json displaced = doc;
+  displaced["initial"]["positions"][moved][0] = 6.7;
+  const std::string message = single_error(displaced, "/initial/positions/" + std::to_string(moved));
+  EXPECT_NE(message.find("/initial/positions/" + std::to_string(moved - 1)), std::string::npos) << message;
+
+  // Grain (ix = 19, iy = 11, layer 2) pushed across the periodic boundary onto (ix = 0).
+  const int edge = (2 * nx + 11) * nx + 19;
+  displaced = doc;
+  displaced["initial"]["positions"][edge][0] = 19.6;
+  const std::string wrapped = single_error(displaced, "/initial/positions/" + std::to_string(edge));
+  EXPECT_NE(wrapped.find("/initial/positions/" + std::to_string(edge - 19) + " "), std::string::npos) << wrapped;
+}
+
+TEST(SceneJson, OverlapCheckScalesToALargePack) {
+  // 10^5 grains: an O(N^2) check would take minutes; the cell grid is linear.
+  Scene s;
+  s.grains.count = 100000;
+  s.box.side = 50;
+  s.initial.emplace();
+  s.initial->positions = cubic_lattice(50, 40, 1.0, 0.5);
+  EXPECT_TRUE(validate_scene(s).empty());
+  s.initial->positions[77777].z += 0.5;  // onto the grain above it
+  auto errors = validate_scene(s);
+  ASSERT_EQ(errors.size(), 1u) << listing(errors);
+  EXPECT_EQ(errors[0].pointer, "/initial/positions/80277");  // 77777 + 50 * 50
+}
+
+TEST(SceneJson, FloorGrains) {
+  const std::vector<Vec3> floor = {{1, 1, 0.5}, {2, 1, 0.5}, {3, 1, 0.5}};
+  auto scene_with = [&](const std::vector<Vec3>& f, const std::vector<Vec3>& mobile, const char* type) {
+    return json{{"grains", {{"count", mobile.size()}}},
+                {"floor", {{"type", type}, {"positions", triples(f)}}},
+                {"initial", {{"positions", triples(mobile)}}}};
+  };
+  const std::vector<Vec3> above = {{1.5, 1, 0.5 + std::sqrt(0.75)}, {5, 5, 1}};
+  EXPECT_TRUE(errors_of(scene_with(floor, above, "rough")).empty()) << listing(errors_of(scene_with(floor, above, "rough")));
+  // Explicit floor grains only with a rough floor.
+  single_error(scene_with(floor, {{5, 5, 1}}, "flat"), "/floor/positions");
+  single_error(scene_with(floor, {{5, 5, 1}}, "none"), "/floor/positions");
+  // Floor grains overlapping each other.
+  const std::string m = single_error(scene_with({{1, 1, 0.5}, {4, 1, 0.5}, {1.6, 1, 0.5}}, {{5, 5, 1}}, "rough"),
+                                     "/floor/positions/2");
+  EXPECT_NE(m.find("/floor/positions/0"), std::string::npos) << m;
+  // A mobile grain overlapping a floor grain.
+  const std::string f = single_error(scene_with(floor, {{5, 5, 1}, {2, 1, 1.2}}, "rough"), "/initial/positions/1");
+  EXPECT_NE(f.find("floor grain /floor/positions/1"), std::string::npos) << f;
+  // Floor grains outside the periodic cell.
+  single_error(scene_with({{1, 1, 0.5}, {7.5, 14, 0.5}}, {{5, 5, 1}}, "rough"), "/floor/positions/1");
+  // Floor positions without an initial state.
+  EXPECT_TRUE(errors_of(json{{"floor", {{"positions", triples(floor)}}}}).empty());
+}
+
+// ---- the schema
+
+TEST(SceneSchema, ParsesAndNamesEveryFieldTheParserAccepts) {
+  const json schema = load_schema();
+  EXPECT_EQ(schema.at("$schema"), "https://json-schema.org/draft/2020-12/schema");
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  std::set<std::string> in_schema;
+  for (const auto& [p, node] : properties) in_schema.insert(p);
+
+  std::set<std::string> in_document;
+  document_pointers(scene_to_json(full_scene()), "", in_document);
+  EXPECT_EQ(in_schema, in_document);
+}
+
+TEST(SceneSchema, EveryLevelIsClosedAndEveryFieldDescribed) {
+  const json schema = load_schema();
+  EXPECT_EQ(schema.at("additionalProperties"), false);
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  for (const auto& [pointer, node] : properties) {
+    EXPECT_TRUE(node->contains("description")) << pointer;
+    if (node->contains("properties")) {
+      EXPECT_EQ(node->value("additionalProperties", true), false) << pointer;
+      EXPECT_EQ(node->value("type", ""), "object") << pointer;
+    } else {
+      EXPECT_TRUE(node->contains("default")) << pointer;
+      const std::string description = node->value("description", "");
+      EXPECT_NE(description.find("Default"), std::string::npos) << pointer;
+      EXPECT_EQ(description.front(), '[') << pointer << ": the description starts with the unit";
+    }
+  }
+}
+
+TEST(SceneSchema, DefaultsAreTheStructDefaults) {
+  const json schema = load_schema();
+  const json defaults = scene_to_json(Scene{});
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  int compared = 0;
+  for (const auto& [pointer, node] : properties) {
+    if (!node->contains("default") || pointer.starts_with("/initial")) continue;
+    const json& expected = defaults.at(json::json_pointer(pointer));
+    const json& given = node->at("default");
+    if (expected.is_number())
+      EXPECT_EQ(given.get<double>(), expected.get<double>()) << pointer;
+    else
+      EXPECT_EQ(given, expected) << pointer;
+    ++compared;
+  }
+  EXPECT_EQ(compared, 41);
+}
+
+// The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.
+TEST(SceneSchema, EffectRegistryParametersExistWithTheirDefaults) {
+  const json defaults = scene_to_json(Scene{});
+  for (const auto& effect : engine::effect_registry()) {
+    for (const auto& param : effect.params) {
+      const json::json_pointer pointer{std::string(param.pointer)};
+      ASSERT_TRUE(defaults.contains(pointer)) << effect.name << ": " << param.pointer;
+      const json given = json::parse(param.default_text);
+      const json& expected = defaults.at(pointer);
+      if (expected.is_number())
+        EXPECT_NEAR(given.get<double>(), expected.get<double>(), 1e-9 * std::abs(expected.get<double>()))
+            << param.pointer;
+      else
+        EXPECT_EQ(given, expected) << param.pointer;
+    }
+  }
+}
+
+TEST(SceneSchema, EnumsMatchTheParser) {
+  const json schema = load_schema();
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  int enums = 0;
+  for (const auto& [pointer, node] : properties) {
+    if (!node->contains("enum")) continue;
+    ++enums;
+    for (const auto& value : node->at("enum")) {
+      auto errors = errors_of(with(pointer, value, pointer == "/protocol/type" ? with("/protocol/duration", 1.0) : json::object()));
+      EXPECT_TRUE(errors.empty()) << pointer << " = " << value.dump() << "\n" << listing(errors);
+    }
+    single_error(with(pointer, "not-a-value"), pointer);
+  }
+  EXPECT_EQ(enums, 4);
+  // The effects' names are the registry's.
+  std::vector<std::string> registry;
+  for (const auto& e : engine::effect_registry()) registry.emplace_back(e.name);
+  EXPECT_EQ(schema.at("properties").at("effects").at("items").at("enum").get<std::vector<std::string>>(), registry);
+}
+
+TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
+  const json schema = load_schema();
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  // Inside the bound these fields meet a consistency check instead (tested above): a tiny box
+  // side fails 2 (1 + skin) d, ten million grains do not fit the default box.
+  const std::set<std::string> consistency_bound = {"/box/side", "/grains/count"};
+  int bounds = 0;
+  for (const auto& [pointer, node] : properties) {
+    const std::string type = node->value("type", "");
+    if (type == "boolean") {
+      single_error(with(pointer, 0), pointer);
+      continue;
+    }
+    if ((type != "number" && type != "integer") || pointer == "/seed") continue;
+    const bool integer = type == "integer";
+    single_error(with(pointer, "1"), pointer);
+    if (integer) single_error(with(pointer, 1.5), pointer);
+    auto inside_ok = [&](json v) {
+      if (consistency_bound.contains(pointer)) return;
+      auto errors = errors_of(with(pointer, v));
+      EXPECT_EQ(errors_at(errors, pointer), 0) << pointer << " = " << v.dump() << "\n" << listing(errors);
+    };
+    auto step = [&](double v, double towards) -> json {
+      if (integer) return static_cast<std::int64_t>(v + (towards > v ? 1 : -1));
+      return std::nextafter(v, towards);
+    };
+    auto as_json = [&](double v) -> json { return integer ? json(static_cast<std::int64_t>(v)) : json(v); };
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    if (node->contains("minimum")) {
+      const double m = node->at("minimum").get<double>();
+      inside_ok(as_json(m));
+      single_error(with(pointer, step(m, -kInf)), pointer);
+      ++bounds;
+    }
+    if (node->contains("exclusiveMinimum")) {
+      const double m = node->at("exclusiveMinimum").get<double>();
+      single_error(with(pointer, as_json(m)), pointer);
+      inside_ok(step(m, kInf));
+      ++bounds;
+    }
+    if (node->contains("maximum")) {
+      const double m = node->at("maximum").get<double>();
+      inside_ok(as_json(m));
+      single_error(with(pointer, step(m, kInf)), pointer);
+      ++bounds;
+    }
+    if (node->contains("exclusiveMaximum")) {
+      const double m = node->at("exclusiveMaximum").get<double>();
+      single_error(with(pointer, as_json(m)), pointer);
+      inside_ok(step(m, -kInf));
+      ++bounds;
+    }
+  }
+  EXPECT_GE(bounds, 40);
+}
+
+}  // namespace
+}  // namespace taplab::api

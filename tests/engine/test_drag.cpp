@@ -1,0 +1,97 @@
+// Fluid drag integrated exactly over a step (PHYSICS.md §3, §6).
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "engine/protocol.hpp"
+#include "engine/simulation.hpp"
+#include "tests/engine/helpers.hpp"
+
+using namespace taplab;
+using engine::Vec3;
+
+namespace {
+
+// One grain in a uniform upward flow, drag with constant A = gamma (local_fraction none).
+struct DragRun {
+  double lambda_dt;  // A dt / m
+  bool gravity;
+};
+
+void check_relaxation(const DragRun& run) {
+  engine::Scene sc = test::bare_scene(run.gravity ? std::vector<std::string>{"gravity", "fluid_drag"}
+                                                  : std::vector<std::string>{"fluid_drag"});
+  sc.fluid.local_fraction = engine::LocalFraction::none;
+  sc.grains.count = 1;
+  const engine::Model md0 = engine::derive_model(sc);
+  const double A = run.lambda_dt * md0.mass / md0.dt;
+  sc.fluid.gamma = A;
+  const double V = 0.7, v0 = -3.0;
+  engine::Simulation sim(sc, {}, {{10, 10, 500}}, {{0.4, 0, v0}});
+  sim.set_fluid_velocity(V);
+  const engine::Model& md = sim.model();
+  const double lambda = A / md.mass;
+  const double terminal = V - (run.gravity ? md.mass * md.g / A : 0.0);
+  const double z0 = 500;
+  const int steps = run.lambda_dt < 1 ? 4000 : 50;
+  for (int k = 1; k <= steps; ++k) {
+    sim.step();
+    const double t = sim.state().time;
+    // v(t) = u + (v0 - u) e^{-lambda t}; z(t) = z0 + u t + (v0 - u)(1 - e^{-lambda t})/lambda.
+    const double decay = std::exp(-lambda * t);
+    const double v_exact = terminal + (v0 - terminal) * decay;
+    const double z_exact = z0 + terminal * t - (v0 - terminal) * std::expm1(-lambda * t) / lambda;
+    const double vx_exact = 0.4 * decay;
+    ASSERT_NEAR(sim.state().v[0].z, v_exact, 1e-12 * (std::abs(v0) + std::abs(V) + 1))
+        << "step " << k << " A dt/m = " << run.lambda_dt;
+    ASSERT_NEAR(sim.state().v[0].x, vx_exact, 1e-13);
+    ASSERT_NEAR(sim.state().x[0].z, z_exact, 1e-11 * z0) << "step " << k;
+  }
+  EXPECT_NEAR(sim.state().v[0].z, terminal, run.lambda_dt < 1 ? 3.1 : 1e-12);
+}
+
+}  // namespace
+
+TEST(Drag, RelaxesExactlyToFlowAtSmallAndHugeStiffness) {
+  check_relaxation({1e-3, false});
+  check_relaxation({1e3, false});
+}
+
+TEST(Drag, WithGravityReachesFlowMinusSettlingVelocity) {
+  check_relaxation({1e-3, true});
+  check_relaxation({1e3, true});
+}
+
+TEST(Drag, LocalFractionSetsTheCoefficient) {
+  // A grain alone in its cube: Phi_l = (pi/6) d^3 / (3 d)^3 exactly.
+  engine::Scene sc = test::bare_scene({"fluid_drag"});
+  sc.grains.count = 1;
+  engine::Simulation sim(sc, {}, {{10, 10, 10}});
+  const double phi = (M_PI / 6) / 27.0;
+  ASSERT_EQ(sim.local_fractions().size(), 1u);
+  EXPECT_NEAR(sim.local_fractions()[0], phi, 1e-14);
+  EXPECT_NEAR(sim.drag_coefficients()[0], sc.fluid.gamma * std::pow(1 - phi, -3.65), 1e-9);
+}
+
+TEST(Drag, StiffDragPackStaysFiniteAndSettles) {
+  // gamma = 3e7 g/s: A dt/m >= 1e3 inside the pack (the paper's gamma read literally, 1e5 g/s,
+  // already gives ~10). An explicit update of the drag explodes here; the exact one stays
+  // finite and the pack stays at rest.
+  engine::Scene sc;
+  sc.grains.count = 60;
+  sc.box.side = 4.0;
+  sc.fluid.gamma = 3e7;
+  sc.protocol.taps = 1;
+  sc.protocol.pulse_duration = 0.002;
+  sc.protocol.fluid_velocity = 0.5;
+  engine::Realization r(sc, 0);
+  r.prepare();
+  const auto& sim = r.simulation();
+  double max_lambda_dt = 0;
+  for (double a : sim.drag_coefficients()) max_lambda_dt = std::max(max_lambda_dt, a / sim.model().mass * sim.model().dt);
+  EXPECT_GE(max_lambda_dt, 1e3);
+  const auto rec = r.tap(1);
+  EXPECT_TRUE(std::isfinite(rec.phi));
+  EXPECT_LT(rec.kinetic_energy, sc.protocol.rest_energy);
+  EXPECT_LT(rec.max_overlap, 0.01);
+}

@@ -1,0 +1,84 @@
+// Neighbour list against brute force, across the periodic faces; shear history bookkeeping.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <set>
+#include <tuple>
+
+#include "engine/neighbors.hpp"
+#include "engine/random.hpp"
+#include "engine/simulation.hpp"
+#include "tests/engine/helpers.hpp"
+
+using namespace taplab;
+using engine::Vec3;
+
+TEST(Neighbors, MatchBruteForceAcrossPeriodicFaces) {
+  for (double L : {2.3, 3.0, 7.5}) {
+    engine::Random rng(42);
+    const int n_mobile = 400, n_frozen = 50;
+    std::vector<Vec3> pos;
+    // Mobile grains anywhere, including outside [0, L) (unwrapped), frozen ones in a layer.
+    for (int k = 0; k < n_mobile; ++k)
+      pos.push_back({rng.uniform(-2 * L, 3 * L), rng.uniform(-L, 2 * L), rng.uniform(0, 4)});
+    for (int k = 0; k < n_frozen; ++k) pos.push_back({rng.uniform(0, L), rng.uniform(0, L), 0.5});
+    const double cutoff = 1.1;
+    engine::NeighborList nl;
+    nl.build(pos, n_mobile, L, cutoff, 0.1, false);
+    std::set<std::tuple<int, int, int, int>> listed, brute;
+    auto collect = [&](const engine::PairList& pl) {
+      for (int i = 0; i < n_mobile; ++i)
+        for (int k = pl.start[i]; k < pl.start[i + 1]; ++k)
+          listed.insert({i, pl.j[k], pl.kx[k], pl.ky[k]});
+    };
+    collect(nl.mobile);
+    collect(nl.frozen);
+    for (int i = 0; i < n_mobile; ++i)
+      for (int j = i + 1; j < n_mobile + n_frozen; ++j)
+        for (int kx = -6; kx <= 6; ++kx)
+          for (int ky = -6; ky <= 6; ++ky) {
+            const Vec3 d{pos[i].x - pos[j].x - kx * L, pos[i].y - pos[j].y - ky * L,
+                         pos[i].z - pos[j].z};
+            if (norm2(d) < cutoff * cutoff) brute.insert({i, j, kx, ky});
+          }
+    EXPECT_FALSE(brute.empty());
+    EXPECT_EQ(listed, brute) << "L = " << L;
+  }
+}
+
+TEST(Neighbors, ShearHistorySurvivesRebuildAndVanishesOnSeparation) {
+  engine::Scene sc = test::bare_scene({"contact", "friction"});
+  sc.grains.count = 2;
+  sc.integrator.skin = 1e-4;  // a tiny skin: the list is rebuilt every few steps of the contact
+  const double d = sc.grains.diameter;
+  // Two grains pressed together and sheared past each other, crossing the periodic face in x.
+  engine::Simulation sim(sc, {}, {{19.9, 10, 10}, {19.9, 10, 10 + 0.999 * d}},
+                         {{0, 0, 0}, {2.0, 0, 0}});
+  sim.run(5);
+  const auto& pl = sim.neighbors().mobile;
+  ASSERT_EQ(pl.size(), 1u);
+  const Vec3 shear = pl.shear[0];
+  EXPECT_GT(norm(shear), 0);
+  sim.restart_bookkeeping();  // a rebuild now must keep the spring
+  ASSERT_EQ(sim.neighbors().mobile.size(), 1u);
+  EXPECT_EQ(sim.neighbors().mobile.shear[0], shear);
+  // Rebuilds triggered by motion keep it too, until the grains separate: then it is dropped.
+  const auto builds = sim.neighbor_builds();
+  sim.mutable_state().v[1] = {2.0, 0, 0.5};
+  bool separated = false;
+  for (int k = 0; k < 200000 && !separated; ++k) {
+    sim.step();
+    const auto& s = sim.state();
+    Vec3 dx = s.x[1] - s.x[0];
+    dx.x -= sc.box.side * std::round(dx.x / sc.box.side);
+    if (norm(dx) > d && sim.neighbors().mobile.size() == 1) {
+      separated = true;
+      EXPECT_EQ(sim.neighbors().mobile.shear[0], Vec3{});
+    } else if (norm(dx) < d) {
+      ASSERT_EQ(sim.neighbors().mobile.size(), 1u);
+      EXPECT_GT(norm(sim.neighbors().mobile.shear[0]), 0);
+    }
+  }
+  EXPECT_TRUE(separated);
+  EXPECT_GT(sim.neighbor_builds(), builds);
+}

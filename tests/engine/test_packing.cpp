@@ -1,0 +1,125 @@
+// Bulk volume fraction of lattices, the rough floor, determinism, and a tap that really settles.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "engine/protocol.hpp"
+#include "engine/simulation.hpp"
+#include "tests/engine/helpers.hpp"
+
+using namespace taplab;
+using engine::Vec3;
+
+namespace {
+
+// Phi of a lattice filling the box, measured by the engine's slab method. The slab is
+// [0.5 d, top - 0.5 d]: its height is a whole number of lattice periods, and no missing layer
+// beyond the lattice reaches into it, so the exact answer is the lattice's packing fraction.
+double lattice_phi(const std::vector<Vec3>& x, double side) {
+  engine::Scene sc = test::bare_scene({});
+  sc.box.side = side;
+  sc.grains.count = static_cast<int>(x.size());
+  sc.measure.slab_bottom = 0.5;
+  sc.measure.slab_top = 0.5;
+  engine::Simulation sim(sc, {}, x);
+  return sim.bulk_phi().phi;
+}
+
+}  // namespace
+
+TEST(Phi, SimpleCubicLattice) {
+  const double d = 1.0;
+  std::vector<Vec3> x;
+  const int n = 4, layers = 7;
+  for (int k = 0; k < layers; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) x.push_back({(i + 0.5) * d, (j + 0.5) * d, (k + 0.5) * d});
+  EXPECT_NEAR(lattice_phi(x, n * d), M_PI / 6, 1e-13);
+}
+
+TEST(Phi, FaceCentredCubicLattice) {
+  const double a = std::sqrt(2.0);  // cubic cell of touching spheres of diameter 1
+  std::vector<Vec3> x;
+  const int n = 3, cells_z = 4;
+  const Vec3 basis[4] = {{0, 0, 0}, {0.5, 0.5, 0}, {0.5, 0, 0.5}, {0, 0.5, 0.5}};
+  for (int k = 0; k < cells_z; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i)
+        for (const auto& b : basis)
+          x.push_back({(i + b.x + 0.25) * a, (j + b.y + 0.25) * a, 0.5 + (k + b.z) * a});
+  EXPECT_NEAR(lattice_phi(x, n * a), M_PI / (3 * std::sqrt(2.0)), 1e-13);
+}
+
+TEST(Floor, RoughFloorHasNoHoleAGrainFitsThrough) {
+  for (std::uint64_t seed : {1u, 2u, 3u}) {
+    engine::Random rng(seed);
+    const auto floor = engine::make_rough_floor(10.0, 1.0, rng);
+    EXPECT_GT(floor.size(), 60u);
+    // Every point of the plane z = d/2 is closer than d to some floor centre.
+    EXPECT_LT(engine::largest_floor_gap(floor, 10.0, 1.0), 1.0) << "seed " << seed;
+    // And the floor grains do not overlap (to the documented 1e-3 d).
+    for (std::size_t i = 0; i < floor.size(); ++i)
+      for (std::size_t j = i + 1; j < floor.size(); ++j) {
+        double dx = floor[i].x - floor[j].x, dy = floor[i].y - floor[j].y;
+        dx -= 10.0 * std::round(dx / 10.0);
+        dy -= 10.0 * std::round(dy / 10.0);
+        ASSERT_GE(std::hypot(dx, dy), 1.0 - 1e-3);
+      }
+  }
+}
+
+TEST(Floor, NothingFallsThroughWhenPoured) {
+  engine::Scene sc;
+  sc.grains.count = 150;
+  sc.box.side = 5.0;
+  sc.effects = {"gravity", "contact", "friction"};
+  engine::Realization r(sc, 0);
+  const auto rec = r.prepare();  // throws if a grain passes below the floor centres
+  const double floor_top = r.simulation().floor_top();
+  for (const auto& p : r.mobile_positions()) EXPECT_GT(p.z, floor_top - 0.5);
+  EXPECT_GT(rec.phi, 0.5);
+  EXPECT_LT(rec.phi, 0.66);
+}
+
+TEST(Determinism, SameSceneAndSeedGiveTheSameBits) {
+  engine::Scene sc;
+  sc.grains.count = 80;
+  sc.box.side = 4.0;
+  sc.protocol.taps = 1;
+  sc.protocol.pulse_duration = 0.005;
+  sc.protocol.fluid_velocity = 1.0;
+  auto run = [&](std::uint64_t seed) {
+    sc.seed = seed;
+    engine::Realization r(sc, 0);
+    r.prepare();
+    const auto rec = r.tap(1);
+    return std::pair{test::state_hash(r.simulation().state()), rec.phi};
+  };
+  const auto a = run(5), b = run(5), c = run(6);
+  EXPECT_EQ(a.first, b.first);
+  EXPECT_EQ(a.second, b.second);
+  EXPECT_NE(a.first, c.first);
+}
+
+TEST(Rest, TapSettlesAfterThePackSinksNotAtTheVelocityReversal) {
+  engine::Scene sc;
+  sc.grains.count = 80;
+  sc.box.side = 4.0;
+  sc.protocol.pulse_duration = 0.01;
+  sc.protocol.fluid_velocity = 2.0;
+  sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  engine::Realization r(sc, 0);
+  r.prepare();
+  const double top_before = r.simulation().pack_top();
+  const auto rec = r.tap(1);
+  const auto& sim = r.simulation();
+  const engine::Model& md = sim.model();
+  // At rest by every strict measure...
+  EXPECT_LT(rec.kinetic_energy, sc.protocol.rest_energy);
+  EXPECT_LT(sim.max_speed(), sc.protocol.rest_speed * std::sqrt(md.g_unit * md.diameter));
+  EXPECT_LT(sim.max_unbalanced_force(), sc.protocol.rest_force * md.mass * md.g_unit);
+  // ...after sinking back: the pack rose by up to V tau0 during the pulse and came down again.
+  EXPECT_GT(rec.settle_time, 0.5 * sc.protocol.fluid_velocity * sc.protocol.pulse_duration /
+                                 (md.mass * md.g_unit / sim.mean_drag_coefficient()));
+  EXPECT_NEAR(sim.pack_top(), top_before, 0.05 * md.diameter);
+}
