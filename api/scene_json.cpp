@@ -616,6 +616,18 @@ class Checker {
 
 bool finite(const Vec3& p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
 
+// x and y are periodic and may be given unwrapped (the engine keeps mobile positions unwrapped so
+// that displacements count from them); they must stay within kMaxPeriods box sides of the origin
+// so that the image counts the engine keeps as 32-bit integers cannot overflow.
+constexpr double kMaxPeriods = 1e6;
+bool within_periods(const Vec3& p, double side) {
+  return std::abs(p.x) < kMaxPeriods * side && std::abs(p.y) < kMaxPeriods * side;
+}
+std::string far_out_text(double side) {
+  return "x and y may be unwrapped but must lie within 1e6 box sides of the origin (|x|, |y| < " +
+         approx(kMaxPeriods * side) + " cm)";
+}
+
 std::string triple(const Vec3& p) { return "[" + exact(p.x) + ", " + exact(p.y) + ", " + exact(p.z) + "]"; }
 
 void check_effects(const Scene& s, Diagnostics& d) {
@@ -641,9 +653,9 @@ void check_effects(const Scene& s, Diagnostics& d) {
 // Centres binned in cells at least `reach` wide, periodic in x and y (period `side`), open in z.
 // Only occupied cells are stored (a hash map), so building and querying cost O(N) however large
 // the box is: the grid behind the O(N) overlap check.
-class CellGrid {
+class OverlapGrid {
  public:
-  CellGrid(std::span<const Vec3> centres, std::span<const std::size_t> members, double side, double reach)
+  OverlapGrid(std::span<const Vec3> centres, std::span<const std::size_t> members, double side, double reach)
       : side_(side), reach_(reach) {
     const double cells = std::floor(side / reach);
     n_xy_ = static_cast<std::int64_t>(std::clamp(cells, 1.0, double(1 << 20)));
@@ -723,7 +735,7 @@ bool scan_overlaps(std::span<const Vec3> a, const std::vector<Vec3>* b, double s
   std::vector<std::size_t> members;
   for (std::size_t i = 0; i < grid_centres.size(); ++i)
     if (finite(grid_centres[i])) members.push_back(i);
-  const CellGrid grid(grid_centres, members, side, contact);
+  const OverlapGrid grid(grid_centres, members, side, contact);
   std::size_t count = 0;
   std::vector<std::pair<std::size_t, double>> near;
   for (std::size_t j = 0; j < a.size(); ++j) {
@@ -789,12 +801,11 @@ void check_geometry(const Scene& s, Diagnostics& d) {
       d.report("/floor/positions", "explicit floor grains need floor.type \"rough\", but it is \"" +
                                        std::string(name_of(s.floor.type).value_or("?")) + "\"");
     if (box_ok) {
-      CappedList outside(d, "/floor/positions", "floor grains outside the periodic cell");
+      CappedList outside(d, "/floor/positions", "floor grains too far out");
       for (std::size_t i = 0; i < s.floor.positions.size(); ++i) {
         const Vec3& p = s.floor.positions[i];
-        if (finite(p) && !(p.x >= 0 && p.x < side && p.y >= 0 && p.y < side))
-          outside.add(child("/floor/positions", i),
-                      "x and y must be in [0, " + exact(side) + ") cm (the periodic cell), got " + triple(p));
+        if (finite(p) && !within_periods(p, side))
+          outside.add(child("/floor/positions", i), far_out_text(side) + ", got " + triple(p));
       }
       outside.finish();
       check_overlaps(s.floor.positions, nullptr, "/floor/positions", "/floor/positions", "", side, dia, d);
@@ -820,25 +831,43 @@ void check_geometry(const Scene& s, Diagnostics& d) {
 
   if (!box_ok || !d.usable({"/box/max_height", "/floor/type"})) return;
 
-  // Heights: inside the box, and not through the floor (flat wall at z = 0, or the plane of the
-  // rough floor's centres at z = d/2), within the overlap tolerance.
+  // Heights: below box.max_height and not under the floor. The engine stops a job at once when a
+  // grain is below the lowest floor centre (rough floor) or below z = 0 (flat floor); a grain
+  // resting on the flat floor sits at d/2, accepted within the overlap tolerance.
+  double z_min = 0;
+  std::string z_reason;
+  switch (s.floor.type) {
+    case engine::FloorType::rough: {
+      z_min = 0.5 * dia;
+      z_reason = "not below the plane of the floor grains' centres, z = d/2";
+      bool first = true;
+      for (const auto& f : s.floor.positions) {
+        if (!std::isfinite(f.z)) continue;
+        if (first || f.z < z_min) z_min = f.z;
+        first = false;
+        z_reason = "not below the lowest floor grain's centre";
+      }
+      break;
+    }
+    case engine::FloorType::flat:
+      z_min = 0.5 * dia * (1 - kOverlapTolerance);
+      z_reason = "at least d/2 (1 - 1e-3) above the flat floor at z = 0";
+      break;
+    case engine::FloorType::none: break;
+  }
   const bool has_floor = s.floor.type != engine::FloorType::none;
-  const double z_min = has_floor ? 0.5 * dia * (1 - kOverlapTolerance) : 0.0;
   CappedList outside(d, "/initial/positions", "grains outside the box");
   for (std::size_t i = 0; i < positions.size(); ++i) {
     const Vec3& p = positions[i];
     if (!finite(p)) continue;  // reported by the range check
     std::string problem;
-    if (!(p.x >= 0 && p.x < side && p.y >= 0 && p.y < side))
-      problem = "x and y must be in [0, " + exact(side) + ") cm (the periodic cell)";
+    if (!within_periods(p, side)) problem = far_out_text(side);
     const bool z_ok = (has_floor ? p.z >= z_min : p.z > 0) && p.z < height;
     if (!z_ok) {
       if (!problem.empty()) problem += "; ";
       if (has_floor)
-        problem += "z must be in [" + exact(z_min) + ", " + exact(height) + ") cm (" +
-                   (rough ? "from the plane of the floor grains' centres, d/2 (1 - 1e-3),"
-                          : "from d/2 (1 - 1e-3) above the flat floor at z = 0,") +
-                   " to below box.max_height)";
+        problem += "z must be in [" + exact(z_min) + ", " + exact(height) + ") cm (" + z_reason +
+                   ", and below box.max_height)";
       else
         problem += "z must be in (0, " + exact(height) + ") cm (below box.max_height)";
     }
@@ -854,6 +883,16 @@ void check_geometry(const Scene& s, Diagnostics& d) {
 
 void check_protocol(const Scene& s, Diagnostics& d) {
   const auto& p = s.protocol;
+  if (p.type == engine::ProtocolType::tap) {
+    // The rest bounds are in units of m g d, sqrt(g d) and m g: with g = 0 no tap ever settles.
+    if (d.usable({"/protocol/type", "/gravity/acceleration"}) && !(s.gravity.acceleration > 0))
+      d.report("/gravity/acceleration", "must be > 0 for the tap protocol (the rest bounds are in units of "
+                                        "m g d, sqrt(g d) and m g), got " + exact(s.gravity.acceleration));
+    // Without an initial state the pack is poured under gravity.
+    if (!s.initial && d.usable({"/protocol/type", "/effects", "/initial"}) && !s.has_effect("gravity"))
+      d.report("/effects", "must contain \"gravity\" for the tap protocol without an initial state: the pack is "
+                           "prepared by pouring it under gravity");
+  }
   if (p.type == engine::ProtocolType::run && d.usable({"/protocol/type", "/protocol/duration"}) &&
       !(p.duration > 0))
     d.report("/protocol/duration", "must be > 0 when protocol.type is \"run\", got " + exact(p.duration));

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <set>
@@ -453,7 +454,7 @@ TEST(SceneJson, EveryRangeIsChecked) {
       {"/realizations", 10000},        {"/grains/count", 1},
       {"/contact/restitution", 1.0},   {"/contact/friction", 0.0},
       {"/fluid/gamma", 0.0},           {"/fluid/exponent", 0.0},
-      {"/gravity/acceleration", 0.0},  {"/protocol/taps", 1000000},
+      {"/protocol/taps", 1000000},
       {"/protocol/pulse_duration", 0}, {"/protocol/prepare_fraction", 0.5},
       {"/integrator/dt_fraction", 0.2}, {"/integrator/skin", 1.0},
       {"/measure/slab_bottom", 0.0},   {"/protocol/fluid_velocity", -2.0},
@@ -502,9 +503,15 @@ TEST(SceneJson, ABadValueDoesNotCascade) {
 // ---- effects
 
 TEST(SceneJson, Effects) {
-  EXPECT_TRUE(errors_of(with("/effects", json::array())).empty());
-  EXPECT_TRUE(errors_of(with("/effects", {"contact", "friction"})).empty());
-  EXPECT_TRUE(errors_of(with("/effects", {"fluid_drag"})).empty());
+  const json run = {{"protocol", {{"type", "run"}, {"duration", 1.0}}}};  // no pour: gravity optional
+  EXPECT_TRUE(errors_of(with("/effects", json::array(), run)).empty());
+  EXPECT_TRUE(errors_of(with("/effects", {"contact", "friction"}, run)).empty());
+  EXPECT_TRUE(errors_of(with("/effects", {"fluid_drag"}, run)).empty());
+  // The tap protocol prepares the pack by pouring it under gravity, unless initial is given.
+  single_error(with("/effects", {"contact", "friction"}), "/effects");
+  json given = lattice_scene(4, 1);
+  given["effects"] = {"contact", "fluid_drag"};
+  EXPECT_TRUE(errors_of(given).empty()) << listing(errors_of(given));
   EXPECT_NE(single_error(with("/effects", {"gravity", "friction"}), "/effects/1").find("\"contact\""),
             std::string::npos);
   EXPECT_EQ(single_error(with("/effects", {"contact", "gravity", "contact"}), "/effects/2"), "duplicate of /effects/0");
@@ -532,6 +539,9 @@ TEST(SceneJson, GrainsMustFitInTheBox) {
 }
 
 TEST(SceneJson, ProtocolConsistency) {
+  // The rest bounds are in units of m g: a tap protocol needs g > 0; a run does not.
+  single_error(with("/gravity/acceleration", 0.0), "/gravity/acceleration");
+  EXPECT_TRUE(errors_of(with("/gravity/acceleration", 0.0, {{"protocol", {{"type", "run"}, {"duration", 1.0}}}})).empty());
   single_error(with("/protocol/type", "run"), "/protocol/duration");
   EXPECT_TRUE(errors_of(json{{"protocol", {{"type", "run"}, {"duration", 1.0}}}}).empty());
   EXPECT_EQ(single_error(json{{"protocol", {{"min_settle_time", 5.0}, {"max_settle_time", 5.0}}}},
@@ -561,8 +571,11 @@ TEST(SceneJson, InitialPositionsInsideTheBox) {
                 {"floor", {{"type", floor}}},
                 {"initial", {{"positions", triples(p)}}}};
   };
-  // Rough or flat floor: not below d/2 (1 - 1e-3).
+  // Rough floor: not below the plane of the floor grains' centres, d/2 (the engine stops a job
+  // with a grain below it); flat floor: resting on it at d/2, within the 1e-3 d tolerance.
   single_error(scene_with({{1, 1, 3}, {5, 5, 0.3}}, "rough"), "/initial/positions/1");
+  single_error(scene_with({{1, 1, 3}, {5, 5, 0.4999}}, "rough"), "/initial/positions/1");
+  EXPECT_TRUE(errors_of(scene_with({{1, 1, 3}, {5, 5, 0.5}}, "rough")).empty());
   single_error(scene_with({{1, 1, 3}, {5, 5, 0.4994}}, "flat"), "/initial/positions/1");
   EXPECT_TRUE(errors_of(scene_with({{1, 1, 3}, {5, 5, 0.4996}}, "flat")).empty());
   // No floor: any height in (0, max_height).
@@ -570,10 +583,12 @@ TEST(SceneJson, InitialPositionsInsideTheBox) {
   single_error(scene_with({{1, 1, 3}, {5, 5, -0.3}}, "none"), "/initial/positions/1");
   single_error(scene_with({{1, 1, 3}, {5, 5, 0.0}}, "none"), "/initial/positions/1");
   single_error(scene_with({{1, 1, 1000}, {5, 5, 3}}, "rough"), "/initial/positions/0");
-  // x and y in the periodic cell [0, L).
-  single_error(scene_with({{10, 1, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
-  single_error(scene_with({{1, -0.01, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
-  EXPECT_TRUE(errors_of(scene_with({{0, 9.999, 3}, {5, 5, 3}}, "rough")).empty());
+  // x and y are periodic and may be unwrapped, within 1e6 box sides.
+  EXPECT_TRUE(errors_of(scene_with({{10, -0.01, 3}, {-35, 125, 3}}, "rough")).empty());
+  single_error(scene_with({{2e7, 1, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
+  single_error(scene_with({{1, -1e8, 3}, {5, 5, 3}}, "rough"), "/initial/positions/0");
+  // Unwrapped positions overlap through their periodic images.
+  single_error(scene_with({{5, 5, 3}, {25.5, -15, 3}}, "rough"), "/initial/positions/1");
 }
 
 TEST(SceneJson, OverlappingPairsNameBothGrains) {
@@ -660,10 +675,37 @@ TEST(SceneJson, FloorGrains) {
   // A mobile grain overlapping a floor grain.
   const std::string f = single_error(scene_with(floor, {{5, 5, 1}, {2, 1, 1.2}}, "rough"), "/initial/positions/1");
   EXPECT_NE(f.find("floor grain /floor/positions/1"), std::string::npos) << f;
-  // Floor grains outside the periodic cell.
-  single_error(scene_with({{1, 1, 0.5}, {7.5, 14, 0.5}}, {{5, 5, 1}}, "rough"), "/floor/positions/1");
+  // Floor grains may be unwrapped too, within 1e6 box sides.
+  EXPECT_TRUE(errors_of(scene_with({{1, 1, 0.5}, {7.5, 14, 0.5}}, {{5, 5, 1}}, "rough")).empty());
+  single_error(scene_with({{1, 1, 0.5}, {7.5, 2e7, 0.5}}, {{5, 5, 1}}, "rough"), "/floor/positions/1");
+  // A mobile grain below the lowest explicit floor centre has fallen through the floor.
+  single_error(scene_with({{1, 1, 2.0}, {2, 1, 2.0}}, {{5, 5, 1.5}, {5, 8, 3}}, "rough"), "/initial/positions/0");
   // Floor positions without an initial state.
   EXPECT_TRUE(errors_of(json{{"floor", {{"positions", triples(floor)}}}}).empty());
+}
+
+// ---- the user documentation
+
+// docs/SCENE.md opens with "{}" written out in full, and gives examples: they must parse, and
+// the full one must be the built-in defaults.
+TEST(SceneDocs, ExamplesParseAndTheFullOneIsTheDefaults) {
+  const auto path = std::filesystem::path(std::string(scene_schema_path())).parent_path().parent_path() / "docs" / "SCENE.md";
+  std::ifstream in(path);
+  ASSERT_TRUE(in.good()) << path;
+  std::stringstream text;
+  text << in.rdbuf();
+  const std::string doc = text.str();
+  std::vector<std::string> blocks;
+  for (std::size_t at = doc.find("```json\n"); at != std::string::npos; at = doc.find("```json\n", at)) {
+    const std::size_t begin = at + 8, end = doc.find("```", begin);
+    ASSERT_NE(end, std::string::npos);
+    blocks.push_back(doc.substr(begin, end - begin));
+    at = end + 3;
+  }
+  ASSERT_GE(blocks.size(), 2u);
+  expect_scenes_equal(parse_scene(blocks[0]), Scene{});
+  EXPECT_EQ(json::parse(blocks[0]), scene_to_json(Scene{}));  // every field, no more
+  for (const auto& b : blocks) EXPECT_TRUE(errors_of_text(b).empty()) << b << listing(errors_of_text(b));
 }
 
 // ---- the schema
@@ -764,7 +806,8 @@ TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
   schema_properties(schema, "", properties);
   // Inside the bound these fields meet a consistency check instead (tested above): a tiny box
   // side fails 2 (1 + skin) d, ten million grains do not fit the default box.
-  const std::set<std::string> consistency_bound = {"/box/side", "/grains/count"};
+  // Zero gravity is fine for a run but not for the default tap protocol.
+  const std::set<std::string> consistency_bound = {"/box/side", "/grains/count", "/gravity/acceleration"};
   int bounds = 0;
   for (const auto& [pointer, node] : properties) {
     const std::string type = node->value("type", "");

@@ -108,6 +108,7 @@ TEST(Rest, TapSettlesAfterThePackSinksNotAtTheVelocityReversal) {
   sc.protocol.pulse_duration = 0.01;
   sc.protocol.fluid_velocity = 2.0;
   sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  sc.fluid.gamma = 100.0;  // lifts the pack (V* ~ 0.5 cm/s) and lets it sink back quickly
   engine::Realization r(sc, 0);
   r.prepare();
   const double top_before = r.simulation().pack_top();
