@@ -124,3 +124,22 @@ TEST(Rest, TapSettlesAfterThePackSinksNotAtTheVelocityReversal) {
                                  (md.mass * md.g_unit / sim.mean_drag_coefficient()));
   EXPECT_NEAR(sim.pack_top(), top_before, 0.05 * md.diameter);
 }
+
+TEST(Determinism, RealizationsAreIndependentOfEachOtherAndOfOrder) {
+  // What --threads relies on: realization k gives the same bits whether or not others ran first.
+  engine::Scene sc;
+  sc.grains.count = 60;
+  sc.box.side = 4.0;
+  sc.realizations = 3;
+  auto prepared = [&](int k) {
+    engine::Realization r(sc, k);
+    r.prepare();
+    return test::state_hash(r.simulation().state());
+  };
+  const auto h2_alone = prepared(2);
+  const auto h0 = prepared(0);
+  const auto h1 = prepared(1);
+  EXPECT_EQ(prepared(2), h2_alone);
+  EXPECT_NE(h0, h1);
+  EXPECT_NE(h1, h2_alone);
+}
