@@ -134,7 +134,13 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                         rec.tap, taps, rec.phi, rec.settle_time,
                         static_cast<long long>(rec.settle_steps), rec.max_overlap,
                         rec.wall_seconds, format_duration(eta).c_str());
-          std::cerr << line << std::flush;
+          std::cerr << line;
+          // Linear contacts are only meaningful for small overlaps (PHYSICS.md §2).
+          if (rec.max_overlap > 0.02)
+            std::cerr << "[job " << job << " r" << r << "] warning: largest overlap "
+                      << rec.max_overlap << " d exceeds 2% of d; raise contact.normal_stiffness "
+                      << "or lower the impact speeds\n";
+          std::cerr << std::flush;
         };
         std::int64_t steps_before = 0;
         auto steps_now = [&] {
