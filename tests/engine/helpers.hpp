@@ -20,6 +20,19 @@ inline engine::Scene bare_scene(std::vector<std::string> effects) {
   return s;
 }
 
+// The paper's scene, shrunk to a small pack for tests: `count` grains on a `side` cm base, one
+// pulse of `pulse_duration` s at `fluid_velocity` cm/s.
+inline engine::Scene small_pack(int count, double side, double pulse_duration,
+                                double fluid_velocity) {
+  engine::Scene s;
+  s.grains.count = count;
+  s.box.side = side;
+  s.protocol.taps = 1;
+  s.protocol.pulse_duration = pulse_duration;
+  s.protocol.fluid_velocity = fluid_velocity;
+  return s;
+}
+
 // FNV-1a over the bits of every position, velocity and angular velocity.
 inline std::uint64_t state_hash(const engine::State& s) {
   std::uint64_t h = 1469598103934665603ULL;

@@ -77,13 +77,8 @@ TEST(Drag, StiffDragPackStaysFiniteAndSettles) {
   // gamma = 3e7 g/s: A dt/m >= 1e3 inside the pack (the paper's gamma read literally, 1e5 g/s,
   // already gives ~10). An explicit update of the drag explodes here; the exact one stays
   // finite and the pack stays at rest.
-  engine::Scene sc;
-  sc.grains.count = 60;
-  sc.box.side = 4.0;
+  engine::Scene sc = test::small_pack(60, 4.0, 0.002, 0.5);
   sc.fluid.gamma = 3e7;
-  sc.protocol.taps = 1;
-  sc.protocol.pulse_duration = 0.002;
-  sc.protocol.fluid_velocity = 0.5;
   engine::Realization r(sc, 0);
   r.prepare();
   const auto& sim = r.simulation();

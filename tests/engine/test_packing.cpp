@@ -82,12 +82,7 @@ TEST(Floor, NothingFallsThroughWhenPoured) {
 }
 
 TEST(Determinism, SameSceneAndSeedGiveTheSameBits) {
-  engine::Scene sc;
-  sc.grains.count = 80;
-  sc.box.side = 4.0;
-  sc.protocol.taps = 1;
-  sc.protocol.pulse_duration = 0.005;
-  sc.protocol.fluid_velocity = 1.0;
+  engine::Scene sc = test::small_pack(80, 4.0, 0.005, 1.0);
   auto run = [&](std::uint64_t seed) {
     sc.seed = seed;
     engine::Realization r(sc, 0);
@@ -102,11 +97,7 @@ TEST(Determinism, SameSceneAndSeedGiveTheSameBits) {
 }
 
 TEST(Rest, TapSettlesAfterThePackSinksNotAtTheVelocityReversal) {
-  engine::Scene sc;
-  sc.grains.count = 80;
-  sc.box.side = 4.0;
-  sc.protocol.pulse_duration = 0.01;
-  sc.protocol.fluid_velocity = 2.0;
+  engine::Scene sc = test::small_pack(80, 4.0, 0.01, 2.0);
   sc.protocol.rest_criterion = engine::RestCriterion::strict;
   sc.fluid.gamma = 100.0;  // lifts the pack (V* ~ 0.5 cm/s) and lets it sink back quickly
   engine::Realization r(sc, 0);
