@@ -9,6 +9,8 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 add_compile_options(-Wall -Wextra)
+# GCC 12 reports a false -Wrestrict inside std::string's operator+ at -O2 (GCC PR 105329).
+add_compile_options($<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 # Bit-identical results need IEEE arithmetic exactly as written: no -ffast-math, no FMA
 # contraction that would differ between builds.
 add_compile_options(-ffp-contract=off)
@@ -18,6 +20,9 @@ option(TAPLAB_BUILD_TESTS "Build the GoogleTest suite" ON)
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED CONFIG)
 find_package(SQLite3 REQUIRED)
+find_package(PkgConfig REQUIRED)
+# Debian's cpp-httplib is a compiled library; its pkg-config flags must match the build of the .so.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 # engine/: the DEM engine, no JSON, HTTP or SQL.
 add_library(taplab_engine
@@ -28,6 +33,7 @@ add_library(taplab_engine
   engine/neighbors.cpp
   engine/simulation.cpp
   engine/protocol.cpp
+  engine/checkpoint.cpp
   engine/xyz.cpp
 )
 target_include_directories(taplab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -49,12 +55,27 @@ add_library(taplab_store
 target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)
 
-# server/: the process (command line now; HTTP daemon and workers later).
-add_executable(taplab
-  server/main.cpp
+# server/: the process: command line, HTTP daemon, worker pool, client.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/api/openapi.yaml TAPLAB_OPENAPI_TEXT)
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json TAPLAB_SCHEMA_TEXT)
+configure_file(server/embedded.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/server/embedded.hpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/api/openapi.yaml ${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json)
+
+add_library(taplab_server
   server/run_job.cpp
+  server/service.cpp
+  server/worker_pool.cpp
+  server/metrics.cpp
+  server/log.cpp
+  server/client.cpp
 )
-target_link_libraries(taplab PRIVATE taplab_engine taplab_api taplab_store)
+target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
+  PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_link_libraries(taplab_server PUBLIC taplab_engine taplab_api taplab_store PkgConfig::HTTPLIB)
+
+add_executable(taplab server/main.cpp)
+target_link_libraries(taplab PRIVATE taplab_server)
 
 if(TAPLAB_BUILD_TESTS)
   enable_testing()

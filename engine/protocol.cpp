@@ -258,6 +258,50 @@ Realization::Realization(const Scene& scene, int index) : scene_(scene), index_(
   }
 }
 
+Realization::Realization(const Scene& scene, const Checkpoint& c)
+    : scene_(scene), index_(c.realization) {
+  auto fail = [](const std::string& why) {
+    throw std::runtime_error("checkpoint does not fit the scene: " + why);
+  };
+  const std::size_t n = c.x.size();
+  if (c.realization < 0 || c.tap < 0)
+    fail("realization " + std::to_string(c.realization) + ", tap " + std::to_string(c.tap) +
+         " (both must be >= 0)");
+  if (scene.grains.count < 0 || n != static_cast<std::size_t>(scene.grains.count))
+    fail("it holds " + std::to_string(n) + " mobile grains, the scene has grains.count = " +
+         std::to_string(scene.grains.count));
+  if (c.v.size() != n)
+    fail(std::to_string(c.v.size()) + " velocities for " + std::to_string(n) + " grains");
+  const bool rotation = needs_of(scene.effects).rotation;
+  if (c.w.size() != (rotation ? n : 0))
+    fail(std::to_string(c.w.size()) + " angular velocities for " + std::to_string(n) +
+         " grains; the scene " +
+         (rotation ? "simulates rotation (friction), so it needs one per grain"
+                   : "does not simulate rotation (no friction), so it needs none"));
+  switch (scene.floor.type) {
+    case FloorType::rough:
+      if (c.floor.empty()) fail("the scene has a rough floor but the checkpoint no floor grains");
+      if (!scene.floor.positions.empty() && c.floor != scene.floor.positions)
+        fail("its " + std::to_string(c.floor.size()) +
+             " floor grains are not the scene's floor.positions (" +
+             std::to_string(scene.floor.positions.size()) + " grains)");
+      break;
+    case FloorType::flat:
+    case FloorType::none:
+      if (!c.floor.empty())
+        fail("it holds " + std::to_string(c.floor.size()) + " floor grains but the scene's floor is " +
+             (scene.floor.type == FloorType::flat ? "flat" : "none"));
+      break;
+  }
+  floor_ = c.floor;
+  sim_ = std::make_unique<Simulation>(scene, floor_, c.x, c.v, c.w);
+  try {
+    sim_->restore(c.time, c.steps, c.wall_shear, c.springs);
+  } catch (const std::runtime_error& e) {
+    fail(e.what());
+  }
+}
+
 std::vector<Vec3> Realization::mobile_positions() const {
   const State& s = sim_->state();
   return {s.x.begin(), s.x.begin() + s.n_mobile};
@@ -357,6 +401,9 @@ TapRecord Realization::tap(int n) {
   const auto t0 = Clock::now();
   Simulation& sim = *sim_;
   const std::string context = "tap " + std::to_string(n);
+  // A tap is a fluid pulse: the drag is on whatever came before, so that the tap depends only on
+  // the state a checkpoint holds (prepare() leaves it on too).
+  sim.set_drag_enabled(true);
   sim.reset_max_overlap();
   sim.restart_bookkeeping();
   const std::int64_t pulse_steps =

@@ -7,6 +7,7 @@
 #include <span>
 #include <vector>
 
+#include "engine/checkpoint.hpp"
 #include "engine/random.hpp"
 #include "engine/records.hpp"
 #include "engine/scene.hpp"
@@ -38,6 +39,11 @@ class Realization {
   // Builds the floor and the initial pack of realization `index` (seeded from scene.seed and the
   // index); nothing is integrated yet.
   Realization(const Scene& scene, int index);
+  // Resumes realization `c.realization` from a checkpoint taken after tap `c.tap` with the same
+  // scene: the floor and the state are the checkpoint's (no floor or loose column is generated),
+  // the springs restored. The next call is tap(c.tap + 1). Throws std::runtime_error when the
+  // checkpoint does not fit the scene (grain count, floor type, rotation, flat-floor springs).
+  Realization(const Scene& scene, const Checkpoint& c);
 
   // Tap 0: with `initial` positions, the pack as given; otherwise the dry pour settled to rest.
   TapRecord prepare();

@@ -1,6 +1,7 @@
 #include "engine/simulation.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cassert>
 #include <cmath>
 #include <numbers>
@@ -173,6 +174,91 @@ void Simulation::restart_bookkeeping() {
                  needs_.shear_history);
   if (drag_on_) refresh_drag();
   compute_forces(/*advance_springs=*/false);
+}
+
+namespace {
+
+// True when every component is +0.0 bit for bit: a spring that was never stretched or was
+// dropped. -0.0 counts as stretched so that a checkpoint keeps the sign of zero too.
+bool zero_bits(const Vec3& a) {
+  return std::bit_cast<std::uint64_t>(a.x) == 0 && std::bit_cast<std::uint64_t>(a.y) == 0 &&
+         std::bit_cast<std::uint64_t>(a.z) == 0;
+}
+
+}  // namespace
+
+std::vector<Spring> Simulation::springs() const {
+  std::vector<Spring> out;
+  if (!needs_.shear_history) return out;
+  // Row i of the mobile list holds j < n_mobile, of the frozen list j >= n_mobile, each sorted
+  // by j: together they are in (i, j) order.
+  for (int i = 0; i < s_.n_mobile; ++i)
+    for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
+      for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) {
+        if (k > pl->start[i] && pl->j[k] == pl->j[k - 1]) continue;  // another image of (i, j)
+        if (!zero_bits(pl->shear[k])) out.push_back({i, pl->j[k], pl->shear[k]});
+      }
+  return out;
+}
+
+void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> wall_shear,
+                         std::span<const Spring> springs) {
+  auto fail = [](const std::string& why) { throw std::runtime_error("restore: " + why); };
+  const int nm = s_.n_mobile, n = s_.n();
+  if (!std::isfinite(time) || time < 0)
+    fail("the simulated time must be finite and >= 0, got " + std::to_string(time));
+  if (steps < 0) fail("the step counter must be >= 0, got " + std::to_string(steps));
+  if (wall_shear.size() != s_.wall_shear.size())
+    fail(std::to_string(wall_shear.size()) + " flat-floor springs given, but the scene keeps " +
+         std::to_string(s_.wall_shear.size()) +
+         (s_.wall_shear.empty() ? " (it has no flat floor with friction)"
+                                : " (one per mobile grain: flat floor with friction)"));
+  if (!springs.empty() && !needs_.shear_history)
+    fail(std::to_string(springs.size()) +
+         " pair springs given, but the scene keeps no shear history (no friction effect)");
+
+  // A list built fresh from the positions (it carries the current springs, so a failure below
+  // loses nothing); then every spring is located by (i, j) before any is written.
+  if (needs_.neighbors)
+    nlist_.build(s_.x, nm, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
+  struct Slot {
+    PairList* list;
+    int first, last;  // the entries of the pair in the list: one per periodic image
+  };
+  std::vector<Slot> slots;
+  slots.reserve(springs.size());
+  for (std::size_t k = 0; k < springs.size(); ++k) {
+    const Spring& sp = springs[k];
+    const std::string which = "spring " + std::to_string(k) + " (i = " + std::to_string(sp.i) +
+                              ", j = " + std::to_string(sp.j) + ")";
+    if (sp.i < 0 || sp.i >= nm)
+      fail(which + ": i is not a mobile grain (there are " + std::to_string(nm) + ")");
+    if (sp.j < 0 || sp.j >= n || sp.j == sp.i || (sp.j < nm && sp.j < sp.i))
+      fail(which + ": j must be a mobile grain above i or a floor grain (grains 0.." +
+           std::to_string(n - 1) + ", mobile 0.." + std::to_string(nm - 1) + ")");
+    if (k > 0 && (springs[k - 1].i > sp.i || (springs[k - 1].i == sp.i && springs[k - 1].j >= sp.j)))
+      fail(which + ": the springs are not strictly ordered by (i, j)");
+    PairList& pl = sp.j < nm ? nlist_.mobile : nlist_.frozen;
+    const auto row = pl.j.begin();
+    const auto lo = std::lower_bound(row + pl.start[sp.i], row + pl.start[sp.i + 1], sp.j);
+    const auto hi = std::upper_bound(lo, row + pl.start[sp.i + 1], sp.j);
+    if (lo == hi)
+      fail(which + ": the pair is not in the neighbour list built from these positions (the "
+           "grains are farther apart than the cutoff): the checkpoint does not match its state");
+    slots.push_back({&pl, static_cast<int>(lo - row), static_cast<int>(hi - row)});
+  }
+  if (needs_.shear_history) {
+    std::fill(nlist_.mobile.shear.begin(), nlist_.mobile.shear.end(), Vec3{});
+    std::fill(nlist_.frozen.shear.begin(), nlist_.frozen.shear.end(), Vec3{});
+  }
+  for (std::size_t k = 0; k < springs.size(); ++k)
+    for (int e = slots[k].first; e < slots[k].last; ++e) slots[k].list->shear[e] = springs[k].shear;
+  s_.wall_shear.assign(wall_shear.begin(), wall_shear.end());
+  s_.time = time;
+  steps_ = steps;
+  // As at the start of a tap: the rebuild carries the springs just placed (same positions, same
+  // pairs), then Phi_l and the forces are refreshed without advancing the springs.
+  restart_bookkeeping();
 }
 
 // ---------------------------------------------------------------------------------------------

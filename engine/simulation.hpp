@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/checkpoint.hpp"
 #include "engine/effects.hpp"
 #include "engine/neighbors.hpp"
 #include "engine/scene.hpp"
@@ -83,6 +84,18 @@ class Simulation {
   // Rebuilds the neighbour list and refreshes Phi_l now; done at the start of every tap so that a
   // tap's result depends only on the state it starts from (checkpoints resume bit for bit).
   void restart_bookkeeping();
+
+  // The shear springs of the current neighbour list with non-zero shear, ordered by (i, j)
+  // (empty without shear history). A pair listed under several periodic images (a box narrower
+  // than two cutoffs) appears once, with the shear of its first entry: the one a rebuild carries.
+  std::vector<Spring> springs() const;
+  // Resumes from a checkpointed tap boundary, for a Simulation just constructed from the
+  // checkpoint's floor, x, v and w: sets the clock, the flat-floor springs and the pair springs,
+  // then restarts the bookkeeping as a tap does. The springs are placed by (i, j) in a list built
+  // fresh from the positions (every entry of the pair); throws std::runtime_error on a size
+  // mismatch or a spring whose pair is not listed.
+  void restore(double time, std::int64_t steps, std::span<const Vec3> wall_shear,
+               std::span<const Spring> springs);
 
   const Model& model() const { return model_; }
   const Needs& needs() const { return needs_; }

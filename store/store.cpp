@@ -360,6 +360,43 @@ CREATE TABLE floors (
   PRIMARY KEY (job_id, realization)
 );
 )sql",
+
+    // 2: the job queue. A task is one realization of a job, claimed by one worker at a time
+    // under a lease; its latest checkpoint lets another worker resume it. Jobs of schema 1 get
+    // no tasks: the queue never runs them.
+    R"sql(
+ALTER TABLE jobs ADD COLUMN cancel_requested INTEGER NOT NULL DEFAULT 0
+  CHECK (cancel_requested IN (0, 1));
+
+CREATE TABLE tasks (
+  job_id      INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  realization INTEGER NOT NULL CHECK (realization >= 0),
+  status      TEXT NOT NULL
+              CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
+  worker      TEXT,                          -- who holds (or last held) it
+  lease_until REAL,                          -- [s] Unix time; claimable again once passed
+  taps_done   INTEGER NOT NULL DEFAULT -1,   -- highest tap recorded, -1 before tap 0
+  attempts    INTEGER NOT NULL DEFAULT 0,    -- claims so far
+  error       TEXT,
+  started_at  REAL,                          -- [s] Unix time of the first claim
+  finished_at REAL,
+  PRIMARY KEY (job_id, realization)
+) WITHOUT ROWID;
+-- Claiming walks the unfinished tasks in (job, realization) order and nothing else.
+CREATE INDEX tasks_claimable ON tasks (job_id, realization)
+  WHERE status IN ('queued', 'running');
+
+-- The latest checkpoint of a task (full engine state after `tap`), for resuming only.
+CREATE TABLE checkpoints (
+  job_id      INTEGER NOT NULL,
+  realization INTEGER NOT NULL,
+  tap         INTEGER NOT NULL CHECK (tap >= 0),
+  data        BLOB NOT NULL,
+  PRIMARY KEY (job_id, realization),
+  FOREIGN KEY (job_id, realization)
+    REFERENCES tasks (job_id, realization) ON DELETE CASCADE
+);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -406,6 +443,13 @@ bool is_status(std::string_view s) {
   return s == "queued" || s == "running" || s == "done" || s == "failed" || s == "cancelled";
 }
 
+bool is_end_status(std::string_view s) { return s == "done" || s == "failed" || s == "cancelled"; }
+
+std::string task_name(std::int64_t job, int realization) {
+  return "job " + std::to_string(job) + " realization " + std::to_string(realization);
+}
+
+
 std::string job_name(std::int64_t job) { return "job " + std::to_string(job); }
 
 int to_int(std::int64_t value, std::string_view what) {
@@ -442,7 +486,7 @@ void require_finite(std::span<const engine::Vec3> points, std::string_view doing
   }
 }
 
-void require_finite(const engine::TapRecord& r) {
+void require_finite(const engine::TapRecord& r, std::string_view doing) {
   const std::pair<std::string_view, double> fields[] = {
       {"phi", r.phi},
       {"slab_lo", r.slab_lo},
@@ -453,7 +497,16 @@ void require_finite(const engine::TapRecord& r) {
       {"max_overlap", r.max_overlap},
       {"wall_seconds", r.wall_seconds},
   };
-  for (const auto& [field, value] : fields) require_finite(value, "append_tap", field);
+  for (const auto& [field, value] : fields) require_finite(value, doing, field);
+}
+
+void require_lease(double lease_seconds, std::string_view doing) {
+  require_finite(lease_seconds, doing, "lease_seconds");
+  if (lease_seconds <= 0) throw StoreError(std::string(doing) + ": lease_seconds must be > 0");
+}
+
+void require_worker(std::string_view worker, std::string_view doing) {
+  if (worker.empty()) throw StoreError(std::string(doing) + ": worker must not be empty");
 }
 
 // Column lists shared by the SELECTs and the row readers below: keep them in step.
@@ -500,6 +553,25 @@ engine::TapRecord read_tap(const Statement& s) {
   r.max_overlap = s.column_double(10);
   r.wall_seconds = s.column_double(11);
   return r;
+}
+
+constexpr std::string_view kTaskColumns =
+    "job_id, realization, status, worker, lease_until, taps_done, attempts, error, started_at, "
+    "finished_at";
+
+TaskRow read_task(const Statement& s) {
+  TaskRow row;
+  row.job = s.column_int64(0);
+  row.realization = to_int(s.column_int64(1), "realization");
+  row.status = s.column_text(2);
+  row.worker = s.column_optional_text(3);
+  row.lease_until = s.column_optional_double(4);
+  row.taps_done = to_int(s.column_int64(5), "taps_done");
+  row.attempts = to_int(s.column_int64(6), "attempts");
+  row.error = s.column_optional_text(7);
+  row.started_at = s.column_optional_double(8);
+  row.finished_at = s.column_optional_double(9);
+  return row;
 }
 
 std::string concat(std::initializer_list<std::string_view> parts) {
@@ -573,6 +645,90 @@ Store::Store(const std::string& path) : db_(path) {
   select_positions_ = db_.prepare(
       "SELECT data FROM positions WHERE job_id = ?1 AND realization = ?2 AND tap = ?3");
   select_floor_ = db_.prepare("SELECT data FROM floors WHERE job_id = ?1 AND realization = ?2");
+
+  // The queue. Every statement that looks for unfinished tasks repeats tasks_claimable's WHERE
+  // term literally (status IN ('queued', 'running')): only then may SQLite use that index. In
+  // select_claimable_, the unary + keeps jobs_by_status out of the plan, so that the claim walks
+  // tasks_claimable in (job, realization) order and stops at the first hit, with no sort.
+  insert_task_ = db_.prepare(
+      "INSERT INTO tasks (job_id, realization, status, taps_done) VALUES (?1, ?2, 'queued', -1)");
+  start_job_tasks_ = db_.prepare(
+      "UPDATE tasks SET status = 'running', worker = NULL, lease_until = NULL, "
+      "attempts = attempts + 1, started_at = coalesce(started_at, ?2) "
+      "WHERE job_id = ?1 AND status = 'queued'");
+  end_job_tasks_ = db_.prepare(
+      "UPDATE tasks SET status = ?2, finished_at = ?3, error = ?4, lease_until = NULL "
+      "WHERE job_id = ?1 AND status IN ('queued', 'running')");
+  delete_job_checkpoints_ = db_.prepare("DELETE FROM checkpoints WHERE job_id = ?1");
+  select_claimable_ = db_.prepare(
+      "SELECT t.job_id, t.realization, t.attempts, j.scene_resolved "
+      "FROM tasks AS t JOIN jobs AS j ON j.id = t.job_id "
+      "WHERE t.status IN ('queued', 'running') "
+      "AND (t.status = 'queued' OR t.lease_until < ?1) "
+      "AND +j.status IN ('queued', 'running') AND j.cancel_requested = 0 "
+      "ORDER BY t.job_id, t.realization LIMIT 1");
+  select_abandoned_ = db_.prepare(
+      "SELECT t.job_id, t.realization FROM tasks AS t JOIN jobs AS j ON j.id = t.job_id "
+      "WHERE t.status IN ('queued', 'running') AND t.status = 'running' AND t.lease_until < ?1 "
+      "AND j.cancel_requested = 1 ORDER BY t.job_id, t.realization");
+  claim_task_ = db_.prepare(
+      "UPDATE tasks SET status = 'running', worker = ?3, lease_until = ?4, "
+      "attempts = attempts + 1, started_at = coalesce(started_at, ?5), taps_done = ?6 "
+      "WHERE job_id = ?1 AND realization = ?2");
+  delete_positions_after_ = db_.prepare(
+      "DELETE FROM positions WHERE job_id = ?1 AND realization = ?2 AND tap > ?3");
+  delete_taps_after_ =
+      db_.prepare("DELETE FROM taps WHERE job_id = ?1 AND realization = ?2 AND tap > ?3");
+  delete_floor_ = db_.prepare("DELETE FROM floors WHERE job_id = ?1 AND realization = ?2");
+  bump_taps_done_ = db_.prepare(
+      "UPDATE tasks SET taps_done = max(taps_done, ?3) WHERE job_id = ?1 AND realization = ?2");
+  renew_lease_ = db_.prepare(
+      "UPDATE tasks SET lease_until = ?4 "
+      "WHERE job_id = ?1 AND realization = ?2 AND status = 'running' AND worker = ?3");
+  task_tap_ = db_.prepare(
+      "UPDATE tasks SET taps_done = max(taps_done, ?4), lease_until = ?5 "
+      "WHERE job_id = ?1 AND realization = ?2 AND status = 'running' AND worker = ?3");
+  upsert_checkpoint_ = db_.prepare(
+      "INSERT INTO checkpoints (job_id, realization, tap, data) VALUES (?1, ?2, ?3, ?4) "
+      "ON CONFLICT (job_id, realization) DO UPDATE SET tap = excluded.tap, data = excluded.data");
+  end_held_task_ = db_.prepare(
+      "UPDATE tasks SET status = ?3, finished_at = ?4, error = ?5, lease_until = NULL "
+      "WHERE job_id = ?1 AND realization = ?2 AND status = 'running' AND worker = ?6");
+  end_task_ = db_.prepare(
+      "UPDATE tasks SET status = ?3, finished_at = ?4, error = ?5, lease_until = NULL "
+      "WHERE job_id = ?1 AND realization = ?2 AND status IN ('queued', 'running')");
+  delete_checkpoint_ =
+      db_.prepare("DELETE FROM checkpoints WHERE job_id = ?1 AND realization = ?2");
+  select_task_summary_ = db_.prepare(
+      "SELECT count(*), coalesce(sum(status IN ('queued', 'running')), 0), "
+      "coalesce(sum(status = 'done'), 0), coalesce(sum(status = 'failed'), 0) "
+      "FROM tasks WHERE job_id = ?1");
+  select_first_failure_ = db_.prepare(
+      "SELECT realization, error FROM tasks WHERE job_id = ?1 AND status = 'failed' "
+      "ORDER BY realization LIMIT 1");
+  cancel_queued_tasks_ = db_.prepare(
+      "UPDATE tasks SET status = 'cancelled', finished_at = ?2, error = ?3 "
+      "WHERE job_id = ?1 AND status = 'queued'");
+  set_cancel_requested_ = db_.prepare("UPDATE jobs SET cancel_requested = 1 WHERE id = ?1");
+  // substr, not LIKE: a worker name may contain % or _.
+  release_tasks_ = db_.prepare(
+      "UPDATE tasks SET lease_until = 0 WHERE status = 'running' AND worker IS NOT NULL "
+      "AND substr(worker, 1, length(?1)) = ?1");
+  select_task_holder_ =
+      db_.prepare("SELECT status, worker FROM tasks WHERE job_id = ?1 AND realization = ?2");
+  select_job_flags_ = db_.prepare("SELECT status, cancel_requested FROM jobs WHERE id = ?1");
+  select_tasks_ = db_.prepare(concat(
+      {"SELECT ", kTaskColumns, " FROM tasks WHERE job_id = ?1 ORDER BY realization"}));
+  select_checkpoint_ =
+      db_.prepare("SELECT tap, data FROM checkpoints WHERE job_id = ?1 AND realization = ?2");
+  select_counts_ = db_.prepare(
+      "SELECT 'job', status, count(*) FROM jobs GROUP BY status "
+      "UNION ALL SELECT 'task', status, count(*) FROM tasks "
+      "WHERE status IN ('queued', 'running') GROUP BY status "
+      "UNION ALL SELECT 'taps', NULL, count(*) FROM taps");
+  count_jobs_ = db_.prepare("SELECT count(*) FROM jobs");
+  count_jobs_by_status_ = db_.prepare("SELECT count(*) FROM jobs WHERE status = ?1");
+
   user_version_ = db_.prepare("PRAGMA user_version");
   journal_mode_ = db_.prepare("PRAGMA journal_mode");
 }
@@ -580,6 +736,10 @@ Store::Store(const std::string& path) : db_(path) {
 Store::~Store() = default;
 Store::Store(Store&& other) noexcept = default;
 Store& Store::operator=(Store&& other) noexcept = default;
+
+double Store::now() const { return clock_ ? clock_() : unix_now(); }
+
+void Store::set_clock_for_tests(std::function<double()> clock) { clock_ = std::move(clock); }
 
 // Called when an UPDATE of a job changed nothing: says why, inside the same transaction.
 void Store::require_job_for_update(std::int64_t job, std::string_view doing,
@@ -591,11 +751,103 @@ void Store::require_job_for_update(std::int64_t job, std::string_view doing,
                    select_status_.column_text(0) + "', must be " + std::string(expected_status));
 }
 
+// Called when an UPDATE of a task guarded by its holder changed nothing: says why.
+void Store::throw_not_held(std::int64_t job, int realization, std::string_view worker,
+                           std::string_view doing) {
+  std::string what = std::string(doing) + ": ";
+  std::string status;
+  std::optional<std::string> holder;
+  {
+    StatementReset reset(select_task_holder_);
+    select_task_holder_.bind(1, job).bind(2, realization);
+    if (!select_task_holder_.step())
+      throw StoreError(what + "no task for " + task_name(job, realization));
+    status = select_task_holder_.column_text(0);
+    holder = select_task_holder_.column_optional_text(1);
+  }
+  what += task_name(job, realization);
+  if (status != "running")
+    throw LeaseLost(what + " is '" + status + "': worker '" + std::string(worker) +
+                    "' no longer holds it");
+  throw LeaseLost(what + " is held by " +
+                  (holder ? "worker '" + *holder + "'" : std::string("a single-process run")) +
+                  ", not by '" + std::string(worker) + "' (its lease was lost)");
+}
+
+// Ends a queued or running job (false if it is neither): the job row, its unfinished tasks
+// (same status; the error too unless done) and its checkpoints. Inside the caller's transaction.
+bool Store::end_job(std::int64_t job, std::string_view status,
+                    const std::optional<std::string>& error, double now) {
+  finish_job_.bind(1, job).bind(2, status).bind(3, now).bind(4, error).run();
+  if (db_.changes() == 0) return false;
+  end_job_tasks_.bind(1, job)
+      .bind(2, status)
+      .bind(3, now)
+      .bind(4, status == "done" ? std::optional<std::string>() : error)
+      .run();
+  delete_job_checkpoints_.bind(1, job).run();
+  return true;
+}
+
+// The job's status from its tasks', after a task ended. Inside the caller's transaction.
+std::string Store::derive_job(std::int64_t job, double now) {
+  std::string status;
+  {
+    StatementReset reset(select_job_flags_);
+    select_job_flags_.bind(1, job);
+    if (!select_job_flags_.step()) throw StoreError("no " + job_name(job));
+    status = select_job_flags_.column_text(0);
+  }
+  if (is_end_status(status)) return status;
+
+  std::int64_t total = 0, unfinished = 0, done = 0, failed = 0;
+  {
+    StatementReset reset(select_task_summary_);
+    select_task_summary_.bind(1, job);
+    if (!select_task_summary_.step()) throw StoreError("task summary returned no row");
+    total = select_task_summary_.column_int64(0);
+    unfinished = select_task_summary_.column_int64(1);
+    done = select_task_summary_.column_int64(2);
+    failed = select_task_summary_.column_int64(3);
+  }
+
+  std::string end;
+  std::optional<std::string> error;
+  if (failed > 0) {
+    int realization = 0;
+    std::optional<std::string> reason;
+    {
+      StatementReset reset(select_first_failure_);
+      select_first_failure_.bind(1, job);
+      if (!select_first_failure_.step()) throw StoreError("first failure returned no row");
+      realization = to_int(select_first_failure_.column_int64(0), "realization");
+      reason = select_first_failure_.column_optional_text(1);
+    }
+    const std::string r = "realization " + std::to_string(realization);
+    // The other unfinished tasks stop: their workers' next write throws LeaseLost.
+    end_job_tasks_.bind(1, job)
+        .bind(2, std::string_view("cancelled"))
+        .bind(3, now)
+        .bind(4, "cancelled: " + r + " failed")
+        .run();
+    end = "failed";
+    error = r + ": " + reason.value_or("failed, no reason given");
+  } else if (total > 0 && unfinished == 0) {
+    end = done == total ? "done" : "cancelled";
+    if (end == "cancelled") error = "cancelled on request";
+  } else {
+    return status;
+  }
+  if (!end_job(job, end, error, now))
+    throw StoreError("cannot end " + job_name(job) + " as '" + end + "' from '" + status + "'");
+  return end;
+}
+
 std::int64_t Store::create_job(const NewJob& job) {
   if (job.realizations < 0 || job.taps < 0 || job.grains < 0)
     throw StoreError("create_job: realizations, taps and grains must be >= 0");
   Transaction tx(db_);
-  insert_job_.bind(1, unix_now())
+  insert_job_.bind(1, now())
       .bind(2, job.scene_given)
       .bind(3, job.scene_resolved)
       .bind(4, std::to_string(job.seed))
@@ -604,25 +856,27 @@ std::int64_t Store::create_job(const NewJob& job) {
       .bind(7, job.grains)
       .run();
   const std::int64_t id = db_.last_insert_rowid();
+  for (int r = 0; r < job.realizations; ++r) insert_task_.bind(1, id).bind(2, r).run();
   tx.commit();
   return id;
 }
 
 void Store::mark_running(std::int64_t job) {
   Transaction tx(db_);
-  mark_running_.bind(1, job).bind(2, unix_now()).run();
+  const double t = now();
+  mark_running_.bind(1, job).bind(2, t).run();
   if (db_.changes() == 0) require_job_for_update(job, "mark_running", "'queued'");
+  start_job_tasks_.bind(1, job).bind(2, t).run();
   tx.commit();
 }
 
 void Store::finish_job(std::int64_t job, std::string_view status,
                        const std::optional<std::string>& error) {
-  if (status != "done" && status != "failed" && status != "cancelled")
+  if (!is_end_status(status))
     throw StoreError("finish_job: status '" + std::string(status) +
                      "' is not one of done, failed, cancelled");
   Transaction tx(db_);
-  finish_job_.bind(1, job).bind(2, status).bind(3, unix_now()).bind(4, error).run();
-  if (db_.changes() == 0)
+  if (!end_job(job, status, error, now()))
     require_job_for_update(job, "finish_job", status == "done" ? "'running'" : "'queued' or 'running'");
   tx.commit();
 }
@@ -638,18 +892,10 @@ void Store::add_cost(std::int64_t job, std::int64_t steps, std::int64_t particle
   tx.commit();
 }
 
-void Store::append_tap(std::int64_t job, const engine::TapRecord& rec,
-                       std::span<const engine::Vec3> positions) {
-  // Everything is checked before the transaction starts: a rejected call holds no lock.
-  require_finite(rec);
-  require_finite(positions, "append_tap", "positions");
-  if (rec.realization < 0 || rec.tap < 0)
-    throw StoreError("append_tap: realization and tap must be >= 0");
-  const std::vector<std::byte> data = encode_points(positions);
-  const std::string which = job_name(job) + " realization " + std::to_string(rec.realization) +
-                            " tap " + std::to_string(rec.tap);
-
-  Transaction tx(db_);
+// The taps and positions rows of a tap, inside the caller's transaction.
+void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
+                            std::span<const std::byte> data, std::string_view doing) {
+  const std::string which = task_name(job, rec.realization) + " tap " + std::to_string(rec.tap);
   try {
     insert_tap_.bind(1, job)
         .bind(2, rec.realization)
@@ -667,16 +913,30 @@ void Store::append_tap(std::int64_t job, const engine::TapRecord& rec,
         .run();
   } catch (const StoreError& e) {
     if (e.code() == SQLITE_CONSTRAINT_PRIMARYKEY)
-      throw StoreError("append_tap: " + which + " is already recorded", e.code());
+      throw StoreError(std::string(doing) + ": " + which + " is already recorded", e.code());
     if (e.code() == SQLITE_CONSTRAINT_FOREIGNKEY)
-      throw StoreError("append_tap: no " + job_name(job), e.code());
+      throw StoreError(std::string(doing) + ": no " + job_name(job), e.code());
     throw;
   }
   try {
     insert_positions_.bind(1, job).bind(2, rec.realization).bind(3, rec.tap).bind(4, data).run();
   } catch (const StoreError& e) {
-    throw StoreError("append_tap: positions of " + which + ": " + e.what(), e.code());
+    throw StoreError(std::string(doing) + ": positions of " + which + ": " + e.what(), e.code());
   }
+}
+
+void Store::append_tap(std::int64_t job, const engine::TapRecord& rec,
+                       std::span<const engine::Vec3> positions) {
+  // Everything is checked before the transaction starts: a rejected call holds no lock.
+  require_finite(rec, "append_tap");
+  require_finite(positions, "append_tap", "positions");
+  if (rec.realization < 0 || rec.tap < 0)
+    throw StoreError("append_tap: realization and tap must be >= 0");
+  const std::vector<std::byte> data = encode_points(positions);
+
+  Transaction tx(db_);
+  insert_tap_rows(job, rec, data, "append_tap");
+  bump_taps_done_.bind(1, job).bind(2, rec.realization).bind(3, rec.tap).run();
   tx.commit();  // on any throw above, tx's destructor rolls back the taps row too
 }
 
@@ -752,6 +1012,228 @@ std::optional<std::vector<engine::Vec3>> Store::floor(std::int64_t job, int real
   if (!select_floor_.step()) return std::nullopt;
   return decode_points(select_floor_.column_blob(0));
 }
+
+// ---- The queue
+
+std::optional<Claim> Store::claim_task(std::string_view worker, double lease_seconds) {
+  require_worker(worker, "claim_task");
+  require_lease(lease_seconds, "claim_task");
+  Transaction tx(db_);
+  const double t = now();
+
+  // A cancel_requested job never hands out its tasks again, so a task whose worker died before
+  // it could stop would keep the job running for ever: end such tasks here.
+  std::vector<std::pair<std::int64_t, int>> abandoned;
+  {
+    StatementReset reset(select_abandoned_);
+    select_abandoned_.bind(1, t);
+    while (select_abandoned_.step())
+      abandoned.emplace_back(select_abandoned_.column_int64(0),
+                             to_int(select_abandoned_.column_int64(1), "realization"));
+  }
+  for (const auto& [job, realization] : abandoned) {
+    end_task_.bind(1, job)
+        .bind(2, realization)
+        .bind(3, std::string_view("cancelled"))
+        .bind(4, t)
+        .bind(5, std::string_view("cancelled on request; its worker had stopped renewing the lease"))
+        .run();
+    delete_checkpoint_.bind(1, job).bind(2, realization).run();
+    derive_job(job, t);
+  }
+
+  Claim claim;
+  std::int64_t attempts = 0;
+  {
+    StatementReset reset(select_claimable_);
+    select_claimable_.bind(1, t);
+    if (!select_claimable_.step()) {
+      tx.commit();  // what the sweep above ended
+      return std::nullopt;
+    }
+    claim.job = select_claimable_.column_int64(0);
+    claim.realization = to_int(select_claimable_.column_int64(1), "realization");
+    attempts = select_claimable_.column_int64(2);
+    claim.scene_resolved = select_claimable_.column_text(3);
+  }
+  claim.resumed = attempts > 0;
+  {
+    StatementReset reset(select_checkpoint_);
+    select_checkpoint_.bind(1, claim.job).bind(2, claim.realization);
+    if (select_checkpoint_.step()) {
+      claim.checkpoint_tap = to_int(select_checkpoint_.column_int64(0), "checkpoint tap");
+      claim.checkpoint = select_checkpoint_.column_blob(1);
+    }
+  }
+  // What the previous holder recorded after its checkpoint is recomputed, bit for bit, by the
+  // new one: drop it so that every tap is recorded once. (A fresh task has nothing to drop.)
+  const std::int64_t keep = claim.checkpoint_tap.value_or(-1);
+  delete_positions_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
+  delete_taps_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
+  if (!claim.checkpoint_tap) delete_floor_.bind(1, claim.job).bind(2, claim.realization).run();
+  claim_task_.bind(1, claim.job)
+      .bind(2, claim.realization)
+      .bind(3, worker)
+      .bind(4, t + lease_seconds)
+      .bind(5, t)
+      .bind(6, keep)
+      .run();
+  mark_running_.bind(1, claim.job).bind(2, t).run();  // changes nothing unless queued
+  tx.commit();
+  return claim;
+}
+
+void Store::renew_lease(std::int64_t job, int realization, std::string_view worker,
+                        double lease_seconds) {
+  require_worker(worker, "renew_lease");
+  require_lease(lease_seconds, "renew_lease");
+  Transaction tx(db_);
+  renew_lease_.bind(1, job)
+      .bind(2, realization)
+      .bind(3, worker)
+      .bind(4, now() + lease_seconds)
+      .run();
+  if (db_.changes() == 0) throw_not_held(job, realization, worker, "renew_lease");
+  tx.commit();
+}
+
+void Store::append_task_tap(std::int64_t job, const engine::TapRecord& rec,
+                            std::span<const engine::Vec3> positions, std::string_view worker,
+                            double lease_seconds, std::span<const std::byte> checkpoint) {
+  constexpr std::string_view kDoing = "append_task_tap";
+  require_worker(worker, kDoing);
+  require_lease(lease_seconds, kDoing);
+  require_finite(rec, kDoing);
+  require_finite(positions, kDoing, "positions");
+  if (rec.realization < 0 || rec.tap < 0)
+    throw StoreError("append_task_tap: realization and tap must be >= 0");
+  const std::vector<std::byte> data = encode_points(positions);
+
+  Transaction tx(db_);
+  task_tap_.bind(1, job)
+      .bind(2, rec.realization)
+      .bind(3, worker)
+      .bind(4, rec.tap)
+      .bind(5, now() + lease_seconds)
+      .run();
+  if (db_.changes() == 0) throw_not_held(job, rec.realization, worker, kDoing);
+  insert_tap_rows(job, rec, data, kDoing);
+  if (!checkpoint.empty())
+    upsert_checkpoint_.bind(1, job).bind(2, rec.realization).bind(3, rec.tap).bind(4, checkpoint).run();
+  tx.commit();
+}
+
+std::string Store::finish_task(std::int64_t job, int realization, std::string_view worker,
+                               std::string_view status, const std::optional<std::string>& error) {
+  if (!is_end_status(status))
+    throw StoreError("finish_task: status '" + std::string(status) +
+                     "' is not one of done, failed, cancelled");
+  require_worker(worker, "finish_task");
+  Transaction tx(db_);
+  const double t = now();
+  end_held_task_.bind(1, job)
+      .bind(2, realization)
+      .bind(3, status)
+      .bind(4, t)
+      .bind(5, error)
+      .bind(6, worker)
+      .run();
+  if (db_.changes() == 0) throw_not_held(job, realization, worker, "finish_task");
+  if (status == "cancelled" && !cancel_requested(job))
+    throw StoreError("finish_task: " + job_name(job) +
+                     " has no cancel request, so its tasks cannot end 'cancelled' (a worker "
+                     "that stops without ending its task lets the lease lapse)");
+  delete_checkpoint_.bind(1, job).bind(2, realization).run();
+  std::string job_status = derive_job(job, t);
+  tx.commit();
+  return job_status;
+}
+
+bool Store::request_cancel(std::int64_t job) {
+  Transaction tx(db_);
+  const double t = now();
+  std::string status;
+  {
+    StatementReset reset(select_job_flags_);
+    select_job_flags_.bind(1, job);
+    if (!select_job_flags_.step()) throw StoreError("request_cancel: no " + job_name(job));
+    status = select_job_flags_.column_text(0);
+  }
+  if (is_end_status(status)) return false;  // tx rolls back: nothing was changed
+  set_cancel_requested_.bind(1, job).run();
+  cancel_queued_tasks_.bind(1, job).bind(2, t).bind(3, std::string_view("cancelled on request")).run();
+  status = derive_job(job, t);  // ends the job if no task is running any more
+  // Still queued: a job without tasks (schema 1, or no realizations), which nothing will run.
+  if (status == "queued" && !end_job(job, "cancelled", "cancelled on request", t))
+    throw StoreError("request_cancel: cannot cancel queued " + job_name(job));
+  tx.commit();
+  return true;
+}
+
+bool Store::cancel_requested(std::int64_t job) const {
+  StatementReset reset(select_job_flags_);
+  select_job_flags_.bind(1, job);
+  if (!select_job_flags_.step()) throw StoreError("cancel_requested: no " + job_name(job));
+  return select_job_flags_.column_int64(1) != 0;
+}
+
+int Store::release_tasks_of(std::string_view worker_prefix) {
+  if (worker_prefix.empty())
+    throw StoreError("release_tasks_of: worker_prefix must not be empty");
+  Transaction tx(db_);
+  release_tasks_.bind(1, worker_prefix).run();
+  const std::int64_t released = db_.changes();
+  tx.commit();
+  return static_cast<int>(released);
+}
+
+std::vector<TaskRow> Store::tasks(std::int64_t job) const {
+  StatementReset reset(select_tasks_);
+  select_tasks_.bind(1, job);
+  std::vector<TaskRow> rows;
+  while (select_tasks_.step()) rows.push_back(read_task(select_tasks_));
+  return rows;
+}
+
+std::optional<std::vector<std::byte>> Store::checkpoint(std::int64_t job, int realization,
+                                                        int* tap_out) const {
+  StatementReset reset(select_checkpoint_);
+  select_checkpoint_.bind(1, job).bind(2, realization);
+  if (!select_checkpoint_.step()) return std::nullopt;
+  if (tap_out) *tap_out = to_int(select_checkpoint_.column_int64(0), "checkpoint tap");
+  return select_checkpoint_.column_blob(1);
+}
+
+Counts Store::counts() const {
+  Counts c;
+  for (const char* status : {"queued", "running", "done", "failed", "cancelled"})
+    c.jobs_by_status[status] = 0;
+  StatementReset reset(select_counts_);
+  while (select_counts_.step()) {
+    const std::string kind = select_counts_.column_text(0);
+    const std::int64_t n = select_counts_.column_int64(2);
+    if (kind == "job") {
+      c.jobs_by_status[select_counts_.column_text(1)] = n;
+    } else if (kind == "task") {
+      (select_counts_.column_text(1) == "queued" ? c.queued_tasks : c.running_tasks) = n;
+    } else {
+      c.taps_recorded = n;
+    }
+  }
+  return c;
+}
+
+std::int64_t Store::count_jobs(std::optional<std::string_view> status) const {
+  if (status && !is_status(*status))
+    throw StoreError("count_jobs: unknown status '" + std::string(*status) + "'");
+  Statement& s = status ? count_jobs_by_status_ : count_jobs_;
+  StatementReset reset(s);
+  if (status) s.bind(1, *status);
+  if (!s.step()) throw StoreError("count_jobs returned no row");
+  return s.column_int64(0);
+}
+
+// ---- Versions
 
 int Store::schema_version() const {
   StatementReset reset(user_version_);

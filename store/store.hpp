@@ -11,6 +11,8 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
+#include <map>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -35,6 +37,15 @@ class StoreError : public std::runtime_error {
 
  private:
   int code_;
+};
+
+// A worker called renew_lease, append_task_tap or finish_task for a task it no longer holds: its
+// lease ran out and another worker claimed the task, or the task was ended (its job failed, was
+// cancelled or was finished by finish_job). The call changed nothing; the worker must drop the
+// task (stop simulating it, write nothing more for it) and claim another.
+class LeaseLost : public StoreError {
+ public:
+  explicit LeaseLost(const std::string& what) : StoreError(what, 0) {}
 };
 
 // ---- Thin RAII wrappers over the C API. Store is built on them; tests use them to reach past
@@ -152,7 +163,7 @@ std::vector<engine::Vec3> decode_points(std::span<const std::byte> bytes);
 
 // ---- The store.
 
-inline constexpr int kSchemaVersion = 1;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 2;  // the newest schema this build knows
 
 // Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
 struct JobRow {
@@ -182,6 +193,41 @@ struct NewJob {
   int grains = 0;
 };
 
+// A task: one realization of one job, the unit a worker claims.
+// Status: queued -> running -> done | failed | cancelled; queued -> cancelled. A running task
+// whose lease has expired is claimable again (its worker is presumed dead).
+struct TaskRow {
+  std::int64_t job = 0;
+  int realization = 0;
+  std::string status;                     // queued | running | done | failed | cancelled
+  std::optional<std::string> worker;      // who holds (or last held) it; none for `taplab run`
+  std::optional<double> lease_until;      // [s] Unix time; none once ended (and for `taplab run`)
+  int taps_done = -1;                     // highest tap recorded, -1 before tap 0
+  int attempts = 0;                       // claims so far (mark_running counts as one)
+  std::optional<std::string> error;       // why it failed (or was cancelled)
+  std::optional<double> started_at;       // [s] Unix time of the first claim
+  std::optional<double> finished_at;      // [s] Unix time, once ended
+};
+
+// What claim_task hands a worker. The recorded taps of the task are exactly 0..checkpoint_tap
+// (none when checkpoint_tap is empty): the worker restores the checkpoint, if any, and appends
+// from checkpoint_tap + 1 (or from tap 0, after put_floor, when there is no checkpoint).
+struct Claim {
+  std::int64_t job = 0;
+  int realization = 0;
+  std::string scene_resolved;             // the job's scene with every default filled in
+  std::optional<int> checkpoint_tap;      // the tap the checkpoint was taken after
+  std::vector<std::byte> checkpoint;      // empty when checkpoint_tap is empty
+  bool resumed = false;                   // claimed before (attempts > 1 now)
+};
+
+// For /metrics and /v1/health: one consistent snapshot.
+struct Counts {
+  std::int64_t queued_tasks = 0, running_tasks = 0;
+  std::map<std::string, std::int64_t> jobs_by_status;  // all five statuses, zeros included
+  std::int64_t taps_recorded = 0;                      // rows of the taps table
+};
+
 // Not thread-safe: one thread at a time per Store (callers lock), even for the const reads,
 // which reuse cached statements. For parallel access give each thread its own Store.
 class Store {
@@ -198,13 +244,22 @@ class Store {
 
   // Every write is one transaction.
 
-  // A new job, status 'queued', created_at = now. Returns its id.
+  // A new job, status 'queued', created_at = now, with one 'queued' task per realization.
+  // Returns its id.
   std::int64_t create_job(const NewJob& job);
-  // queued -> running, started_at = now. Throws if the job does not exist or is not queued
-  // (for instance cancelled before a worker claimed it).
+
+  // ---- The single-process path (`taplab run`): create_job, mark_running, append_tap,
+  // ---- finish_job. Its tasks are 'running' with no worker and no lease, so the queue never
+  // ---- hands them to a worker.
+
+  // queued -> running, started_at = now; the job's queued tasks become running, unleased.
+  // Throws if the job does not exist or is not queued (for instance cancelled before a worker
+  // claimed it).
   void mark_running(std::int64_t job);
   // status: 'done' (from running), 'failed' or 'cancelled' (from queued or running);
-  // finished_at = now. Throws for any other status, or if the job already finished.
+  // finished_at = now. The job's unfinished tasks end with the same status (and error, unless
+  // done) and its checkpoints are deleted. Throws for any other status, or if the job already
+  // finished.
   void finish_job(std::int64_t job, std::string_view status,
                   const std::optional<std::string>& error);
   // Adds to the job's cost counters. Counts must be >= 0, wall_seconds finite and >= 0.
@@ -220,7 +275,66 @@ class Store {
   // (job, realization), if the job does not exist, or if any value is not finite.
   void put_floor(std::int64_t job, int realization, std::span<const engine::Vec3> floor);
 
+  // ---- The job queue. A worker string names one live worker (e.g. "host:pid:thread/"): a
+  // ---- worker holds a task while the task is 'running' with its name, lease or no lease.
+  // ---- lease_seconds must be finite and > 0; worker must not be empty.
+
+  // Atomically (one IMMEDIATE transaction) picks the first claimable task -- 'queued', or
+  // 'running' with lease_until < now -- of a job that is neither ended nor cancel_requested,
+  // ordered by job id then realization; sets it 'running', worker, lease_until = now +
+  // lease_seconds, attempts += 1, started_at if unset; marks the job 'running' (started_at) if
+  // it was 'queued'. Deletes the task's tap and positions rows with tap > the checkpoint's tap
+  // (all of them, and the realization's floor, when there is no checkpoint): they will be
+  // recomputed, so no tap is ever recorded twice. Also ends, as 'cancelled', every expired task
+  // of a cancel_requested job (its worker died before it could stop), deriving the job's status.
+  // Returns nullopt when nothing is claimable.
+  std::optional<Claim> claim_task(std::string_view worker, double lease_seconds);
+  // lease_until = now + lease_seconds. Throws LeaseLost if this worker no longer holds the task,
+  // StoreError if there is no such task.
+  void renew_lease(std::int64_t job, int realization, std::string_view worker,
+                   double lease_seconds);
+  // One transaction: the tap's record and positions (as append_tap, with the same checks),
+  // taps_done = max(taps_done, rec.tap), the lease renewed, and -- when checkpoint is not empty
+  // -- the task's checkpoint replaced by (rec.tap, checkpoint). The task is (job,
+  // rec.realization). Throws LeaseLost (and writes nothing) if this worker no longer holds it.
+  void append_task_tap(std::int64_t job, const engine::TapRecord& rec,
+                       std::span<const engine::Vec3> positions, std::string_view worker,
+                       double lease_seconds, std::span<const std::byte> checkpoint = {});
+  // Ends the task this worker holds as 'done', 'failed' or 'cancelled' (the task keeps error)
+  // and deletes its checkpoint; then, in the same transaction, derives the job: a failed task ->
+  // job 'failed' with error "realization N: <error>" and every other unfinished task
+  // 'cancelled'; every task done -> job 'done'; every task ended, some cancelled -> job
+  // 'cancelled'. Returns the job's status afterwards. 'cancelled' is refused (StoreError,
+  // nothing changed) unless the job has cancel_requested: a worker that merely stops (shutdown)
+  // should let its lease lapse or call release_tasks_of. Throws LeaseLost if this worker no
+  // longer holds the task.
+  std::string finish_task(std::int64_t job, int realization, std::string_view worker,
+                          std::string_view status, const std::optional<std::string>& error);
+  // Sets cancel_requested and cancels the job's queued tasks; if then no task is running (a
+  // queued job, or one whose remaining tasks were all waiting), the job is 'cancelled' at once.
+  // Otherwise it stays 'running' until its workers, which poll cancel_requested, stop within a
+  // tap and call finish_task(..., "cancelled"). Returns false, changing nothing, when the job had
+  // already ended (done, failed or cancelled); true again for a repeated request. Throws
+  // StoreError for an unknown job.
+  bool request_cancel(std::int64_t job);
+  // Throws StoreError for an unknown job. Stays true once requested, also after the job ended.
+  bool cancel_requested(std::int64_t job) const;
+  // Makes every 'running' task whose worker string starts with worker_prefix (non-empty)
+  // claimable now (lease_until = 0). For a daemon restarting on a host after a crash: call it
+  // before its own workers claim anything, with a prefix that cannot match another live
+  // process. Returns how many tasks it released.
+  int release_tasks_of(std::string_view worker_prefix);
+
   // Reads. Each one is a single statement, so it sees one consistent snapshot.
+
+  // Ordered by realization; empty for an unknown job (and for a job migrated from schema 1).
+  std::vector<TaskRow> tasks(std::int64_t job) const;
+  // The task's latest checkpoint, and (if tap_out is not null) the tap it was taken after.
+  std::optional<std::vector<std::byte>> checkpoint(std::int64_t job, int realization,
+                                                   int* tap_out = nullptr) const;
+  Counts counts() const;
+  // status (if given) must be one of the five statuses.
+  std::int64_t count_jobs(std::optional<std::string_view> status) const;
 
   std::optional<JobRow> job(std::int64_t id) const;
   // Newest first; status (if given) must be one of the five statuses. limit, offset >= 0.
@@ -236,9 +350,21 @@ class Store {
   int schema_version() const;        // PRAGMA user_version
   std::string journal_mode() const;  // "wal" for files, "memory" for ":memory:"
 
+  // Replaces the clock (Unix seconds) of every time this Store writes or compares (created_at,
+  // started_at, finished_at, leases); an empty function restores the system clock.
+  void set_clock_for_tests(std::function<double()> clock);
+
  private:
+  double now() const;
   void require_job_for_update(std::int64_t job, std::string_view doing,
                               std::string_view expected_status);
+  void insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
+                       std::span<const std::byte> data, std::string_view doing);
+  [[noreturn]] void throw_not_held(std::int64_t job, int realization, std::string_view worker,
+                                   std::string_view doing);
+  std::string derive_job(std::int64_t job, double now);
+  bool end_job(std::int64_t job, std::string_view status, const std::optional<std::string>& error,
+               double now);
 
   // db_ first: members are destroyed in reverse order, so statements finalize before it closes.
   Database db_;
@@ -257,8 +383,38 @@ class Store {
   mutable Statement select_taps_of_realization_;
   mutable Statement select_positions_;
   mutable Statement select_floor_;
+  Statement insert_task_;
+  Statement start_job_tasks_;
+  Statement end_job_tasks_;
+  Statement delete_job_checkpoints_;
+  Statement select_claimable_;
+  Statement select_abandoned_;
+  Statement claim_task_;
+  Statement delete_positions_after_;
+  Statement delete_taps_after_;
+  Statement delete_floor_;
+  Statement bump_taps_done_;
+  Statement renew_lease_;
+  Statement task_tap_;
+  Statement upsert_checkpoint_;
+  Statement end_held_task_;
+  Statement end_task_;
+  Statement delete_checkpoint_;
+  Statement select_task_summary_;
+  Statement select_first_failure_;
+  Statement cancel_queued_tasks_;
+  Statement set_cancel_requested_;
+  Statement release_tasks_;
+  mutable Statement select_task_holder_;
+  mutable Statement select_job_flags_;
+  mutable Statement select_tasks_;
+  mutable Statement select_checkpoint_;
+  mutable Statement select_counts_;
+  mutable Statement count_jobs_;
+  mutable Statement count_jobs_by_status_;
   mutable Statement user_version_;
   mutable Statement journal_mode_;
+  std::function<double()> clock_;  // empty: the system clock
 };
 
 }  // namespace taplab::store

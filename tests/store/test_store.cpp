@@ -17,126 +17,41 @@
 #include <thread>
 #include <vector>
 
+#include "tests/store/helpers.hpp"
+
 namespace taplab::store {
 namespace {
 
 using engine::TapRecord;
 using engine::Vec3;
-
-// A fresh directory under the system temp dir, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    std::string pattern = (std::filesystem::temp_directory_path() / "taplab-store-XXXXXX").string();
-    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path_ = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  std::filesystem::path path_;
-};
-
-NewJob new_job(std::uint64_t seed = 42) {
-  return NewJob{.scene_given = R"({"grains":100})",
-                .scene_resolved = R"({"grains":100,"seed":42})",
-                .seed = seed,
-                .realizations = 2,
-                .taps = 10,
-                .grains = 100};
-}
-
-// Every field distinct and not representable in few digits, so a swapped or rounded column shows.
-TapRecord record(int realization, int tap) {
-  TapRecord r;
-  r.realization = realization;
-  r.tap = tap;
-  r.phi = 0.6 + 1e-3 * tap + 0.1 / 3.0;
-  r.slab_lo = 1.0 / 7.0;
-  r.slab_hi = 10.0 + 1.0 / 9.0;
-  r.pulse_steps = (std::int64_t{1} << 40) + tap;  // beyond 32 bits
-  r.settle_steps = 123456789 + realization;
-  r.settle_time = 0.25 + 1e-17 * tap;
-  r.kinetic_energy = 1e-300;
-  r.rotational_energy = 5e-324;  // the smallest subnormal
-  r.max_overlap = 0.1 + 0.2;
-  r.wall_seconds = 3.5e-3 * (tap + 1);
-  return r;
-}
-
-std::vector<Vec3> grains(int n, double shift) {
-  std::vector<Vec3> p;
-  for (int i = 0; i < n; ++i) p.push_back({shift + i / 3.0, -shift - i * 0.1, 1e-9 * i});
-  return p;
-}
-
-bool same_bits(double a, double b) {
-  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
-}
-
-void expect_same_bits(const std::vector<Vec3>& got, const std::vector<Vec3>& want) {
-  ASSERT_EQ(got.size(), want.size());
-  for (std::size_t i = 0; i < got.size(); ++i) {
-    EXPECT_TRUE(same_bits(got[i].x, want[i].x)) << "grain " << i << " x";
-    EXPECT_TRUE(same_bits(got[i].y, want[i].y)) << "grain " << i << " y";
-    EXPECT_TRUE(same_bits(got[i].z, want[i].z)) << "grain " << i << " z";
-  }
-}
-
-void expect_same_record(const TapRecord& got, const TapRecord& want) {
-  EXPECT_EQ(got.realization, want.realization);
-  EXPECT_EQ(got.tap, want.tap);
-  EXPECT_TRUE(same_bits(got.phi, want.phi));
-  EXPECT_TRUE(same_bits(got.slab_lo, want.slab_lo));
-  EXPECT_TRUE(same_bits(got.slab_hi, want.slab_hi));
-  EXPECT_EQ(got.pulse_steps, want.pulse_steps);
-  EXPECT_EQ(got.settle_steps, want.settle_steps);
-  EXPECT_TRUE(same_bits(got.settle_time, want.settle_time));
-  EXPECT_TRUE(same_bits(got.kinetic_energy, want.kinetic_energy));
-  EXPECT_TRUE(same_bits(got.rotational_energy, want.rotational_energy));
-  EXPECT_TRUE(same_bits(got.max_overlap, want.max_overlap));
-  EXPECT_TRUE(same_bits(got.wall_seconds, want.wall_seconds));
-}
-
-// Runs f, expects a StoreError whose message contains `needle`.
-template <class F>
-void expect_store_error(F&& f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "no StoreError; expected one mentioning '" << needle << "'";
-  } catch (const StoreError& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos)
-        << "message '" << e.what() << "' does not mention '" << needle << "'";
-  }
-}
+using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion1WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion2WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 1);
-    EXPECT_EQ(kSchemaVersion, 1);
+    EXPECT_EQ(store.schema_version(), 2);
+    EXPECT_EQ(kSchemaVersion, 2);
   }
   Database raw(path);
   Statement s = raw.prepare("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name");
   std::vector<std::string> tables;
   while (s.step()) tables.push_back(s.column_text(0));
-  EXPECT_EQ(tables, (std::vector<std::string>{"floors", "jobs", "positions", "taps"}));
+  EXPECT_EQ(tables, (std::vector<std::string>{"checkpoints", "floors", "jobs", "positions",
+                                              "taps", "tasks"}));
+  Statement i = raw.prepare(
+      "SELECT name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL ORDER BY name");
+  std::vector<std::string> indexes;
+  while (i.step()) indexes.push_back(i.column_text(0));
+  EXPECT_EQ(indexes, (std::vector<std::string>{"jobs_by_status", "tasks_claimable"}));
 }
 
 TEST(StoreSchema, InMemoryDatabaseWorks) {
   Store store(":memory:");
-  EXPECT_EQ(store.schema_version(), 1);
+  EXPECT_EQ(store.schema_version(), kSchemaVersion);
   EXPECT_EQ(store.journal_mode(), "memory");
   EXPECT_TRUE(store.job(store.create_job(new_job())).has_value());
 }
@@ -161,7 +76,7 @@ TEST(StoreSchema, ReopeningKeepsTheData) {
     store.put_floor(id, 0, floor);
   }
   Store store(path);
-  EXPECT_EQ(store.schema_version(), 1);
+  EXPECT_EQ(store.schema_version(), kSchemaVersion);
   const auto job = store.job(id);
   ASSERT_TRUE(job.has_value());
   EXPECT_EQ(job->status, "running");
@@ -179,13 +94,13 @@ TEST(StoreSchema, FutureVersionIsRefused) {
   { Store store(path); }
   {
     Database raw(path);
-    raw.exec("PRAGMA user_version = 2");
+    raw.exec("PRAGMA user_version = " + std::to_string(kSchemaVersion + 1));
   }
   expect_store_error([&] { Store store(path); }, "newer than this build knows");
   Database raw(path);  // and the refusal changed nothing
   Statement s = raw.prepare("PRAGMA user_version");
   ASSERT_TRUE(s.step());
-  EXPECT_EQ(s.column_int64(0), 2);
+  EXPECT_EQ(s.column_int64(0), kSchemaVersion + 1);
 }
 
 TEST(StoreSchema, FileThatIsNotADatabaseIsRefused) {

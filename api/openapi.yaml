@@ -1,0 +1,296 @@
+openapi: 3.1.0
+info:
+  title: taplab
+  version: "1"
+  description: |
+    A queue of tap-protocol jobs for granular packs compacted by fluid-flow pulses (Pica Ciamarra,
+    Nicodemi and Coniglio, PRE 73, 2006). A job is a scene (see /v1/scene.schema.json and
+    docs/SCENE.md); each of its realizations is a task a worker claims; every tap's record is
+    stored as it finishes. All units CGS. Errors are JSON objects {error, detail, field?}.
+servers:
+  - url: http://127.0.0.1:8080
+paths:
+  /v1/jobs:
+    post:
+      summary: Submit a job
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: "/v1/scene.schema.json"}
+      responses:
+        "201":
+          description: Queued. The Location header names the job.
+          headers:
+            Location: {schema: {type: string}, description: "/v1/jobs/{id}"}
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "400": {$ref: "#/components/responses/NotJson"}
+        "413": {$ref: "#/components/responses/Error"}
+        "422":
+          description: The scene is invalid; every problem found is listed.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/SceneErrors"}
+        "503": {$ref: "#/components/responses/Error"}
+    get:
+      summary: List jobs, newest first
+      parameters:
+        - {name: status, in: query, schema: {type: string, enum: [queued, running, done, failed, cancelled]}}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 1000, default: 50}}
+        - {name: offset, in: query, schema: {type: integer, minimum: 0, default: 0}}
+      responses:
+        "200":
+          description: A page of jobs (without their scenes) and the total count.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  jobs: {type: array, items: {$ref: "#/components/schemas/Job"}}
+                  total: {type: integer}
+                  limit: {type: integer}
+                  offset: {type: integer}
+        "400": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: One job with its resolved scene, progress and timings
+      responses:
+        "200":
+          description: The job.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "404": {$ref: "#/components/responses/Error"}
+    delete:
+      summary: Cancel a queued or running job
+      description: A queued job is cancelled at once; a running one stops within one tap.
+      responses:
+        "202":
+          description: Cancellation requested (or done).
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/phi:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: Phi(n) per realization, and across realizations the mean and standard error per tap
+      responses:
+        "200":
+          description: Tap 0 is the prepared pack.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  job: {type: integer}
+                  status: {type: string}
+                  realizations:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        realization: {type: integer}
+                        tap: {type: array, items: {type: integer}}
+                        phi: {type: array, items: {type: number}}
+                  mean:
+                    type: object
+                    properties:
+                      tap: {type: array, items: {type: integer}}
+                      phi: {type: array, items: {type: number}}
+                      standard_error: {type: array, items: {type: [number, "null"]}}
+                      count: {type: array, items: {type: integer}}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/taps:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: The per-tap records
+      parameters:
+        - {name: from, in: query, schema: {type: integer}, description: first tap (inclusive)}
+        - {name: to, in: query, schema: {type: integer}, description: last tap (inclusive)}
+        - {name: realization, in: query, schema: {type: integer}}
+      responses:
+        "200":
+          description: Records ordered by realization, then tap.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  job: {type: integer}
+                  taps: {type: array, items: {$ref: "#/components/schemas/Tap"}}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/events:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: Server-Sent Events, one per finished tap (event "tap", data a Tap) and per status change (event "status")
+      description: Taps already recorded are sent first; the stream ends when the job ends.
+      responses:
+        "200":
+          description: text/event-stream
+          content:
+            text/event-stream:
+              schema: {type: string}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/health:
+    get:
+      summary: Liveness and queue summary
+      responses:
+        "200":
+          description: OK
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  status: {type: string, enum: [ok, stopping]}
+                  workers: {type: integer}
+                  queued_tasks: {type: integer}
+                  running_tasks: {type: integer}
+  /metrics:
+    get:
+      summary: Prometheus text exposition (queue depth, jobs by status, taps finished, particle-steps per second, HTTP requests by route and code, checkpoint cost)
+      responses:
+        "200":
+          description: text/plain; version=0.0.4
+          content:
+            text/plain:
+              schema: {type: string}
+  /v1/effects:
+    get:
+      summary: The effect registry the engine uses, with each effect's parameters, units and defaults
+      responses:
+        "200":
+          description: The registry.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  effects:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        name: {type: string}
+                        summary: {type: string}
+                        requires: {type: [string, "null"]}
+                        parameters:
+                          type: array
+                          items:
+                            type: object
+                            properties:
+                              field: {type: string, description: JSON pointer in the scene}
+                              unit: {type: string}
+                              default: {}
+                              meaning: {type: string}
+  /v1/openapi.yaml:
+    get:
+      summary: This document
+      responses:
+        "200": {description: application/yaml}
+  /v1/scene.schema.json:
+    get:
+      summary: The JSON Schema of a scene
+      responses:
+        "200": {description: application/schema+json}
+components:
+  parameters:
+    JobId: {name: id, in: path, required: true, schema: {type: integer, minimum: 1}}
+  responses:
+    Error:
+      description: An error.
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    NotJson:
+      description: The body is not JSON.
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+  schemas:
+    Error:
+      type: object
+      required: [error, detail]
+      properties:
+        error: {type: string}
+        detail: {type: string}
+        field: {type: string, description: JSON pointer of the offending field}
+    SceneErrors:
+      type: object
+      required: [error, errors]
+      properties:
+        error: {type: string, const: invalid scene}
+        field: {type: string, description: pointer of the first problem}
+        detail: {type: string, description: message of the first problem}
+        errors:
+          type: array
+          items:
+            type: object
+            properties:
+              error: {type: string}
+              field: {type: string}
+              detail: {type: string}
+    Job:
+      type: object
+      properties:
+        id: {type: integer}
+        status: {type: string, enum: [queued, running, done, failed, cancelled]}
+        seed: {type: string, description: unsigned 64-bit seed as decimal text}
+        grains: {type: integer}
+        realizations: {type: integer}
+        taps: {type: integer}
+        scene: {type: object, description: the scene with every default resolved}
+        progress:
+          type: object
+          properties:
+            records_done: {type: integer}
+            records_total: {type: integer, description: "(taps + 1) x realizations for the tap protocol (tap 0 = prepared pack)"}
+            fraction: {type: number}
+            realizations:
+              type: array
+              items:
+                type: object
+                properties:
+                  realization: {type: integer}
+                  status: {type: string}
+                  taps_done: {type: integer}
+                  taps_total: {type: integer}
+                  attempts: {type: integer}
+                  error: {type: string}
+        timings:
+          type: object
+          properties:
+            created: {type: string, format: date-time}
+            started: {type: [string, "null"], format: date-time}
+            finished: {type: [string, "null"], format: date-time}
+            elapsed_seconds: {type: number}
+            eta_seconds: {type: [number, "null"]}
+            particle_steps_per_second: {type: [number, "null"]}
+        cost:
+          type: object
+          properties:
+            steps: {type: integer}
+            particle_steps: {type: integer}
+            wall_seconds: {type: number}
+        error: {type: [string, "null"]}
+    Tap:
+      type: object
+      properties:
+        job: {type: integer}
+        realization: {type: integer}
+        tap: {type: integer, description: 0 = the prepared pack}
+        phi: {type: number, description: bulk volume fraction in the slab}
+        slab: {type: array, items: {type: number}, description: "[z_lo, z_hi] cm"}
+        pulse_steps: {type: integer}
+        settle_steps: {type: integer}
+        settle_time: {type: number, description: simulated seconds from the end of the pulse to rest}
+        kinetic_energy: {type: number, description: translational, per grain, m g d}
+        rotational_energy: {type: number, description: per grain, m g d}
+        max_overlap: {type: number, description: largest overlap during the tap, / d}
+        wall_seconds: {type: number}

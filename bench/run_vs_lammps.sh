@@ -1,0 +1,203 @@
+#!/usr/bin/env bash
+# Side-by-side benchmark of the taplab engine against LAMMPS's pair_style gran/hooke/history on
+# the same grains, the same starting configuration and the same physics (bench/README.md).
+#
+#   bash bench/run_vs_lammps.sh
+#
+# Builds taplab_bench in Release, installs the Debian package lammps if `lmp` is missing,
+# prepares the scenes (cached in bench/work/), checks the frozen-grain convention, runs both codes
+# ALTERNATELY, single thread, RUNS times per bed, and checks that they do the same physics.
+# Output: bench/results/<date>-<machine>.txt (and the terminal).
+#
+# Knobs (environment): RUNS (5), STEPS_1600 (100000), STEPS_6400 (25000), CHECK_STEPS (1000),
+# TAPLAB_BENCH_BUILD (bench/build), TAPLAB_BENCH_WORK (bench/work), FORCE_PREPARE=1 to re-pour.
+set -euo pipefail
+
+BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
+WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
+RUNS=${RUNS:-5}
+STEPS_1600=${STEPS_1600:-100000}
+STEPS_6400=${STEPS_6400:-25000}
+CHECK_STEPS=${CHECK_STEPS:-1000}
+export OMP_NUM_THREADS=1
+export LC_ALL=C
+
+mkdir -p "$WORK" "$BENCH_DIR/results"
+
+# --- 1. Build (Release) -----------------------------------------------------------------------
+echo "building taplab_bench (Release) ..." >&2
+cmake -S "$BENCH_DIR" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release > "$WORK/build.log" 2>&1 ||
+  { cat "$WORK/build.log" >&2; exit 1; }
+cmake --build "$BUILD" -j1 --target taplab_bench >> "$WORK/build.log" 2>&1 ||
+  { cat "$WORK/build.log" >&2; exit 1; }
+BIN=$BUILD/taplab_bench
+
+# --- 2. LAMMPS --------------------------------------------------------------------------------
+if ! command -v lmp > /dev/null; then
+  echo "installing lammps ..." >&2
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq lammps
+fi
+
+# --- 3. Scenes --------------------------------------------------------------------------------
+for s in bed_1600 bed_6400 pour_1600; do
+  if [ "${FORCE_PREPARE:-0}" = 1 ] || [ ! -f "$WORK/$s.state" ] || [ ! -f "$WORK/$s.data" ] ||
+     [ ! -f "$WORK/$s.in" ] || [ "$BIN" -nt "$WORK/$s.in" ]; then
+    echo "preparing $s (the dry pour takes a few minutes for bed_6400) ..." >&2
+    "$BIN" prepare "$s" "$WORK" > "$WORK/$s.prepare.txt"
+  fi
+done
+
+# --- Output file ------------------------------------------------------------------------------
+cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
+cores=$(grep -c '^processor' /proc/cpuinfo)  # not nproc: it follows OMP_NUM_THREADS
+slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
+       -e 's/^-//' -e 's/-$//')
+OUT="$BENCH_DIR/results/$(date +%F)-${slug}-${cores}cores.txt"
+exec > >(tee "$OUT")
+
+lammps_banner=$(lmp -h 2>/dev/null | grep -m1 "Simulator" | sed "s/^ *//" || true)
+echo "taplab vs LAMMPS gran/hooke/history, $(date -u '+%F %H:%M UTC')"
+echo
+echo "Machine"
+echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo; $(awk -F': *' '/^cpu MHz/ {print $2 " MHz"; exit}' /proc/cpuinfo))"
+echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
+echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
+echo "  compiler:  $(c++ --version | head -1)"
+echo "  LAMMPS:    $lammps_banner; Debian package lammps $(dpkg-query -W -f='${Version}' lammps 2>/dev/null || echo '?')"
+echo "  load:      $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at start"
+echo
+echo "Both codes single thread (OMP_NUM_THREADS=1, LAMMPS serial: lmp -in). Rate = steps x mobile"
+echo "grains / wall seconds of the stepping loop (LAMMPS: its 'Loop time'; setup excluded in both);"
+echo "the cpu rate divides by the CPU seconds of the loop instead (robust to other load)."
+echo "Physics: k_n 1.962e8 dyn/cm, k_t = 2/7 k_n, gamma_n from e = 0.8 (LAMMPS gamma_n is the same"
+echo "number, 1/s per unit effective mass), gamma_t 0, mu 0.5, g 981, constant drag -A v with"
+echo "A = 1000 g/s (taplab: fluid_drag, local_fraction none, V_f = 0; LAMMPS: fix viscous 1000),"
+echo "dt = t_c/50, skin 0.1 d, floor grains frozen (LAMMPS: fix freeze + not integrated)."
+echo
+"$BIN" scenes | sed 's/^/  /'
+echo
+for s in bed_1600 bed_6400; do sed 's/^/  /' "$WORK/$s.prepare.txt"; done
+echo
+
+# --- Frozen-grain convention ------------------------------------------------------------------
+# A mobile grain hits a frozen one head-on at 10 cm/s (no gravity, no drag), in LAMMPS with and
+# without fix freeze on the frozen grain, and in taplab.
+cat > "$WORK/frozen_check.in" <<'EOF'
+variable        freeze index yes
+units           cgs
+atom_style      sphere
+atom_modify     map array
+boundary        p p f
+newton          off
+comm_modify     vel yes
+region          box block 0 10 0 10 0 10
+create_box      2 box
+create_atoms    2 single 5 5 0.5
+create_atoms    1 single 5 5 1.501
+set             type 1 diameter 1 density 1.9098593171027443
+set             type 2 diameter 1 density 1.9098593171027443
+group           mobile type 1
+group           floor type 2
+velocity        mobile set 0 0 -10
+neighbor        0.1 bin
+neigh_modify    delay 0 every 1 check yes
+EOF
+grep -E '^(pair_style|pair_coeff|timestep)' "$WORK/bed_1600.in" >> "$WORK/frozen_check.in"
+cat >> "$WORK/frozen_check.in" <<'EOF'
+fix             integrate mobile nve/sphere
+if "${freeze} == yes" then "fix frozen floor freeze"
+variable        vz equal vz[2]
+thermo_style    custom step v_vz
+thermo          0
+run             400
+print           "lammps-restitution freeze ${freeze} e $(v_vz/10:%.17g)"
+EOF
+echo "Frozen-grain convention (head-on collision with a frozen grain at 10 cm/s, no gravity/drag)"
+e_freeze=$(cd "$WORK" && lmp -in frozen_check.in -var freeze yes -log none | awk '/^lammps-restitution/ {print $NF}')
+e_nofreeze=$(cd "$WORK" && lmp -in frozen_check.in -var freeze no -log none | awk '/^lammps-restitution/ {print $NF}')
+read -r _ _ e_taplab _ e_analytic _ e_mob _ e_mob_analytic < <("$BIN" restitution)
+echo "  taplab measured e against a frozen grain:           $e_taplab (analytic, m_eff = m: $e_analytic)"
+echo "  LAMMPS, frozen grain in a fix freeze group:          $e_freeze"
+echo "  LAMMPS, frozen grain only left out of fix nve/sphere: $e_nofreeze  <- m_eff = m/2, not m"
+echo "  (two mobile grains, taplab: measured $e_mob, analytic $e_mob_analytic)"
+echo "  gran/hooke/history sets m_eff = m of the mobile grain only for grains in the group of a"
+echo "  fix freeze, so the bench's LAMMPS input freezes the floor group with fix freeze."
+echo
+
+# --- Timing -----------------------------------------------------------------------------------
+# Wall rate = steps x mobile / wall seconds of the loop: the number asked for. On a machine that
+# other jobs share, the CPU-time rate (steps x mobile / CPU seconds of the loop; LAMMPS: its loop
+# time x its "% CPU use") is printed next to it: it is far less sensitive to being descheduled.
+median() { sort -g | awk '{a[NR] = $1} END {if (NR % 2) print a[(NR + 1) / 2]; else print (a[NR / 2] + a[NR / 2 + 1]) / 2}'; }
+field() { awk -v key="$1" '{for (k = 1; k < NF; ++k) if ($k == key) print $(k + 1)}'; }
+rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
+
+for s in bed_1600 bed_6400; do
+  if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
+  mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
+  echo "Timing: $s, $steps steps, $mobile mobile grains, $RUNS runs each, alternating taplab, LAMMPS"
+  printf '  %-3s | %-8s %-11s %-6s %-11s %-3s | %-8s %-11s %-6s %-11s %-3s\n' run \
+    taplab_s wall_p-s/s cpu% cpu_p-s/s nb lammps_s wall_p-s/s cpu% cpu_p-s/s nb
+  for k in taplab.wall taplab.cpu lammps.wall lammps.cpu; do : > "$WORK/$s.$k"; done
+  for i in $(seq 1 "$RUNS"); do
+    line=$("$BIN" run "$s" "$steps" --dir "$WORK")
+    t_s=$(field seconds <<< "$line")
+    t_cpu=$(field cpu_seconds <<< "$line")
+    t_nb=$(field neighbor_builds <<< "$line")
+    rate "$steps" "$mobile" "$t_s" >> "$WORK/$s.taplab.wall"; echo >> "$WORK/$s.taplab.wall"
+    rate "$steps" "$mobile" "$t_cpu" >> "$WORK/$s.taplab.cpu"; echo >> "$WORK/$s.taplab.cpu"
+    log="$s.lammps-run$i.log"
+    (cd "$WORK" && lmp -in "$s.in" -var steps "$steps" -var dump "$s-lammps-timing.dump" \
+       -log "$log" -screen none)
+    l_s=$(awk '/^Loop time of/ {print $4}' "$WORK/$log")
+    l_pct=$(awk '/% CPU use/ {sub("%", "", $1); print $1}' "$WORK/$log")
+    l_cpu=$(awk -v t="$l_s" -v p="$l_pct" 'BEGIN {print t * p / 100}')
+    l_nb=$(awk '/^Neighbor list builds/ {print $NF}' "$WORK/$log")
+    rate "$steps" "$mobile" "$l_s" >> "$WORK/$s.lammps.wall"; echo >> "$WORK/$s.lammps.wall"
+    rate "$steps" "$mobile" "$l_cpu" >> "$WORK/$s.lammps.cpu"; echo >> "$WORK/$s.lammps.cpu"
+    printf '  %-3s | %-8.3f %-11s %-6s %-11s %-3s | %-8.3f %-11s %-6s %-11s %-3s\n' "$i" \
+      "$t_s" "$(rate "$steps" "$mobile" "$t_s")" \
+      "$(awk -v c="$t_cpu" -v t="$t_s" 'BEGIN {printf "%.0f", 100 * c / t}')" \
+      "$(rate "$steps" "$mobile" "$t_cpu")" "$t_nb" \
+      "$l_s" "$(rate "$steps" "$mobile" "$l_s")" "$(printf '%.0f' "$l_pct")" \
+      "$(rate "$steps" "$mobile" "$l_cpu")" "$l_nb"
+  done
+  for k in wall cpu; do
+    t_med=$(median < "$WORK/$s.taplab.$k")
+    l_med=$(median < "$WORK/$s.lammps.$k")
+    printf '  median %-4s particle-steps/s: taplab %s, LAMMPS %s, taplab/LAMMPS = %s\n' "$k" \
+      "$t_med" "$l_med" "$(awk -v a="$t_med" -v b="$l_med" 'BEGIN {printf "%.3f", a / b}')"
+  done
+  echo "  LAMMPS timing breakdown (run 1, % of its loop time):"
+  awk '/^MPI task timing breakdown/ {on = 1} on && /^$/ {exit} on {print "    " $0}' \
+    "$WORK/$s.lammps-run1.log"
+  echo "    $(grep -m1 '^Neighbor list builds' "$WORK/$s.lammps-run1.log");" \
+    "$(grep -m1 '^Ave neighs/atom' "$WORK/$s.lammps-run1.log")"
+  echo
+done
+
+# --- Physics cross-check ----------------------------------------------------------------------
+echo "Physics cross-check: both codes $CHECK_STEPS steps from the same state (shear springs zero"
+echo "at the start in both), final state compared grain by grain"
+check() {  # scene drag label
+  local s=$1 drag=$2
+  (cd "$WORK" && "$BIN" run "$s" "$CHECK_STEPS" --dir . --drag "$drag" --dump "$s-check-taplab.dump" > /dev/null)
+  (cd "$WORK" && lmp -in "$s.in" -var steps "$CHECK_STEPS" -var drag "$drag" -var dump "$s-check-lammps.dump" -log "$s-check.log" -screen none)
+  echo "  $s, A = $drag g/s ($3):"
+  (cd "$WORK" && "$BIN" compare "$s" "$s-check-taplab.dump" "$s-check-lammps.dump") | sed 's/^/  /'
+}
+check bed_1600 1000 "the benchmark's physics"
+check bed_6400 1000 "the benchmark's physics"
+check pour_1600 1000 "the loose column falling, mostly free fall"
+check bed_1600 0 "diagnostic: drag off"
+echo "  With the drag on, the difference is the drag's time discretisation: taplab integrates -A v"
+echo "  exactly over each step, LAMMPS's fix viscous adds -A v (at the half-step velocity) to the"
+echo "  force, an O(A dt/m) = O(3e-3) relative error; with the drag off the codes agree to round-off."
+echo
+echo "load: $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at the end"
+echo "Reproduce: bash bench/run_vs_lammps.sh   (RUNS=$RUNS STEPS_1600=$STEPS_1600 STEPS_6400=$STEPS_6400 CHECK_STEPS=$CHECK_STEPS)"

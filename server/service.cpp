@@ -1,0 +1,520 @@
+#include "server/service.hpp"
+
+#include <csignal>
+#include <pthread.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <regex>
+#include <thread>
+
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
+#include "api/scene_json.hpp"
+#include "engine/effects.hpp"
+#include "server/embedded.hpp"
+#include "server/log.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server {
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+// Each HTTP thread reads through its own connection (a Store is used by one thread at a time).
+store::Store& reader(const std::string& path) {
+  thread_local std::unique_ptr<store::Store> db;
+  thread_local std::string db_path;
+  if (!db || db_path != path) {
+    db = std::make_unique<store::Store>(path);
+    db_path = path;
+  }
+  return *db;
+}
+
+void reply(httplib::Response& rs, int code, const json& body) {
+  rs.status = code;
+  rs.set_content(body.dump(2) + "\n", "application/json");
+}
+
+void error_reply(httplib::Response& rs, int code, const std::string& error,
+                 const std::string& detail, const std::string& field = "") {
+  json body{{"error", error}, {"detail", detail}};
+  if (!field.empty()) body["field"] = field;
+  reply(rs, code, body);
+}
+
+std::string iso_time(std::optional<double> unix_seconds) {
+  if (!unix_seconds) return "";
+  const std::time_t t = static_cast<std::time_t>(std::floor(*unix_seconds));
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[40];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  char out[48];
+  std::snprintf(out, sizeof out, "%s.%03dZ", buf,
+                static_cast<int>((*unix_seconds - std::floor(*unix_seconds)) * 1000));
+  return out;
+}
+
+json nullable_time(std::optional<double> t) { return t ? json(iso_time(t)) : json(nullptr); }
+
+double now_unix() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+bool tap_protocol(const store::JobRow& job) {
+  try {
+    return json::parse(job.scene_resolved).at("protocol").at("type") == "tap";
+  } catch (...) {
+    return true;
+  }
+}
+
+// Records expected per realization: tap 0 (the prepared pack) and taps 1..T for the tap
+// protocol; one record for a plain run.
+int records_per_realization(const store::JobRow& job) {
+  return tap_protocol(job) ? job.taps + 1 : 1;
+}
+
+json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks) {
+  const int per = records_per_realization(job);
+  json reals = json::array();
+  int done = 0;
+  for (const auto& t : tasks) {
+    const int recorded = tap_protocol(job) ? t.taps_done + 1 : (t.taps_done >= 1 ? 1 : 0);
+    done += std::max(0, recorded);
+    json r{{"realization", t.realization}, {"status", t.status},
+           {"taps_done", std::max(0, tap_protocol(job) ? t.taps_done : recorded)},
+           {"taps_total", tap_protocol(job) ? job.taps : 1}, {"attempts", t.attempts}};
+    if (t.error) r["error"] = *t.error;
+    reals.push_back(r);
+  }
+  const int total = per * job.realizations;
+  json timings;
+  timings["created"] = iso_time(job.created_at);
+  timings["started"] = nullable_time(job.started_at);
+  timings["finished"] = nullable_time(job.finished_at);
+  double elapsed = 0;
+  if (job.started_at) elapsed = (job.finished_at ? *job.finished_at : now_unix()) - *job.started_at;
+  timings["elapsed_seconds"] = elapsed;
+  timings["eta_seconds"] = (job.status == "running" && done > 0 && done < total)
+                               ? json(elapsed / done * (total - done))
+                               : json(nullptr);
+  timings["particle_steps_per_second"] =
+      job.wall_seconds > 0 ? json(job.particle_steps / job.wall_seconds) : json(nullptr);
+  json out{{"id", job.id},
+           {"status", job.status},
+           {"seed", std::to_string(job.seed)},
+           {"grains", job.grains},
+           {"realizations", job.realizations},
+           {"taps", job.taps},
+           {"progress", {{"records_done", done}, {"records_total", total},
+                         {"fraction", total > 0 ? static_cast<double>(done) / total : 0.0},
+                         {"realizations", reals}}},
+           {"timings", timings},
+           {"cost", {{"steps", job.steps}, {"particle_steps", job.particle_steps},
+                     {"wall_seconds", job.wall_seconds}}},
+           {"error", job.error ? json(*job.error) : json(nullptr)}};
+  try {
+    out["scene"] = json::parse(job.scene_resolved);
+  } catch (...) {
+    out["scene"] = nullptr;
+  }
+  return out;
+}
+
+json tap_view(const engine::TapRecord& t) {
+  return {{"realization", t.realization}, {"tap", t.tap},          {"phi", t.phi},
+          {"slab", {t.slab_lo, t.slab_hi}}, {"pulse_steps", t.pulse_steps},
+          {"settle_steps", t.settle_steps}, {"settle_time", t.settle_time},
+          {"kinetic_energy", t.kinetic_energy}, {"rotational_energy", t.rotational_energy},
+          {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds}};
+}
+
+std::optional<int> int_param(const httplib::Request& rq, const char* name) {
+  if (!rq.has_param(name)) return std::nullopt;
+  const std::string v = rq.get_param_value(name);
+  std::size_t used = 0;
+  const long n = std::stol(v, &used);
+  if (used != v.size() || n < INT32_MIN || n > INT32_MAX) throw std::invalid_argument(name);
+  return static_cast<int>(n);
+}
+
+// Metrics group requests by route, not by job id.
+std::string route_of(const std::string& path) {
+  static const std::regex digits("/[0-9]+");
+  return std::regex_replace(path, digits, "/{id}");
+}
+
+thread_local Clock::time_point request_started;
+
+}  // namespace
+
+Service::Service(ServeOptions options) : opt_(std::move(options)) {
+  char host[256] = "host";
+  gethostname(host, sizeof host - 1);
+  WorkerOptions wo;
+  wo.db = opt_.db;
+  wo.workers = opt_.workers;
+  wo.threads_per_worker = opt_.threads_per_worker;
+  wo.checkpoint_every = opt_.checkpoint_every;
+  wo.lease_seconds = opt_.lease_seconds;
+  wo.id_prefix = std::string(host) + "/" + std::to_string(getpid()) + "/";
+  workers_ = std::make_unique<WorkerPool>(wo, metrics_);
+  http_ = std::make_unique<httplib::Server>();
+  routes();
+}
+
+Service::~Service() { stop(); }
+
+int Service::start() {
+  store::Store db(opt_.db);  // creates and migrates the file before anyone else opens it
+  // A daemon that died on this host left its tasks leased to workers that no longer exist.
+  char host[256] = "host";
+  gethostname(host, sizeof host - 1);
+  const std::string prefix = std::string(host) + "/";
+  int released = 0;
+  for (const auto& job : db.jobs(std::string_view("running"), 100000, 0))
+    for (const auto& t : db.tasks(job.id)) {
+      if (t.status != "running" || !t.worker || t.worker->rfind(prefix, 0) != 0) continue;
+      const std::string rest = t.worker->substr(prefix.size());
+      const pid_t pid = static_cast<pid_t>(std::atol(rest.c_str()));
+      if (pid > 0 && pid != getpid() && kill(pid, 0) != 0)
+        released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
+    }
+  if (released > 0)
+    log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
+
+  if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
+  else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
+  if (port_ < 0) throw std::runtime_error("cannot bind " + opt_.bind + ":" + std::to_string(opt_.port));
+  workers_->start();
+  log_line("taplab serving " + opt_.db + " on http://" + opt_.bind + ":" + std::to_string(port_) +
+           " with " + std::to_string(opt_.workers) + " worker(s)");
+  return port_;
+}
+
+void Service::run() {
+  serving_ = true;
+  http_->listen_after_bind();
+}
+
+bool Service::running() const { return http_->is_running(); }
+
+void Service::stop() {
+  if (stopping_.exchange(true)) return;
+  log_line("stopping: no new requests; running taps finish and checkpoint");
+  // cpp-httplib 0.11 ignores stop() until the server is running.
+  if (serving_) {
+    while (!http_->is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    http_->stop();
+  }
+  workers_->stop();
+  log_line("stopped");
+}
+
+void Service::routes() {
+  httplib::Server& svr = *http_;
+  const std::string db = opt_.db;
+
+  svr.new_task_queue = [n = opt_.http_threads] { return new httplib::ThreadPool(n); };
+  svr.set_payload_max_length(opt_.max_body_bytes);
+  svr.set_pre_routing_handler([](const httplib::Request&, httplib::Response&) {
+    request_started = Clock::now();
+    return httplib::Server::HandlerResponse::Unhandled;
+  });
+  svr.set_logger([this](const httplib::Request& rq, const httplib::Response& rs) {
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - request_started).count();
+    char line[512];
+    std::snprintf(line, sizeof line, "%s %s %d %.1f ms", rq.method.c_str(), rq.path.c_str(),
+                  rs.status, ms);
+    log_line(line);
+    metrics_.http_request(route_of(rq.path), rs.status);
+  });
+  svr.set_error_handler([](const httplib::Request& rq, httplib::Response& rs) {
+    if (!rs.body.empty()) return;
+    if (rs.status == 413) error_reply(rs, 413, "body too large", "the scene exceeds the limit");
+    else if (rs.status == 404) error_reply(rs, 404, "not found", rq.method + " " + rq.path);
+    else error_reply(rs, rs.status, "error", "HTTP " + std::to_string(rs.status));
+  });
+  svr.set_exception_handler([](const httplib::Request&, httplib::Response& rs, std::exception_ptr ep) {
+    try {
+      std::rethrow_exception(ep);
+    } catch (const std::invalid_argument& e) {
+      error_reply(rs, 400, "bad parameter", e.what());
+    } catch (const std::exception& e) {
+      error_reply(rs, 500, "internal error", e.what());
+    } catch (...) {
+      error_reply(rs, 500, "internal error", "unknown");
+    }
+  });
+
+  svr.Post("/v1/jobs", [this, db](const httplib::Request& rq, httplib::Response& rs) {
+    json doc;
+    try {
+      doc = json::parse(rq.body);
+    } catch (const json::parse_error& e) {
+      return error_reply(rs, 400, "body is not JSON", e.what());
+    }
+    engine::Scene scene;
+    try {
+      scene = api::scene_from_json(doc);
+    } catch (const api::SceneErrors& e) {
+      json problems = json::array();
+      for (const auto& fe : e.errors)
+        problems.push_back({{"error", "invalid field"}, {"field", fe.pointer}, {"detail", fe.message}});
+      json body{{"error", "invalid scene"}, {"errors", problems}};
+      if (!e.errors.empty()) {
+        body["field"] = e.errors.front().pointer;
+        body["detail"] = e.errors.front().message;
+      }
+      return reply(rs, 422, body);
+    }
+    store::Store& st = reader(db);
+    if (st.count_jobs(std::string_view("queued")) >= opt_.max_queued_jobs)
+      return error_reply(rs, 503, "queue full",
+                         std::to_string(opt_.max_queued_jobs) + " jobs are already queued");
+    const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
+    const std::int64_t id = st.create_job({rq.body, api::scene_to_json(scene).dump(), scene.seed,
+                                           scene.realizations, taps, scene.grains.count});
+    log_line("job " + std::to_string(id) + ": queued (" + std::to_string(scene.grains.count) +
+             " grains, " + std::to_string(scene.realizations) + " realization(s), " +
+             std::to_string(taps) + " taps)");
+    workers_->notify();
+    rs.set_header("Location", "/v1/jobs/" + std::to_string(id));
+    reply(rs, 201, job_view(*st.job(id), st.tasks(id)));
+  });
+
+  svr.Get("/v1/jobs", [db](const httplib::Request& rq, httplib::Response& rs) {
+    std::optional<std::string> status;
+    if (rq.has_param("status")) {
+      status = rq.get_param_value("status");
+      static const std::set<std::string> known{"queued", "running", "done", "failed", "cancelled"};
+      if (!known.count(*status))
+        return error_reply(rs, 400, "bad parameter",
+                           "status must be one of queued, running, done, failed, cancelled");
+    }
+    const int limit = int_param(rq, "limit").value_or(50);
+    const int offset = int_param(rq, "offset").value_or(0);
+    if (limit < 1 || limit > 1000 || offset < 0)
+      return error_reply(rs, 400, "bad parameter", "limit must be in [1, 1000], offset >= 0");
+    store::Store& st = reader(db);
+    const std::optional<std::string_view> filter =
+        status ? std::optional<std::string_view>(*status) : std::nullopt;
+    json jobs = json::array();
+    for (const auto& j : st.jobs(filter, limit, offset)) {
+      json v = job_view(j, st.tasks(j.id));
+      v.erase("scene");
+      jobs.push_back(v);
+    }
+    reply(rs, 200, {{"jobs", jobs}, {"total", st.count_jobs(filter)}, {"limit", limit},
+                    {"offset", offset}});
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+))", [db](const httplib::Request& rq, httplib::Response& rs) {
+    const std::int64_t id = std::stoll(rq.matches[1]);
+    store::Store& st = reader(db);
+    const auto job = st.job(id);
+    if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    reply(rs, 200, job_view(*job, st.tasks(id)));
+  });
+
+  svr.Delete(R"(/v1/jobs/(\d+))", [this, db](const httplib::Request& rq, httplib::Response& rs) {
+    const std::int64_t id = std::stoll(rq.matches[1]);
+    store::Store& st = reader(db);
+    if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    if (!st.request_cancel(id))
+      return error_reply(rs, 409, "job already ended", "job " + std::to_string(id) + " is " + st.job(id)->status);
+    workers_->cancel(id);
+    log_line("job " + std::to_string(id) + ": cancellation requested");
+    reply(rs, 202, job_view(*st.job(id), st.tasks(id)));
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/phi)", [db](const httplib::Request& rq, httplib::Response& rs) {
+    const std::int64_t id = std::stoll(rq.matches[1]);
+    store::Store& st = reader(db);
+    const auto job = st.job(id);
+    if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    std::map<int, std::vector<std::pair<int, double>>> by_real;
+    std::map<int, std::vector<double>> by_tap;
+    for (const auto& t : st.taps(id)) {
+      by_real[t.realization].push_back({t.tap, t.phi});
+      by_tap[t.tap].push_back(t.phi);
+    }
+    json reals = json::array();
+    for (const auto& [r, pts] : by_real) {
+      json taps = json::array(), phis = json::array();
+      for (const auto& [n, phi] : pts) { taps.push_back(n); phis.push_back(phi); }
+      reals.push_back({{"realization", r}, {"tap", taps}, {"phi", phis}});
+    }
+    json tap = json::array(), mean = json::array(), sem = json::array(), count = json::array();
+    for (const auto& [n, v] : by_tap) {
+      double m = 0;
+      for (double x : v) m += x;
+      m /= static_cast<double>(v.size());
+      double var = 0;
+      for (double x : v) var += (x - m) * (x - m);
+      const double k = static_cast<double>(v.size());
+      tap.push_back(n);
+      mean.push_back(m);
+      count.push_back(v.size());
+      sem.push_back(v.size() > 1 ? json(std::sqrt(var / (k - 1) / k)) : json(nullptr));
+    }
+    reply(rs, 200, {{"job", id}, {"status", job->status}, {"realizations", reals},
+                    {"mean", {{"tap", tap}, {"phi", mean}, {"standard_error", sem},
+                              {"count", count}}}});
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/taps)", [db](const httplib::Request& rq, httplib::Response& rs) {
+    const std::int64_t id = std::stoll(rq.matches[1]);
+    store::Store& st = reader(db);
+    if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    const auto from = int_param(rq, "from"), to = int_param(rq, "to");
+    const auto realization = int_param(rq, "realization");
+    json taps = json::array();
+    for (const auto& t : st.taps(id, realization, from, to)) taps.push_back(tap_view(t));
+    reply(rs, 200, {{"job", id}, {"taps", taps}});
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/events)", [this, db](const httplib::Request& rq, httplib::Response& rs) {
+    const std::int64_t id = std::stoll(rq.matches[1]);
+    if (!reader(db).job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    struct Cursor {
+      std::map<int, int> next_tap;  // per realization: the next tap to announce
+      std::string status;
+      bool finished = false;
+    };
+    auto cursor = std::make_shared<Cursor>();
+    rs.set_header("Cache-Control", "no-cache");
+    rs.set_chunked_content_provider(
+        "text/event-stream", [this, db, id, cursor](std::size_t, httplib::DataSink& sink) {
+          if (cursor->finished) {
+            sink.done();
+            return true;
+          }
+          store::Store& st = reader(db);
+          const auto job = st.job(id);
+          if (!job) { sink.done(); return true; }
+          std::string out;
+          for (const auto& t : st.tasks(id)) {
+            int& next = cursor->next_tap[t.realization];
+            if (t.taps_done < next) continue;
+            for (const auto& rec : st.taps(id, t.realization, next, t.taps_done)) {
+              json ev = tap_view(rec);
+              ev["job"] = id;
+              out += "event: tap\ndata: " + ev.dump() + "\n\n";
+              next = rec.tap + 1;
+            }
+          }
+          if (job->status != cursor->status) {
+            cursor->status = job->status;
+            json ev{{"job", id}, {"status", job->status}};
+            if (job->error) ev["error"] = *job->error;
+            out += "event: status\ndata: " + ev.dump() + "\n\n";
+          }
+          if (!out.empty() && !sink.write(out.data(), out.size())) return false;
+          const bool ended = job->status == "done" || job->status == "failed" ||
+                             job->status == "cancelled";
+          if (ended || stopping_) {
+            cursor->finished = true;
+            sink.done();
+            return true;
+          }
+          if (out.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+          return sink.is_writable();
+        });
+  });
+
+  svr.Get("/v1/health", [this, db](const httplib::Request&, httplib::Response& rs) {
+    const auto counts = reader(db).counts();
+    reply(rs, 200, {{"status", stopping_ ? "stopping" : "ok"},
+                    {"workers", opt_.workers},
+                    {"queued_tasks", counts.queued_tasks},
+                    {"running_tasks", counts.running_tasks}});
+  });
+
+  svr.Get("/metrics", [this, db](const httplib::Request&, httplib::Response& rs) {
+    const auto counts = reader(db).counts();
+    std::string text = metrics_.render();
+    text += "# HELP taplab_queue_depth Tasks (realizations) waiting for a worker.\n"
+            "# TYPE taplab_queue_depth gauge\n"
+            "taplab_queue_depth " + std::to_string(counts.queued_tasks) + "\n"
+            "# HELP taplab_tasks_running Tasks being simulated.\n"
+            "# TYPE taplab_tasks_running gauge\n"
+            "taplab_tasks_running " + std::to_string(counts.running_tasks) + "\n"
+            "# HELP taplab_jobs Jobs in the store by status.\n"
+            "# TYPE taplab_jobs gauge\n";
+    for (const char* s : {"queued", "running", "done", "failed", "cancelled"}) {
+      const auto it = counts.jobs_by_status.find(s);
+      text += std::string("taplab_jobs{status=\"") + s + "\"} " +
+              std::to_string(it == counts.jobs_by_status.end() ? 0 : it->second) + "\n";
+    }
+    text += "# HELP taplab_taps_recorded Tap records in the store.\n"
+            "# TYPE taplab_taps_recorded gauge\n"
+            "taplab_taps_recorded " + std::to_string(counts.taps_recorded) + "\n";
+    rs.set_content(text, "text/plain; version=0.0.4");
+  });
+
+  svr.Get("/v1/effects", [](const httplib::Request&, httplib::Response& rs) {
+    json effects = json::array();
+    for (const auto& e : engine::effect_registry()) {
+      json params = json::array();
+      for (const auto& p : e.params)
+        params.push_back({{"field", p.pointer}, {"unit", p.unit},
+                          {"default", json::parse(p.default_text)}, {"meaning", p.meaning}});
+      effects.push_back({{"name", e.name},
+                         {"summary", e.summary},
+                         {"requires", e.requires_effect ? json(e.requires_effect) : json(nullptr)},
+                         {"parameters", params}});
+    }
+    reply(rs, 200, {{"effects", effects}});
+  });
+
+  svr.Get("/v1/openapi.yaml", [](const httplib::Request&, httplib::Response& rs) {
+    rs.set_content(std::string(embedded::kOpenApiYaml), "application/yaml");
+  });
+  svr.Get("/v1/scene.schema.json", [](const httplib::Request&, httplib::Response& rs) {
+    rs.set_content(std::string(embedded::kSceneSchemaJson), "application/schema+json");
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+
+int serve_command(const ServeOptions& options) {
+  // Signals go to one thread that waits for them; the others never see them.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGTERM);
+  sigaddset(&set, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  Service service(options);
+  try {
+    service.start();
+  } catch (const std::exception& e) {
+    log_line(std::string("cannot start: ") + e.what());
+    return 1;
+  }
+  std::thread waiter([&] {
+    int sig = 0;
+    sigwait(&set, &sig);
+    log_line(std::string("received ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT"));
+    service.stop();
+  });
+  service.run();
+  service.stop();
+  if (waiter.joinable()) {
+    pthread_kill(waiter.native_handle(), SIGTERM);  // wakes the waiter if no signal came
+    waiter.join();
+  }
+  return 0;
+}
+
+}  // namespace taplab::server

@@ -1,0 +1,119 @@
+// Shared by the store tests: a temporary directory, sample jobs, records and point sets whose
+// every bit matters, and bit-exact comparisons.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <bit>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <stdexcept>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "engine/records.hpp"
+#include "engine/vec3.hpp"
+#include "store/store.hpp"
+
+namespace taplab::store::test {
+
+using engine::TapRecord;
+using engine::Vec3;
+
+// A fresh directory under the system temp dir, removed with everything in it.
+class TempDir {
+ public:
+  TempDir() {
+    std::string pattern = (std::filesystem::temp_directory_path() / "taplab-store-XXXXXX").string();
+    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
+    path_ = pattern;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+
+  std::string file(const std::string& name) const { return (path_ / name).string(); }
+
+ private:
+  std::filesystem::path path_;
+};
+
+inline NewJob new_job(std::uint64_t seed = 42) {
+  return NewJob{.scene_given = R"({"grains":100})",
+                .scene_resolved = R"({"grains":100,"seed":42})",
+                .seed = seed,
+                .realizations = 2,
+                .taps = 10,
+                .grains = 100};
+}
+
+// Every field distinct and not representable in few digits, so a swapped or rounded column shows.
+inline TapRecord record(int realization, int tap) {
+  TapRecord r;
+  r.realization = realization;
+  r.tap = tap;
+  r.phi = 0.6 + 1e-3 * tap + 0.1 / 3.0;
+  r.slab_lo = 1.0 / 7.0;
+  r.slab_hi = 10.0 + 1.0 / 9.0;
+  r.pulse_steps = (std::int64_t{1} << 40) + tap;  // beyond 32 bits
+  r.settle_steps = 123456789 + realization;
+  r.settle_time = 0.25 + 1e-17 * tap;
+  r.kinetic_energy = 1e-300;
+  r.rotational_energy = 5e-324;  // the smallest subnormal
+  r.max_overlap = 0.1 + 0.2;
+  r.wall_seconds = 3.5e-3 * (tap + 1);
+  return r;
+}
+
+inline std::vector<Vec3> grains(int n, double shift) {
+  std::vector<Vec3> p;
+  for (int i = 0; i < n; ++i) p.push_back({shift + i / 3.0, -shift - i * 0.1, 1e-9 * i});
+  return p;
+}
+
+inline bool same_bits(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
+
+inline void expect_same_bits(const std::vector<Vec3>& got, const std::vector<Vec3>& want) {
+  ASSERT_EQ(got.size(), want.size());
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    EXPECT_TRUE(same_bits(got[i].x, want[i].x)) << "grain " << i << " x";
+    EXPECT_TRUE(same_bits(got[i].y, want[i].y)) << "grain " << i << " y";
+    EXPECT_TRUE(same_bits(got[i].z, want[i].z)) << "grain " << i << " z";
+  }
+}
+
+inline void expect_same_record(const TapRecord& got, const TapRecord& want) {
+  EXPECT_EQ(got.realization, want.realization);
+  EXPECT_EQ(got.tap, want.tap);
+  EXPECT_TRUE(same_bits(got.phi, want.phi));
+  EXPECT_TRUE(same_bits(got.slab_lo, want.slab_lo));
+  EXPECT_TRUE(same_bits(got.slab_hi, want.slab_hi));
+  EXPECT_EQ(got.pulse_steps, want.pulse_steps);
+  EXPECT_EQ(got.settle_steps, want.settle_steps);
+  EXPECT_TRUE(same_bits(got.settle_time, want.settle_time));
+  EXPECT_TRUE(same_bits(got.kinetic_energy, want.kinetic_energy));
+  EXPECT_TRUE(same_bits(got.rotational_energy, want.rotational_energy));
+  EXPECT_TRUE(same_bits(got.max_overlap, want.max_overlap));
+  EXPECT_TRUE(same_bits(got.wall_seconds, want.wall_seconds));
+}
+
+// Runs f, expects a StoreError whose message contains `needle`.
+template <class F>
+void expect_store_error(F&& f, const std::string& needle) {
+  try {
+    f();
+    ADD_FAILURE() << "no StoreError; expected one mentioning '" << needle << "'";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos)
+        << "message '" << e.what() << "' does not mention '" << needle << "'";
+  }
+}
+
+}  // namespace taplab::store::test
