@@ -39,6 +39,25 @@ add_library(taplab_engine
 target_include_directories(taplab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_engine PUBLIC Threads::Threads)
 
+# observables/: the analysis behind the paper's figures (PHYSICS.md §5), pure functions on resting
+# states; Eigen for the fits, CGAL for the Voronoi tessellation (one translation unit).
+find_package(Eigen3 3.4 REQUIRED CONFIG)
+find_package(CGAL 5.5 REQUIRED CONFIG)
+add_library(taplab_observables
+  observables/histogram.cpp
+  observables/voronoi.cpp
+  observables/voronoi_stats.cpp
+  observables/radial_distribution.cpp
+  observables/contacts.cpp
+  observables/displacements.cpp
+  observables/heterogeneity.cpp
+  observables/diffusion.cpp
+  observables/compaction_fit.cpp
+)
+target_include_directories(taplab_observables PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+# The headers expose neither Eigen nor CGAL, so users of the library do not compile with them.
+target_link_libraries(taplab_observables PUBLIC taplab_engine PRIVATE Eigen3::Eigen CGAL::CGAL)
+
 # api/: the wire format (JSON scenes, validation with JSON pointers).
 add_library(taplab_api
   api/scene_json.cpp
@@ -80,4 +99,9 @@ target_link_libraries(taplab PRIVATE taplab_server)
 if(TAPLAB_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+option(TAPLAB_BUILD_BENCH "Build the benchmark programs in bench/" ON)
+if(TAPLAB_BUILD_BENCH)
+  add_subdirectory(bench)
 endif()

@@ -65,14 +65,19 @@ with_source() {
     printf '  %7s  %-24s %s\n' "$pct" "$where" "$text" | cut -c1-150
   done
 }
-# callgrind_annotate splits a function by the file of each inlined line: sum per function.
+# callgrind_annotate splits a function by the file of each inlined line: per function, sum the
+# self costs ($2 = sum), or take the largest inclusive cost ($2 = max: the entry of the function's
+# own file is the whole of it, the others are parts of it).
 per_function() {
-  awk '/^ *[0-9,]+ +\(/ {
-         n = $1; gsub(",", "", n); $1 = ""; $2 = ""; sub(/^ +/, "");
-         if ($0 ~ /PROGRAM TOTALS/) { total = n; next }
-         f = $0; sub(/^[^:]*:/, "", f); sub(/ \[[^]]*\]$/, "", f); sum[f] += n
+  awk -v mode="$2" '/PROGRAM TOTALS/ { total = $1; gsub(",", "", total); next }
+       /file:function/ { table = 1; next }
+       table && /^ *[0-9,]+ +\(/ {
+         n = $1; gsub(",", "", n); n += 0; $1 = ""; $2 = ""; sub(/^ +/, "");
+         f = $0; sub(/^[^:]*:/, "", f); sub(/ \[[^]]*\]$/, "", f)
+         if (mode == "max") { if (n > sum[f]) sum[f] = n } else sum[f] += n
        }
-       END { for (f in sum) printf "%6.2f%%  %s\n", 100 * sum[f] / total, f }' | sort -rn | head -"$1"
+       END { for (f in sum) printf "%6.2f%%  %s\n", 100 * sum[f] / total, f }' | sort -rn |
+    awk -v k="$1" 'NR <= k'  # not head: an early exit would fail the pipeline (pipefail)
 }
 
 if perf record -e cpu-clock -o /dev/null -- true > /dev/null 2>&1; then
@@ -81,7 +86,8 @@ if perf record -e cpu-clock -o /dev/null -- true > /dev/null 2>&1; then
     "$BIN" run "$SCENE" "$PERF_STEPS" --dir "$WORK" > /dev/null 2> "$WORK/perf-record.log"
   echo "-- per function --"
   perf report -i "$WORK/perf.data" --stdio --no-children --sort symbol --percent-limit 0.3 \
-    2> /dev/null | grep -v '^#' | grep -v '^$' | tidy | cut -c1-150
+    2> /dev/null | grep -v '^#' | grep -v '^$' | tidy | sed 's/[[:space:]]*-[[:space:]]*-[[:space:]]*$//' |
+    cut -c1-150
   echo "-- per source line (functions inlined into their callers show here) --"
   perf report -i "$WORK/perf.data" --stdio --no-children --sort srcline --percent-limit 1 \
     2> /dev/null | grep -v '^#' | grep -v '^$' | tidy | with_source
@@ -96,11 +102,12 @@ if command -v valgrind > /dev/null; then
   valgrind --tool=callgrind --callgrind-out-file="$WORK/callgrind.out" \
     "$BIN" run "$SCENE" "$CALLGRIND_STEPS" --dir "$WORK" > /dev/null 2> "$WORK/callgrind.log"
   echo "-- self (exclusive), % of all instructions --"
-  callgrind_annotate --threshold=100 "$WORK/callgrind.out" 2> /dev/null | tidy | per_function 15 |
+  callgrind_annotate --auto=no --threshold=100 "$WORK/callgrind.out" 2> /dev/null | tidy |
+    per_function 15 sum |
     cut -c1-150
   echo "-- inclusive --"
-  callgrind_annotate --inclusive=yes --threshold=100 "$WORK/callgrind.out" 2> /dev/null | tidy |
-    per_function 15 | cut -c1-150
+  callgrind_annotate --auto=no --inclusive=yes --threshold=100 "$WORK/callgrind.out" 2> /dev/null | tidy |
+    per_function 15 max | cut -c1-150
 else
   echo "== valgrind not installed: no callgrind section =="
 fi

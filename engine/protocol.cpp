@@ -289,7 +289,8 @@ Realization::Realization(const Scene& scene, const Checkpoint& c)
     case FloorType::flat:
     case FloorType::none:
       if (!c.floor.empty())
-        fail("it holds " + std::to_string(c.floor.size()) + " floor grains but the scene's floor is " +
+        fail("it holds " + std::to_string(c.floor.size()) +
+             " floor grains but the scene's floor is " +
              (scene.floor.type == FloorType::flat ? "flat" : "none"));
       break;
   }

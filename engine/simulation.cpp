@@ -236,7 +236,8 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
     if (sp.j < 0 || sp.j >= n || sp.j == sp.i || (sp.j < nm && sp.j < sp.i))
       fail(which + ": j must be a mobile grain above i or a floor grain (grains 0.." +
            std::to_string(n - 1) + ", mobile 0.." + std::to_string(nm - 1) + ")");
-    if (k > 0 && (springs[k - 1].i > sp.i || (springs[k - 1].i == sp.i && springs[k - 1].j >= sp.j)))
+    const Spring* prev = k > 0 ? &springs[k - 1] : nullptr;
+    if (prev && (prev->i > sp.i || (prev->i == sp.i && prev->j >= sp.j)))
       fail(which + ": the springs are not strictly ordered by (i, j)");
     PairList& pl = sp.j < nm ? nlist_.mobile : nlist_.frozen;
     const auto row = pl.j.begin();

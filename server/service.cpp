@@ -4,10 +4,14 @@
 #include <pthread.h>
 #include <unistd.h>
 
+#include <cerrno>
+#include <charconv>
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <map>
 #include <regex>
+#include <set>
 #include <thread>
 
 #include <httplib.h>
@@ -137,13 +141,32 @@ json tap_view(const engine::TapRecord& t) {
           {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds}};
 }
 
+// A query parameter that must be a whole number; anything else (text, an empty value, a number
+// beyond 32 bits) is the client's mistake: std::invalid_argument, which the exception handler
+// answers with 400. (std::stol's own std::out_of_range used to reach the handler as a 500.)
 std::optional<int> int_param(const httplib::Request& rq, const char* name) {
   if (!rq.has_param(name)) return std::nullopt;
   const std::string v = rq.get_param_value(name);
-  std::size_t used = 0;
-  const long n = std::stol(v, &used);
-  if (used != v.size() || n < INT32_MIN || n > INT32_MAX) throw std::invalid_argument(name);
-  return static_cast<int>(n);
+  int n = 0;
+  const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), n);
+  if (v.empty() || ec != std::errc() || end != v.data() + v.size())
+    throw std::invalid_argument(std::string(name) + " must be a whole number (32-bit), got '" + v +
+                                "'");
+  return n;
+}
+
+// The {id} of a job route. Digits too many for an int64 name no job: nullopt, answered 404
+// (std::stoll threw std::out_of_range, answered 500).
+std::optional<std::int64_t> job_id(const httplib::Request& rq) {
+  const std::string v = rq.matches[1];
+  std::int64_t id = 0;
+  const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), id);
+  if (ec != std::errc() || end != v.data() + v.size()) return std::nullopt;
+  return id;
+}
+
+void no_such_job(httplib::Response& rs, const httplib::Request& rq) {
+  error_reply(rs, 404, "no such job", "job " + std::string(rq.matches[1]));
 }
 
 // Metrics group requests by route, not by job id.
@@ -153,6 +176,20 @@ std::string route_of(const std::string& path) {
 }
 
 thread_local Clock::time_point request_started;
+
+// Whether a process with this pid may still be running a daemon. kill(pid, 0) alone took EPERM (a
+// live process of another user) for dead, and a zombie (exited, not yet reaped by its parent) for
+// alive.
+bool process_alive(pid_t pid) {
+  if (kill(pid, 0) != 0) return errno == EPERM;
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string line;
+  if (!std::getline(stat, line)) return true;  // no /proc: trust kill()
+  const auto close = line.rfind(')');          // "pid (comm) S ...": comm may hold spaces
+  if (close == std::string::npos || close + 2 >= line.size()) return true;
+  const char state = line[close + 2];
+  return state != 'Z' && state != 'X';
+}
 
 }  // namespace
 
@@ -176,18 +213,23 @@ Service::~Service() { stop(); }
 int Service::start() {
   store::Store db(opt_.db);  // creates and migrates the file before anyone else opens it
   // A daemon that died on this host left its tasks leased to workers that no longer exist.
+  // Before our workers start, no task can be held by this process: one marked with our own pid
+  // belongs to an earlier daemon that had the same pid (a container's daemon is pid 1 on every
+  // start). Each dead daemon's prefix is released once (once per task counted its tasks again
+  // for every one of them in the log line).
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   const std::string prefix = std::string(host) + "/";
-  int released = 0;
+  std::set<pid_t> gone;
   for (const auto& job : db.jobs(std::string_view("running"), 100000, 0))
     for (const auto& t : db.tasks(job.id)) {
       if (t.status != "running" || !t.worker || t.worker->rfind(prefix, 0) != 0) continue;
       const std::string rest = t.worker->substr(prefix.size());
       const pid_t pid = static_cast<pid_t>(std::atol(rest.c_str()));
-      if (pid > 0 && pid != getpid() && kill(pid, 0) != 0)
-        released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
+      if (pid > 0 && (pid == getpid() || !process_alive(pid))) gone.insert(pid);
     }
+  int released = 0;
+  for (const pid_t pid : gone) released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
   if (released > 0)
     log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
 
@@ -200,9 +242,15 @@ int Service::start() {
   return port_;
 }
 
+// serving_ is true from just before listening until listen_after_bind() returns. run() and stop()
+// each write their own flag before reading the other's (sequentially consistent atomics), so at
+// least one sees the other: a stop() that came first makes run() return at once (it used to
+// listen for ever: stop() had skipped http_->stop() because serving_ was still false, which a
+// SIGTERM during start-up, or a test stopping a service right after starting its thread, hit).
 void Service::run() {
   serving_ = true;
-  http_->listen_after_bind();
+  if (!stopping_) http_->listen_after_bind();
+  serving_ = false;
 }
 
 bool Service::running() const { return http_->is_running(); }
@@ -211,8 +259,11 @@ void Service::stop() {
   if (stopping_.exchange(true)) return;
   log_line("stopping: no new requests; running taps finish and checkpoint");
   // cpp-httplib 0.11 ignores stop() until the server is running.
+  // The wait also ends when run() returns without having run the server (it saw stopping_, or
+  // listening failed), instead of spinning for ever.
   if (serving_) {
-    while (!http_->is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    while (serving_ && !http_->is_running())
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
     http_->stop();
   }
   workers_->stop();
@@ -235,7 +286,10 @@ void Service::routes() {
     std::snprintf(line, sizeof line, "%s %s %d %.1f ms", rq.method.c_str(), rq.path.c_str(),
                   rs.status, ms);
     log_line(line);
-    metrics_.http_request(route_of(rq.path), rs.status);
+    // A path no route matched is counted as "unmatched": one label per path a scanner tries
+    // would grow the metrics without bound.
+    const bool unmatched = rs.status == 404 && rq.matches.empty();
+    metrics_.http_request(unmatched ? "unmatched" : route_of(rq.path), rs.status);
   });
   svr.set_error_handler([](const httplib::Request& rq, httplib::Response& rs) {
     if (!rs.body.empty()) return;
@@ -256,15 +310,22 @@ void Service::routes() {
   });
 
   svr.Post("/v1/jobs", [this, db](const httplib::Request& rq, httplib::Response& rs) {
-    json doc;
-    try {
-      doc = json::parse(rq.body);
-    } catch (const json::parse_error& e) {
-      return error_reply(rs, 400, "body is not JSON", e.what());
+    // Syntax first (400), then the scene (422). The scene is read by api::parse_scene, as
+    // `taplab validate` reads it, so that duplicate keys and numbers beyond a double (1e999) are
+    // reported as invalid fields: json::parse + scene_from_json accepted the first silently and
+    // let the second escape as a 500.
+    if (!json::accept(rq.body)) {
+      std::string detail = "the body is not a JSON document";
+      try {
+        const json unused = json::parse(rq.body);  // throws: its message is the detail
+      } catch (const json::exception& e) {
+        detail = e.what();
+      }
+      return error_reply(rs, 400, "body is not JSON", detail);
     }
     engine::Scene scene;
     try {
-      scene = api::scene_from_json(doc);
+      scene = api::parse_scene(rq.body);
     } catch (const api::SceneErrors& e) {
       json problems = json::array();
       for (const auto& fe : e.errors)
@@ -286,9 +347,12 @@ void Service::routes() {
     log_line("job " + std::to_string(id) + ": queued (" + std::to_string(scene.grains.count) +
              " grains, " + std::to_string(scene.realizations) + " realization(s), " +
              std::to_string(taps) + " taps)");
+    // The answer shows the job as created (queued): read it before waking the workers, which
+    // could otherwise claim it first and make a 201 say "running".
+    const json created = job_view(*st.job(id), st.tasks(id));
     workers_->notify();
     rs.set_header("Location", "/v1/jobs/" + std::to_string(id));
-    reply(rs, 201, job_view(*st.job(id), st.tasks(id)));
+    reply(rs, 201, created);
   });
 
   svr.Get("/v1/jobs", [db](const httplib::Request& rq, httplib::Response& rs) {
@@ -318,7 +382,9 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+))", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const std::int64_t id = std::stoll(rq.matches[1]);
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    const std::int64_t id = *id_;
     store::Store& st = reader(db);
     const auto job = st.job(id);
     if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
@@ -326,7 +392,9 @@ void Service::routes() {
   });
 
   svr.Delete(R"(/v1/jobs/(\d+))", [this, db](const httplib::Request& rq, httplib::Response& rs) {
-    const std::int64_t id = std::stoll(rq.matches[1]);
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    const std::int64_t id = *id_;
     store::Store& st = reader(db);
     if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
     if (!st.request_cancel(id))
@@ -337,7 +405,9 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/phi)", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const std::int64_t id = std::stoll(rq.matches[1]);
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    const std::int64_t id = *id_;
     store::Store& st = reader(db);
     const auto job = st.job(id);
     if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
@@ -372,7 +442,9 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/taps)", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const std::int64_t id = std::stoll(rq.matches[1]);
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    const std::int64_t id = *id_;
     store::Store& st = reader(db);
     if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
     const auto from = int_param(rq, "from"), to = int_param(rq, "to");
@@ -383,7 +455,9 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/events)", [this, db](const httplib::Request& rq, httplib::Response& rs) {
-    const std::int64_t id = std::stoll(rq.matches[1]);
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    const std::int64_t id = *id_;
     if (!reader(db).job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
     struct Cursor {
       std::map<int, int> next_tap;  // per realization: the next tap to announce

@@ -60,6 +60,9 @@ void WorkerPool::stop() {
       if (t.joinable()) t.join();
     return;
   }
+  // Taking the lock orders this after any worker's check of the wait predicate: without it a
+  // worker between its check and its wait missed the notification and slept out its timeout.
+  { std::lock_guard lock(mu_); }
   cv_.notify_all();
   for (auto& t : threads_)
     if (t.joinable()) t.join();
@@ -149,6 +152,11 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     int next_tap = 1;
     if (claim.checkpoint_tap) {
       const engine::Checkpoint ck = engine::decode_checkpoint(claim.checkpoint);
+      if (ck.realization != r || ck.tap != *claim.checkpoint_tap)
+        throw std::runtime_error("checkpoint of realization " + std::to_string(ck.realization) +
+                                 " after tap " + std::to_string(ck.tap) + " stored for realization " +
+                                 std::to_string(r) + " after tap " +
+                                 std::to_string(*claim.checkpoint_tap));
       real = std::make_unique<engine::Realization>(scene, ck);
       next_tap = *claim.checkpoint_tap + 1;
       log_line(who + ": resumed from the checkpoint after tap " +
@@ -165,11 +173,22 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
       if (next_tap <= 1) record(*real, real->run_for_duration(), false);
     } else {
       if (!claim.checkpoint_tap) record(*real, real->prepare(), true);
+      // The state the next tap starts from is in a checkpoint: after tap 0, after a resume, and
+      // after every checkpointed tap. A stop that finds it so returns at once; it used to start
+      // one more tap first (a stop during the preparation waited for the preparation and then a
+      // whole tap).
+      bool checkpointed = true;
       for (int n = next_tap; n <= taps; ++n) {
+        if (stopping_ && checkpointed) {
+          log_line(who + ": stopping before tap " + std::to_string(n) + " (tap " +
+                   std::to_string(n - 1) + " is checkpointed)");
+          return;  // released by stop(); the next daemon resumes it
+        }
         const engine::TapRecord rec = real->tap(n);
         const bool last = n == taps;
         const bool checkpoint = !last && (stopping_ || n % opt_.checkpoint_every == 0);
         record(*real, rec, checkpoint);
+        checkpointed = checkpoint;
         if (stopping_ && !last) {
           log_line(who + ": stopping after tap " + std::to_string(n) + " (checkpointed)");
           return;  // released by stop(); the next daemon resumes it

@@ -13,6 +13,7 @@ function(taplab_test_suite name folder)
 endfunction()
 
 taplab_test_suite(test_engine engine taplab_engine)
+taplab_test_suite(test_observables observables taplab_observables)
 taplab_test_suite(test_api api taplab_api)
 taplab_test_suite(test_store store taplab_store)
 taplab_test_suite(test_server server taplab_server)

@@ -352,7 +352,10 @@ TEST(CheckpointFormat, InconsistentContentIsRejectedEvenWithAValidChecksum) {
     EXPECT_NE(why.find(part), std::string::npos) << "'" << why << "' lacks '" << part << "'";
   };
   // One more x and one fewer v: same size, inconsistent counts.
-  expect_has(edited([&](Bytes& b) { put_u64(b, kCountsOffset + 8, 5); put_u64(b, kCountsOffset + 16, 3); }),
+  expect_has(edited([&](Bytes& b) {
+               put_u64(b, kCountsOffset + 8, 5);
+               put_u64(b, kCountsOffset + 16, 3);
+             }),
              "3 velocities for 5 mobile grains");
   expect_has(edited([&](Bytes& b) {
                put_u64(b, x0, std::bit_cast<std::uint64_t>(std::nan("")));
@@ -362,7 +365,8 @@ TEST(CheckpointFormat, InconsistentContentIsRejectedEvenWithAValidChecksum) {
   expect_has(edited([&](Bytes& b) { put_u64(b, 20, std::bit_cast<std::uint64_t>(-1.0)); }),
              "time");
   // Spring 3 is (3, 5): j = 6 is past the 6 grains, j = 2 below i is a mobile pair stored twice.
-  expect_has(edited([&](Bytes& b) { put_u32(b, springs + 32 * 3 + 4, 6); }), "spring 3 (i = 3, j = 6)");
+  expect_has(edited([&](Bytes& b) { put_u32(b, springs + 32 * 3 + 4, 6); }),
+             "spring 3 (i = 3, j = 6)");
   expect_has(edited([&](Bytes& b) { put_u32(b, springs + 32 * 3 + 4, 2); }), "j must be");
   expect_has(edited([&](Bytes& b) { put_u32(b, springs + 32 * 3, 4); }), "i is not a mobile grain");
   expect_has(edited([&](Bytes& b) { put_u32(b, springs + 32 * 1 + 4, 1); }), "strictly ordered");

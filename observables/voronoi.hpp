@@ -1,0 +1,98 @@
+// Voronoi volumes of the grains and the statistics of their distribution (paper Sec. "Voronoi
+// tessellation", Fig. 6; PHYSICS.md §5): P(v), its collapse sigma_v P(v) against
+// (v - <v>)/sigma_v, and the k-Gamma shape parameter of Aste and Di Matteo.
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "engine/vec3.hpp"
+#include "observables/histogram.hpp"
+
+namespace taplab::observables {
+
+using Vec3 = engine::Vec3;
+
+// The starting image margin when the caller gives none: 2.5 mean spacings
+// (side^2 (z_hi - z_lo) / n)^(1/3), and never less than `at_least` (in the caller's length unit;
+// the default 2.0 is 2 d for the paper's d = 1 cm: DEPENDENCIES.md measured 1.5 d to give 5 %
+// errors in a pack). It is only a start: voronoi_cells() verifies it and grows it when needed.
+double default_voronoi_margin(std::size_t n, double side, double z_lo, double z_hi,
+                              double at_least = 2.0);
+
+struct VoronoiOptions {
+  // Width of the layer of periodic and mirror images around the box [length]; absent:
+  // default_voronoi_margin(n, side, z_lo, z_hi, margin_at_least).
+  std::optional<double> margin;
+  double margin_at_least = 2.0;
+  // z periodic with period z_hi - z_lo instead of flat walls (bulk lattices, tests).
+  bool periodic_z = false;
+};
+
+struct VoronoiCells {
+  std::vector<double> volumes;   // one per generator, in the generators' order [length^3]
+  double margin_xy = 0;          // the margins that passed the exactness check [length]
+  double margin_z = 0;
+  int attempts = 0;              // tessellations built (1 unless the margin had to grow)
+  std::size_t points = 0;        // generators + images in the last tessellation
+};
+
+// Volume of the Voronoi cell of every generator in the box [0, side)^2 x [z_lo, z_hi], x and y
+// periodic with period `side` (generators' x, y are wrapped; unwrapped positions are fine), z
+// bounded by flat walls at z_lo and z_hi: the cells are those of the points plus their mirror
+// images across both walls, which is the Voronoi tessellation clipped by the walls (PHYSICS.md §5:
+// floor grains are generators too; keep only the bulk grains' volumes for statistics).
+//
+// Method: a CGAL Delaunay_triangulation_3 (exact predicates, inexact constructions) of the
+// generators, their periodic images with x or y within `margin` outside the box and the mirror
+// images within `margin` beyond each wall. The cell of a generator is the dual of its Delaunay
+// star: for each Delaunay edge (p, q) the Voronoi face is the polygon of the circumcentres of the
+// tetrahedra around the edge; the cell volume is the sum of the tetrahedra from p to a fan
+// triangulation of every face.
+// Exactness check: when the circumsphere of every tetrahedron incident to a generator lies inside
+// the region where all images are present, those tetrahedra are Delaunay for the infinite
+// periodic-mirrored point set, so the cell is exact. If any fails (or a cell is unbounded), the
+// margin it crossed (x-y or z, separately) is multiplied by 1.5 and the tessellation rebuilt, so
+// the result never depends on the margin, only the cost. Cost: a 1600-grain bed with its floor,
+// walls at z = 0 and the pack top, takes ~65 ms (two attempts: the large empty circumspheres
+// under the top wall need a 3.7 d margin in x-y), ~6400 points.
+//
+// A generator exactly on a wall is its own mirror image: its cell is symmetric about the wall and
+// the half inside the box is reported. The cells of all generators add up to side^2 (z_hi - z_lo).
+// Throws std::invalid_argument for side <= 0, z_hi <= z_lo, a non-finite generator, one outside
+// [z_lo, z_hi] (walls), or two generators that coincide (also through a periodic image).
+VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double z_lo, double z_hi,
+                           const VoronoiOptions& options = {});
+
+// voronoi_cells(...).volumes.
+std::vector<double> voronoi_volumes(std::span<const Vec3> generators, double side, double z_lo,
+                                    double z_hi, const VoronoiOptions& options = {});
+
+struct VoronoiStats {
+  std::size_t samples = 0;
+  double mean = 0;        // <v>
+  double sigma = 0;       // sample standard deviation (n - 1) sigma_v
+  double skewness = 0;    // m3 / m2^(3/2) of the sample (population moments)
+  // k-Gamma shape k = (<v> - v_min)^2 / sigma_v^2 (PHYSICS.md §5, Aste and Di Matteo). v_min is
+  // the caller's value when given (Aste's 0.694 d^3 for monodisperse spheres), otherwise the
+  // smallest volume of the sample (which depends on the sample size: more cells, smaller min).
+  double v_min = 0;
+  bool v_min_given = false;
+  double k = 0;
+  // Moment estimate for comparison: a k-Gamma has skewness 2/sqrt(k), hence k = 4 / skewness^2
+  // and v_min = <v> - 2 sigma_v / skewness. NaN when the skewness is not positive.
+  double k_moments = 0, v_min_moments = 0;
+  Histogram p_v;        // P(v) on [min, max]
+  // The histogram of the reduced volume x = (v - <v>)/sigma_v: its density is sigma_v P(v), the
+  // quantity of the paper's collapse (Fig. 6b).
+  Histogram collapsed;
+};
+
+// Throws std::invalid_argument for fewer than 2 volumes or bins < 1. With sigma_v = 0 the
+// reduced histogram is left empty and k is NaN.
+VoronoiStats voronoi_stats(std::span<const double> volumes, int bins,
+                           std::optional<double> v_min = std::nullopt);
+
+}  // namespace taplab::observables
