@@ -104,17 +104,26 @@ inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double o
     Vec3 s = *shear;
     if constexpr (kAdvance) {
       s += vt * md.dt;
-      // Keep the spring in the tangent plane with its length (the contact frame rotates).
-      const double len2 = norm2(s);
-      s -= dot(s, n) * n;
-      const double proj2 = norm2(s);
-      if (proj2 > 0 && len2 != proj2) s *= std::sqrt(len2 / proj2);
+      // Keep the spring in the tangent plane with its length (the contact frame rotates):
+      // remove the normal part sn, then stretch by sqrt(1 + x), x = sn^2 / |s_t|^2. The frame
+      // turns ~1e-5 rad a step, so x is tiny and 1 + x/2 is sqrt(1 + x) to double precision
+      // (the next term, x^2/8, is below 2e-17 for x < 1e-8): no sqrt in the common case.
+      const double sn = dot(s, n);
+      if (sn != 0) {
+        s -= sn * n;
+        const double proj2 = norm2(s);
+        if (proj2 > 0) {
+          const double x = sn * sn / proj2;
+          s *= x < 1e-8 ? 1.0 + 0.5 * x : std::sqrt(1.0 + x);
+        }
+      }
     }
-    Vec3 ft = -md.kt * s - m_eff * md.gamma_t * vt;
+    Vec3 ft = -md.kt * s;
+    if (md.gamma_t != 0) ft -= m_eff * md.gamma_t * vt;  // Silbert's model has gamma_t = 0
     const double ft2 = norm2(ft);
-    const double cap = md.mu * norm(fn);
-    if (ft2 > cap * cap) {
-      ft *= cap / std::sqrt(ft2);
+    const double cap2 = md.mu * md.mu * norm2(fn);  // (mu |F_n|)^2, no sqrt unless capping
+    if (ft2 > cap2) {
+      ft *= std::sqrt(cap2 / ft2);
       // The spring is reset to the length consistent with the capped force.
       s = md.kt > 0 ? (-1.0 / md.kt) * (ft + m_eff * md.gamma_t * vt) : Vec3{};
     }
@@ -374,7 +383,9 @@ void Simulation::contact_forces() {
       const Vec3 dx{xi.x - x[j].x - pm.kx[k] * L, xi.y - x[j].y - pm.ky[k] * L, xi.z - x[j].z};
       const double r2 = norm2(dx);
       if (r2 >= d2) {
-        if constexpr (kFriction && kAdvance) pm.shear[k] = Vec3{};  // the contact opened
+        // The contact opened: drop its spring (written only when there is one to drop).
+        if constexpr (kFriction && kAdvance)
+          if (pm.shear[k].x != 0 || pm.shear[k].y != 0 || pm.shear[k].z != 0) pm.shear[k] = Vec3{};
         continue;
       }
       const double r = std::sqrt(r2);
@@ -402,7 +413,8 @@ void Simulation::contact_forces() {
       const Vec3 dx{xi.x - x[j].x - pf.kx[k] * L, xi.y - x[j].y - pf.ky[k] * L, xi.z - x[j].z};
       const double r2 = norm2(dx);
       if (r2 >= d2) {
-        if constexpr (kFriction && kAdvance) pf.shear[k] = Vec3{};
+        if constexpr (kFriction && kAdvance)
+          if (pf.shear[k].x != 0 || pf.shear[k].y != 0 || pf.shear[k].z != 0) pf.shear[k] = Vec3{};
         continue;
       }
       const double r = std::sqrt(r2);
