@@ -88,10 +88,13 @@ add_library(taplab_server
   server/metrics.cpp
   server/log.cpp
   server/client.cpp
+  server/svg.cpp
+  server/analyze.cpp
 )
 target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
-target_link_libraries(taplab_server PUBLIC taplab_engine taplab_api taplab_store PkgConfig::HTTPLIB)
+target_link_libraries(taplab_server PUBLIC taplab_engine taplab_api taplab_store taplab_observables
+  PkgConfig::HTTPLIB)
 
 add_executable(taplab server/main.cpp)
 target_link_libraries(taplab PRIVATE taplab_server)

@@ -1,6 +1,7 @@
 #include "api/scene_json.hpp"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <climits>
 #include <cmath>
@@ -119,6 +120,7 @@ constexpr Range kAtLeastOne{1.0, false};
 constexpr Range closed(double lo, double hi) { return {lo, false, hi, false}; }
 constexpr Range open_closed(double lo, double hi) { return {lo, true, hi, false}; }
 constexpr Range open(double lo, double hi) { return {lo, true, hi, true}; }
+constexpr Range kBins = closed(1, 10000);  // histogram bins of an observable
 
 template <class E>
 struct EnumName {
@@ -231,6 +233,45 @@ void visit_scene(V& v, S& s) {
     w.field("positions", initial.positions);
     w.field("velocities", initial.velocities);
     w.field("angular_velocities", initial.angular_velocities);
+  });
+  // Observables (docs/SCENE.md, `observe`): present = computed. The consistency checks (taps
+  // against protocol.taps, distances against the box, grain indices) are in check_observe.
+  v.object("observe", [&](V& w) {
+    auto& o = s.observe;
+    w.optional_object("voronoi", o.voronoi, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("bins", e.bins, kBins);
+      x.field("range", e.range);
+    });
+    w.optional_object("gr", o.gr, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("r_max", e.r_max, kPositive);
+      x.field("bins", e.bins, kBins);
+    });
+    w.optional_object("forces", o.forces, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("slab", e.slab);
+      x.field("bins", e.bins, kBins);
+      x.field("range", e.range);
+    });
+    w.optional_object("displacements", o.displacements, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("bins", e.bins, kBins);
+      x.field("max", e.max, kPositive);
+    });
+    w.optional_object("heterogeneity", o.heterogeneity, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("fractions", e.fractions, open_closed(0, 1));
+      x.field("cutoff", e.cutoff, kPositive);
+    });
+    w.optional_object("correlations", o.correlations, [&](V& x, auto& e) {
+      x.field("taps", e.taps);
+      x.field("bins", e.bins, kBins);
+      x.field("volume_range", e.volume_range);
+      x.field("compression_range", e.compression_range);
+    });
+    w.optional_object("msd", o.msd, [&](V& x, auto& e) { x.field("waiting_taps", e.waiting_taps, kNonNegative); });
+    w.optional_object("trajectories", o.trajectories, [&](V& x, auto& e) { x.field("grains", e.grains); });
   });
 }
 
@@ -453,6 +494,100 @@ class Reader {
                      std::to_string(kMaxListed) + " are)");
   }
 
+  // A tap schedule: [n, ...], "all", "every K" or "last".
+  void field(const char* key, engine::TapSchedule& out) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    constexpr const char* kWhat = "must be a list of tap numbers, \"all\", \"every K\" (K a positive integer) or "
+                                  "\"last\", got ";
+    if (v->is_string()) {
+      const std::string& text = v->get_ref<const std::string&>();
+      if (text == "all") {
+        out = engine::TapSchedule::all_taps();
+        return;
+      }
+      if (text == "last") {
+        out = engine::TapSchedule::last_tap();
+        return;
+      }
+      constexpr std::string_view kEvery = "every ";
+      if (text.size() > kEvery.size() && std::string_view(text).substr(0, kEvery.size()) == kEvery) {
+        const std::string_view digits = std::string_view(text).substr(kEvery.size());
+        int k = 0;
+        const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), k);
+        if (digits.front() >= '1' && digits.front() <= '9' && ec == std::errc{} &&
+            end == digits.data() + digits.size()) {
+          out = engine::TapSchedule::every_k(k);
+          return;
+        }
+      }
+      d_.fail(p, kWhat + describe(*v));
+      return;
+    }
+    if (!v->is_array()) {
+      d_.fail(p, kWhat + describe(*v));
+      return;
+    }
+    std::vector<int> taps;
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      const json& e = (*v)[i];
+      if (auto n = integer(e, child(p, i), "a tap number"))
+        taps.push_back(*n);
+      else
+        taps.push_back(-1);  // placeholder keeps the indices; its pointer is marked failed
+    }
+    out = engine::TapSchedule::taps(std::move(taps));
+  }
+
+  // [lo, hi]: two finite numbers.
+  void field(const char* key, std::array<double, 2>& out) {
+    const json* v = take(key);
+    if (!v) return;
+    if (auto pair = number_pair(*v, child(pointer_, key), "[lo, hi]")) out = *pair;
+  }
+
+  // "bulk" (nullopt) or [z_lo, z_hi].
+  void field(const char* key, std::optional<std::array<double, 2>>& out) {
+    const json* v = take(key);
+    if (!v) return;
+    if (v->is_string() && v->get_ref<const std::string&>() == "bulk") {
+      out.reset();
+      return;
+    }
+    if (auto pair = number_pair(*v, child(pointer_, key), "\"bulk\" or [z_lo, z_hi]")) out = *pair;
+  }
+
+  void field(const char* key, std::vector<double>& out, const Range&) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_array()) {
+      d_.fail(p, "must be an array of numbers, got " + describe(*v));
+      return;
+    }
+    out.clear();
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      auto x = number((*v)[i], child(p, i));
+      out.push_back(x ? *x : kNaN);
+    }
+  }
+
+  void field(const char* key, std::vector<int>& out) {
+    const json* v = take(key);
+    if (!v) return;
+    const std::string p = child(pointer_, key);
+    if (!v->is_array()) {
+      d_.fail(p, "must be an array of grain indices, got " + describe(*v));
+      return;
+    }
+    out.clear();
+    for (std::size_t i = 0; i < v->size(); ++i) {
+      auto n = integer((*v)[i], child(p, i), "a grain index");
+      out.push_back(n ? *n : -1);
+    }
+  }
+
   template <class F>
   void object(const char* key, F&& fill) {
     const json* v = take(key);
@@ -509,6 +644,37 @@ class Reader {
     return x;
   }
 
+  // An int written without a decimal point or exponent.
+  std::optional<int> integer(const json& v, const std::string& pointer, const char* what) {
+    if (v.is_number_float() || !v.is_number()) {
+      d_.fail(pointer, std::string("must be an integer (") + what + "), got " + describe(v));
+      return std::nullopt;
+    }
+    const bool fits = v.is_number_unsigned()
+                          ? v.get<std::uint64_t>() <= static_cast<std::uint64_t>(INT_MAX)
+                          : v.get<std::int64_t>() >= INT_MIN && v.get<std::int64_t>() <= INT_MAX;
+    if (!fits) {
+      d_.fail(pointer, std::string("must be ") + what + " that fits a 32-bit integer, got " + describe(v));
+      return std::nullopt;
+    }
+    return v.get<int>();
+  }
+
+  std::optional<std::array<double, 2>> number_pair(const json& v, const std::string& pointer,
+                                                   const char* form) {
+    if (!v.is_array() || v.size() != 2) {
+      d_.fail(pointer, std::string("must be ") + form + ", an array of 2 numbers, got " + describe(v));
+      return std::nullopt;
+    }
+    auto lo = number(v[0], child(pointer, std::size_t{0}));
+    auto hi = number(v[1], child(pointer, std::size_t{1}));
+    if (!lo || !hi) {
+      d_.mark_failed(pointer);
+      return std::nullopt;
+    }
+    return std::array<double, 2>{*lo, *hi};
+  }
+
   const json& object_;
   std::string pointer_;
   Diagnostics& d_;
@@ -538,6 +704,23 @@ class Writer {
     for (const auto& p : v) list.push_back(json::array({p.x, p.y, p.z}));
     out_[key] = std::move(list);
   }
+  void field(const char* key, const engine::TapSchedule& t) {
+    using Kind = engine::TapSchedule::Kind;
+    switch (t.kind) {
+      case Kind::all: out_[key] = "all"; return;
+      case Kind::last: out_[key] = "last"; return;
+      case Kind::every: out_[key] = "every " + std::to_string(t.every); return;
+      case Kind::list: out_[key] = t.list; return;
+    }
+    out_[key] = static_cast<int>(t.kind);  // not a valid scene: parse rejects it
+  }
+  void field(const char* key, const std::array<double, 2>& v) { out_[key] = json::array({v[0], v[1]}); }
+  void field(const char* key, const std::optional<std::array<double, 2>>& v) {
+    if (v) field(key, *v);
+    else out_[key] = "bulk";
+  }
+  void field(const char* key, const std::vector<double>& v, const Range&) { out_[key] = v; }
+  void field(const char* key, const std::vector<int>& v) { out_[key] = v; }
   template <class F>
   void object(const char* key, F&& fill) {
     json inner = json::object();
@@ -585,6 +768,85 @@ class Checker {
                     std::to_string(static_cast<long long>(static_cast<std::underlying_type_t<E>>(v))));
   }
   void field(const char*, const std::vector<std::string>&) {}  // see check_effects
+  void field(const char* key, const engine::TapSchedule& t) {
+    using Kind = engine::TapSchedule::Kind;
+    const std::string p = child(pointer_, key);
+    switch (t.kind) {
+      case Kind::all:
+      case Kind::last: return;
+      case Kind::every:
+        if (t.every < 1) d_.report(p, "\"every K\" needs K >= 1, got " + std::to_string(t.every));
+        return;
+      case Kind::list: {
+        if (t.list.empty()) d_.report(p, "must list at least one tap (leave the observable out to compute it never)");
+        for (std::size_t i = 0; i < t.list.size(); ++i) {
+          const std::string e = child(p, i);
+          if (d_.suppressed(e)) continue;
+          if (t.list[i] < 0) {
+            d_.report(e, "must be a tap number >= 0 (0 is the prepared pack), got " + std::to_string(t.list[i]));
+            continue;
+          }
+          for (std::size_t k = 0; k < i; ++k)
+            if (t.list[k] == t.list[i] && !d_.suppressed(child(p, k))) {
+              d_.report(e, "duplicate of " + child(p, k));
+              break;
+            }
+        }
+        return;
+      }
+    }
+    d_.report(p, "must be a list of taps, \"all\", \"every K\" or \"last\", got the value " +
+                     std::to_string(static_cast<int>(t.kind)));
+  }
+  // [lo, hi] ranges of histograms and bins: finite, 0 <= lo < hi.
+  void field(const char* key, const std::array<double, 2>& v) {
+    const std::string p = child(pointer_, key);
+    if (!std::isfinite(v[0]) || !std::isfinite(v[1]) || !(v[0] >= 0) || !(v[1] > v[0]))
+      d_.report(p, "must be [lo, hi] with 0 <= lo < hi, got [" + exact(v[0]) + ", " + exact(v[1]) + "]");
+  }
+  // A slab [z_lo, z_hi] in cm: finite, z_lo < z_hi (any height).
+  void field(const char* key, const std::optional<std::array<double, 2>>& v) {
+    if (!v) return;
+    const auto& s = *v;
+    if (!std::isfinite(s[0]) || !std::isfinite(s[1]) || !(s[1] > s[0]))
+      d_.report(child(pointer_, key),
+                "must be \"bulk\" or [z_lo, z_hi] with z_lo < z_hi, got [" + exact(s[0]) + ", " + exact(s[1]) + "]");
+  }
+  void field(const char* key, const std::vector<double>& v, const Range& each) {
+    const std::string p = child(pointer_, key);
+    if (v.empty()) d_.report(p, "must list at least one value");
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::string e = child(p, i);
+      if (d_.suppressed(e)) continue;
+      if (!std::isfinite(v[i]) || !each.contains(v[i])) {
+        d_.report(e, "must be " + each.text(false) + ", got " + exact(v[i]));
+        continue;
+      }
+      for (std::size_t k = 0; k < i; ++k)
+        if (v[k] == v[i]) {
+          d_.report(e, "duplicate of " + child(p, k));
+          break;
+        }
+    }
+  }
+  // Grain indices: >= 0 and distinct here; below grains.count in check_observe.
+  void field(const char* key, const std::vector<int>& v) {
+    const std::string p = child(pointer_, key);
+    if (v.empty()) d_.report(p, "must list at least one grain");
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const std::string e = child(p, i);
+      if (d_.suppressed(e)) continue;
+      if (v[i] < 0) {
+        d_.report(e, "must be a grain index >= 0, got " + std::to_string(v[i]));
+        continue;
+      }
+      for (std::size_t k = 0; k < i; ++k)
+        if (v[k] == v[i] && !d_.suppressed(child(p, k))) {
+          d_.report(e, "duplicate of " + child(p, k));
+          break;
+        }
+    }
+  }
   void field(const char* key, const std::vector<Vec3>& v) {
     const std::string p = child(pointer_, key);
     CappedList bad(d_, p, "non-finite entries");
@@ -902,12 +1164,73 @@ void check_protocol(const Scene& s, Diagnostics& d) {
                                               " s, got " + exact(p.max_settle_time));
 }
 
+// The observables against the rest of the scene: taps within the protocol, distances within half
+// the box (the nearest periodic image), grains that exist.
+void check_observe(const Scene& s, Diagnostics& d) {
+  const auto& o = s.observe;
+  if (o.empty()) return;
+  if (s.protocol.type != engine::ProtocolType::tap && d.usable({"/protocol/type"}))
+    d.report("/observe", "observables are measured at rest after each tap: they need protocol.type \"tap\"");
+  const int last = s.protocol.taps;
+  const bool taps_ok = d.usable({"/protocol/taps"});
+  // needs_previous: the observable is made of displacements from the previous tap.
+  auto check_taps = [&](const engine::TapSchedule& t, const std::string& p, bool needs_previous) {
+    if (!taps_ok || !d.usable({p})) return;
+    using Kind = engine::TapSchedule::Kind;
+    if (t.kind == Kind::every && t.every > last)
+      d.report(p, "\"every K\" needs K <= protocol.taps = " + std::to_string(last) + ", got K = " +
+                      std::to_string(t.every));
+    if (t.kind != Kind::list) return;
+    for (std::size_t i = 0; i < t.list.size(); ++i) {
+      const std::string e = child(p, i);
+      if (!d.usable({e})) continue;
+      if (t.list[i] > last)
+        d.report(e, "tap " + std::to_string(t.list[i]) + " is beyond protocol.taps = " + std::to_string(last));
+      else if (needs_previous && t.list[i] == 0)
+        d.report(e, "tap 0 (the prepared pack) has no previous tap to take displacements from");
+    }
+  };
+  const bool box_ok = d.usable({"/box/side", "/grains/diameter"});
+  const double half_box = s.box.side / (2 * s.grains.diameter);  // [d]
+  auto within_half_box = [&](double value, const std::string& p, const char* what) {
+    if (box_ok && d.usable({p}) && !(value <= half_box))
+      d.report(p, std::string("must be <= box.side / (2 d) = ") + approx(half_box) + " (" + what +
+                      " at the nearest periodic image only), got " + exact(value));
+  };
+  if (o.voronoi) check_taps(o.voronoi->taps, "/observe/voronoi/taps", false);
+  if (o.gr) {
+    check_taps(o.gr->taps, "/observe/gr/taps", false);
+    within_half_box(o.gr->r_max, "/observe/gr/r_max", "g(r) counts pairs");
+  }
+  if (o.forces) check_taps(o.forces->taps, "/observe/forces/taps", false);
+  if (o.displacements) check_taps(o.displacements->taps, "/observe/displacements/taps", true);
+  if (o.heterogeneity) {
+    check_taps(o.heterogeneity->taps, "/observe/heterogeneity/taps", true);
+    within_half_box(o.heterogeneity->cutoff, "/observe/heterogeneity/cutoff", "close pairs are counted");
+  }
+  if (o.correlations) check_taps(o.correlations->taps, "/observe/correlations/taps", true);
+  if (o.msd && taps_ok && d.usable({"/observe/msd/waiting_taps"}) && !(o.msd->waiting_taps < last))
+    d.report("/observe/msd/waiting_taps", "must be < protocol.taps = " + std::to_string(last) +
+                                              " (at least one tap after the waiting time), got " +
+                                              std::to_string(o.msd->waiting_taps));
+  if (o.trajectories && d.usable({"/grains/count"})) {
+    const auto& g = o.trajectories->grains;
+    for (std::size_t i = 0; i < g.size(); ++i) {
+      const std::string e = child("/observe/trajectories/grains", i);
+      if (d.usable({e}) && g[i] >= s.grains.count)
+        d.report(e, "grain " + std::to_string(g[i]) + " does not exist: grains.count is " +
+                        std::to_string(s.grains.count) + " (indices 0 to count - 1)");
+    }
+  }
+}
+
 void check_scene(const Scene& s, Diagnostics& d) {
   Checker checker(d, "");
   visit_scene(checker, s);
   check_effects(s, d);
   check_protocol(s, d);
   check_geometry(s, d);
+  check_observe(s, d);
 }
 
 Scene build_scene(const json& j, Diagnostics& d) {

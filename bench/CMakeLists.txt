@@ -12,6 +12,8 @@ if(NOT TARGET taplab_engine)
   endif()
   project(taplab_bench LANGUAGES CXX)
   set(TAPLAB_BUILD_TESTS OFF)
+  # The repository's own build adds bench/ too; here this directory defines the program.
+  set(TAPLAB_BUILD_BENCH OFF CACHE BOOL "" FORCE)
   add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/.. taplab EXCLUDE_FROM_ALL)
 endif()
 

@@ -3,6 +3,7 @@
 // JSON and validates them, the engine reads them. No JSON here.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -94,6 +95,106 @@ struct InitialSpec {
   std::vector<Vec3> angular_velocities;   // [1/s]; empty = zero
 };
 
+// ---- Observables computed by the service after a tap (docs/SCENE.md, `observe`; PHYSICS.md §5).
+// Each one present in ObserveSpec is computed; absent ones are not. Units: lengths in d unless
+// said otherwise (forces.slab is in cm), volumes in d^3, compressions in m g.
+
+// The taps an observable is computed after (0 is the prepared pack).
+struct TapSchedule {
+  enum class Kind { list, all, every, last };
+  Kind kind = Kind::all;
+  std::vector<int> list;  // Kind::list: these taps, in the order given (no duplicates)
+  int every = 1;          // Kind::every: the taps n = 0, K, 2K, ... (n % K == 0), K >= 1
+
+  static TapSchedule all_taps() { return {}; }
+  static TapSchedule every_k(int k) { return {Kind::every, {}, k}; }
+  static TapSchedule last_tap() { return {Kind::last, {}, 1}; }
+  static TapSchedule taps(std::vector<int> t) { return {Kind::list, std::move(t), 1}; }
+
+  // Whether tap `tap` is selected, for a protocol of `last` taps (protocol.taps).
+  bool includes(int tap, int last) const;
+  friend bool operator==(const TapSchedule&, const TapSchedule&) = default;
+};
+
+// P(v) of the bulk grains' Voronoi cells, its collapse and k-Gamma k.
+struct VoronoiObserve {
+  TapSchedule taps = TapSchedule::every_k(10);
+  int bins = 80;
+  std::array<double, 2> range{0.6, 1.4};  // [d^3] histogram range of v
+  friend bool operator==(const VoronoiObserve&, const VoronoiObserve&) = default;
+};
+
+// g(r) of the bulk grains.
+struct GrObserve {
+  TapSchedule taps = TapSchedule::every_k(50);
+  double r_max = 5.0;  // [d]; r_max d <= box.side / 2
+  int bins = 100;
+  friend bool operator==(const GrObserve&, const GrObserve&) = default;
+};
+
+// P(f/<f>) of the normal contact forces with contact points in a slab; compression per grain.
+struct ForcesObserve {
+  TapSchedule taps = TapSchedule::every_k(10);
+  std::optional<std::array<double, 2>> slab;  // [cm] z_lo < z < z_hi; empty = the bulk slab
+  int bins = 30;
+  std::array<double, 2> range{0.0, 6.0};      // [<f>] histogram range of f/<f>
+  friend bool operator==(const ForcesObserve&, const ForcesObserve&) = default;
+};
+
+// Per-tap displacements from the previous tap: P(dz), P(dh), alpha_2, cos alpha.
+struct DisplacementsObserve {
+  TapSchedule taps = TapSchedule::all_taps();
+  int bins = 100;
+  double max = 0.05;  // [d] P(dz) on [-max, max], P(dh) on [0, max]
+  friend bool operator==(const DisplacementsObserve&, const DisplacementsObserve&) = default;
+};
+
+// xi_p: clustering of the grains that moved most in the last tap.
+struct HeterogeneityObserve {
+  TapSchedule taps = TapSchedule::every_k(10);
+  std::vector<double> fractions{0.01, 0.02, 0.05, 0.1};  // p, each in (0, 1]
+  double cutoff = 1.2;                                    // [d]; cutoff d <= box.side / 2
+  friend bool operator==(const HeterogeneityObserve&, const HeterogeneityObserve&) = default;
+};
+
+// <|Delta|> against V_F and C, <C> against v, per grain of the bulk.
+struct CorrelationsObserve {
+  TapSchedule taps = TapSchedule::every_k(10);
+  int bins = 20;
+  std::array<double, 2> volume_range{0.6, 1.2};       // [d^3] bins of v (V_F: minus pi/6)
+  std::array<double, 2> compression_range{0.0, 60.0}; // [m g] bins of C
+  friend bool operator==(const CorrelationsObserve&, const CorrelationsObserve&) = default;
+};
+
+// Mean square displacement from tap waiting_taps on (from the stored positions, on request).
+struct MsdObserve {
+  int waiting_taps = 100;  // t_w [taps], < protocol.taps
+  friend bool operator==(const MsdObserve&, const MsdObserve&) = default;
+};
+
+// Trajectories of chosen grains over the taps (from the stored positions, on request).
+struct TrajectoriesObserve {
+  std::vector<int> grains{0};  // indices of mobile grains
+  friend bool operator==(const TrajectoriesObserve&, const TrajectoriesObserve&) = default;
+};
+
+struct ObserveSpec {
+  std::optional<VoronoiObserve> voronoi;
+  std::optional<GrObserve> gr;
+  std::optional<ForcesObserve> forces;
+  std::optional<DisplacementsObserve> displacements;
+  std::optional<HeterogeneityObserve> heterogeneity;
+  std::optional<CorrelationsObserve> correlations;
+  std::optional<MsdObserve> msd;
+  std::optional<TrajectoriesObserve> trajectories;
+
+  bool empty() const {
+    return !voronoi && !gr && !forces && !displacements && !heterogeneity && !correlations &&
+           !msd && !trajectories;
+  }
+  friend bool operator==(const ObserveSpec&, const ObserveSpec&) = default;
+};
+
 struct Scene {
   std::uint64_t seed = 1;
   int realizations = 1;
@@ -108,6 +209,7 @@ struct Scene {
   IntegratorSpec integrator;
   MeasureSpec measure;
   std::optional<InitialSpec> initial;
+  ObserveSpec observe;  // empty: nothing beyond the per-tap record
 
   bool has_effect(const std::string& name) const;
 };

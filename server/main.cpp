@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "server/analyze.hpp"
 #include "server/client.hpp"
 #include "server/run_job.hpp"
 #include "server/service.hpp"
@@ -19,6 +20,12 @@ const char* kUsage =
     "      a JSON summary on stdout\n"
     "  taplab validate SCENE.json\n"
     "      check a scene; prints every problem with its JSON pointer, exit 2 if any\n"
+    "  taplab analyze PACKING --observe voronoi,gr,forces [--box XMIN XMAX YMIN YMAX ZMIN ZMAX]\n"
+    "               [--slab ZLO ZHI] [--per-grain OUT.csv] [--diameter D] [--stiffness KN]\n"
+    "               [--bins N]\n"
+    "      the service's analyses on a packing you bring: `x y z` rows or extended XYZ (its\n"
+    "      Lattice= is the box unless --box is given); x and y periodic on a square base, flat\n"
+    "      walls at ZMIN and ZMAX; JSON on stdout, exit 2 for a bad file (with its line)\n"
     "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
     "      the HTTP service: a job queue on the SQLite store and W workers\n"
@@ -91,6 +98,7 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
       opt.threads = static_cast<int>(whole_number("--threads", a.options.at("--threads"), 1, 1024));
     return run_command(a.positional[0], opt);
   }
+  if (cmd == "analyze") return analyze::analyze_command(rest);
   if (cmd == "serve") {
     const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
                                 "--checkpoint-every", "--lease"}, {});

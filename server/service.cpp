@@ -215,8 +215,8 @@ int Service::start() {
   // A daemon that died on this host left its tasks leased to workers that no longer exist.
   // Before our workers start, no task can be held by this process: one marked with our own pid
   // belongs to an earlier daemon that had the same pid (a container's daemon is pid 1 on every
-  // start). Each dead daemon's prefix is released once (once per task counted its tasks again
-  // for every one of them in the log line).
+  // start). Each dead daemon's prefix is released once: releasing it once per task, as before,
+  // counted its tasks several times over in the log line.
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   const std::string prefix = std::string(host) + "/";
@@ -276,6 +276,10 @@ void Service::routes() {
 
   svr.new_task_queue = [n = opt_.http_threads] { return new httplib::ThreadPool(n); };
   svr.set_payload_max_length(opt_.max_body_bytes);
+  // cpp-httplib writes a response's headers and body in separate send() calls. With Nagle's
+  // algorithm on, a keep-alive client's delayed ACK held every body back ~40 ms (measured: GET
+  // /phi took a median 42 ms over a kept-alive connection, 1-4 ms over fresh ones).
+  svr.set_tcp_nodelay(true);
   svr.set_pre_routing_handler([](const httplib::Request&, httplib::Response&) {
     request_started = Clock::now();
     return httplib::Server::HandlerResponse::Unhandled;

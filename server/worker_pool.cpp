@@ -186,10 +186,13 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
         }
         const engine::TapRecord rec = real->tap(n);
         const bool last = n == taps;
-        const bool checkpoint = !last && (stopping_ || n % opt_.checkpoint_every == 0);
+        // Read once: a stop arriving between two reads returned after a tap recorded without
+        // its checkpoint (and logged "checkpointed").
+        const bool stop_now = stopping_;
+        const bool checkpoint = !last && (stop_now || n % opt_.checkpoint_every == 0);
         record(*real, rec, checkpoint);
         checkpointed = checkpoint;
-        if (stopping_ && !last) {
+        if (stop_now && !last) {
           log_line(who + ": stopping after tap " + std::to_string(n) + " (checkpointed)");
           return;  // released by stop(); the next daemon resumes it
         }

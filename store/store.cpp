@@ -292,6 +292,21 @@ std::vector<engine::Vec3> decode_points(std::span<const std::byte> bytes) {
   return points;
 }
 
+std::vector<std::byte> encode_doubles(std::span<const double> values) {
+  std::vector<std::byte> bytes(values.size() * sizeof(double));
+  if (!values.empty()) std::memcpy(bytes.data(), values.data(), bytes.size());
+  return bytes;
+}
+
+std::vector<double> decode_doubles(std::span<const std::byte> bytes) {
+  if (bytes.size() % sizeof(double) != 0)
+    throw StoreError("per-grain data of " + std::to_string(bytes.size()) +
+                     " bytes is not a whole number of doubles");
+  std::vector<double> values(bytes.size() / sizeof(double));
+  if (!values.empty()) std::memcpy(values.data(), bytes.data(), bytes.size());
+  return values;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Schema
 
@@ -397,6 +412,34 @@ CREATE TABLE checkpoints (
     REFERENCES tasks (job_id, realization) ON DELETE CASCADE
 );
 )sql",
+
+    // 3: observables computed after a tap (server/observe.hpp): one JSON result per tap and
+    // observable, stored with its tap row and deleted with it (or with the job), and the
+    // per-grain values behind a result, for export.
+    R"sql(
+CREATE TABLE observables (
+  job_id      INTEGER NOT NULL,
+  realization INTEGER NOT NULL,
+  tap         INTEGER NOT NULL,
+  name        TEXT NOT NULL CHECK (length(name) > 0),
+  data        TEXT NOT NULL CHECK (json_valid(data)),  -- the result, JSON
+  PRIMARY KEY (job_id, realization, tap, name),
+  FOREIGN KEY (job_id, realization, tap)
+    REFERENCES taps (job_id, realization, tap) ON DELETE CASCADE
+);
+
+-- One value per mobile grain, in the grains' order: N little-endian doubles (NaN: undefined).
+CREATE TABLE observable_grains (
+  job_id      INTEGER NOT NULL,
+  realization INTEGER NOT NULL,
+  tap         INTEGER NOT NULL,
+  name        TEXT NOT NULL,
+  data        BLOB NOT NULL,
+  PRIMARY KEY (job_id, realization, tap, name),
+  FOREIGN KEY (job_id, realization, tap, name)
+    REFERENCES observables (job_id, realization, tap, name) ON DELETE CASCADE
+);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -498,6 +541,24 @@ void require_finite(const engine::TapRecord& r, std::string_view doing) {
       {"wall_seconds", r.wall_seconds},
   };
   for (const auto& [field, value] : fields) require_finite(value, doing, field);
+}
+
+// Per-grain values: NaN means "undefined for this grain" and is kept; an infinity is an error.
+void require_no_infinity(std::span<const double> values, std::string_view doing,
+                         std::string_view name) {
+  for (std::size_t i = 0; i < values.size(); ++i)
+    if (std::isinf(values[i]))
+      throw StoreError(std::string(doing) + ": per-grain value " + std::to_string(i) +
+                       " of observable '" + std::string(name) + "' is " +
+                       (values[i] > 0 ? "+inf" : "-inf") +
+                       " (only finite values and NaN, for undefined, are stored)");
+}
+
+void require_observable_key(int realization, int tap, std::string_view name,
+                            std::string_view doing) {
+  if (realization < 0 || tap < 0)
+    throw StoreError(std::string(doing) + ": realization and tap must be >= 0");
+  if (name.empty()) throw StoreError(std::string(doing) + ": an observable needs a name");
 }
 
 void require_lease(double lease_seconds, std::string_view doing) {
@@ -645,6 +706,23 @@ Store::Store(const std::string& path) : db_(path) {
   select_positions_ = db_.prepare(
       "SELECT data FROM positions WHERE job_id = ?1 AND realization = ?2 AND tap = ?3");
   select_floor_ = db_.prepare("SELECT data FROM floors WHERE job_id = ?1 AND realization = ?2");
+  insert_observable_ = db_.prepare(
+      "INSERT INTO observables (job_id, realization, tap, name, data) VALUES (?1, ?2, ?3, ?4, ?5)");
+  insert_observable_grains_ = db_.prepare(
+      "INSERT INTO observable_grains (job_id, realization, tap, name, data) "
+      "VALUES (?1, ?2, ?3, ?4, ?5)");
+  select_observables_ = db_.prepare(
+      "SELECT realization, tap, name, data FROM observables WHERE job_id = ?1 "
+      "AND (?2 IS NULL OR realization = ?2) AND (?3 IS NULL OR name = ?3) "
+      "AND (?4 IS NULL OR tap = ?4) ORDER BY name, tap, realization");
+  select_observable_grains_ = db_.prepare(
+      "SELECT data FROM observable_grains "
+      "WHERE job_id = ?1 AND realization = ?2 AND tap = ?3 AND name = ?4");
+  select_observable_index_ = db_.prepare(
+      "SELECT o.name, o.realization, o.tap, EXISTS (SELECT 1 FROM observable_grains AS g "
+      "WHERE g.job_id = o.job_id AND g.realization = o.realization AND g.tap = o.tap "
+      "AND g.name = o.name) FROM observables AS o WHERE o.job_id = ?1 "
+      "ORDER BY o.name, o.tap, o.realization");
 
   // The queue. Every statement that looks for unfinished tasks repeats tasks_claimable's WHERE
   // term literally (status IN ('queued', 'running')): only then may SQLite use that index. In
@@ -680,6 +758,10 @@ Store::Store(const std::string& path) : db_(path) {
   delete_taps_after_ =
       db_.prepare("DELETE FROM taps WHERE job_id = ?1 AND realization = ?2 AND tap > ?3");
   delete_floor_ = db_.prepare("DELETE FROM floors WHERE job_id = ?1 AND realization = ?2");
+  delete_observable_grains_after_ = db_.prepare(
+      "DELETE FROM observable_grains WHERE job_id = ?1 AND realization = ?2 AND tap > ?3");
+  delete_observables_after_ = db_.prepare(
+      "DELETE FROM observables WHERE job_id = ?1 AND realization = ?2 AND tap > ?3");
   bump_taps_done_ = db_.prepare(
       "UPDATE tasks SET taps_done = max(taps_done, ?3) WHERE job_id = ?1 AND realization = ?2");
   renew_lease_ = db_.prepare(
@@ -926,16 +1008,23 @@ void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
 }
 
 void Store::append_tap(std::int64_t job, const engine::TapRecord& rec,
-                       std::span<const engine::Vec3> positions) {
+                       std::span<const engine::Vec3> positions,
+                       std::span<const ObservableInput> observables) {
   // Everything is checked before the transaction starts: a rejected call holds no lock.
   require_finite(rec, "append_tap");
   require_finite(positions, "append_tap", "positions");
   if (rec.realization < 0 || rec.tap < 0)
     throw StoreError("append_tap: realization and tap must be >= 0");
+  for (const ObservableInput& o : observables) {
+    require_observable_key(rec.realization, rec.tap, o.name, "append_tap");
+    require_no_infinity(o.per_grain, "append_tap", o.name);
+  }
   const std::vector<std::byte> data = encode_points(positions);
 
   Transaction tx(db_);
   insert_tap_rows(job, rec, data, "append_tap");
+  for (const ObservableInput& o : observables)
+    insert_observable_rows(job, rec.realization, rec.tap, o.name, o.json, o.per_grain, "append_tap");
   bump_taps_done_.bind(1, job).bind(2, rec.realization).bind(3, rec.tap).run();
   tx.commit();  // on any throw above, tx's destructor rolls back the taps row too
 }
@@ -958,6 +1047,77 @@ void Store::put_floor(std::int64_t job, int realization, std::span<const engine:
     throw;
   }
   tx.commit();
+}
+
+// The observables and observable_grains rows of one result, inside the caller's transaction.
+void Store::insert_observable_rows(std::int64_t job, int realization, int tap,
+                                   std::string_view name, std::string_view json,
+                                   std::span<const double> per_grain, std::string_view doing) {
+  const std::string which = "observable '" + std::string(name) + "' of " +
+                            task_name(job, realization) + " tap " + std::to_string(tap);
+  try {
+    insert_observable_.bind(1, job).bind(2, realization).bind(3, tap).bind(4, name).bind(5, json).run();
+  } catch (const StoreError& e) {
+    if (e.code() == SQLITE_CONSTRAINT_PRIMARYKEY)
+      throw StoreError(std::string(doing) + ": " + which + " is already stored", e.code());
+    if (e.code() == SQLITE_CONSTRAINT_FOREIGNKEY)
+      throw StoreError(std::string(doing) + ": " + which + ": that tap is not recorded", e.code());
+    if (e.code() == SQLITE_CONSTRAINT_CHECK)
+      throw StoreError(std::string(doing) + ": " + which + ": the data is not valid JSON", e.code());
+    throw;
+  }
+  if (per_grain.empty()) return;
+  const std::vector<std::byte> bytes = encode_doubles(per_grain);
+  insert_observable_grains_.bind(1, job).bind(2, realization).bind(3, tap).bind(4, name).bind(5, bytes).run();
+}
+
+void Store::put_observable(std::int64_t job, int realization, int tap, std::string_view name,
+                           std::string_view json, std::span<const double> per_grain) {
+  require_observable_key(realization, tap, name, "put_observable");
+  require_no_infinity(per_grain, "put_observable", name);
+  Transaction tx(db_);
+  insert_observable_rows(job, realization, tap, name, json, per_grain, "put_observable");
+  tx.commit();
+}
+
+std::vector<ObservableRow> Store::observables(std::int64_t job, std::optional<int> realization,
+                                              std::optional<std::string> name,
+                                              std::optional<int> tap) const {
+  StatementReset reset(select_observables_);
+  select_observables_.bind(1, job).bind(2, realization).bind(3, name).bind(4, tap);
+  std::vector<ObservableRow> rows;
+  while (select_observables_.step()) {
+    ObservableRow row;
+    row.realization = to_int(select_observables_.column_int64(0), "realization");
+    row.tap = to_int(select_observables_.column_int64(1), "tap");
+    row.name = select_observables_.column_text(2);
+    row.json = select_observables_.column_text(3);
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+std::optional<std::vector<double>> Store::observable_grains(std::int64_t job, int realization,
+                                                            int tap, std::string_view name) const {
+  StatementReset reset(select_observable_grains_);
+  select_observable_grains_.bind(1, job).bind(2, realization).bind(3, tap).bind(4, name);
+  if (!select_observable_grains_.step()) return std::nullopt;
+  return decode_doubles(select_observable_grains_.column_blob(0));
+}
+
+std::vector<ObservableKey> Store::observable_index(std::int64_t job) const {
+  StatementReset reset(select_observable_index_);
+  select_observable_index_.bind(1, job);
+  std::vector<ObservableKey> keys;
+  while (select_observable_index_.step()) {
+    ObservableKey k;
+    k.name = select_observable_index_.column_text(0);
+    k.realization = to_int(select_observable_index_.column_int64(1), "realization");
+    k.tap = to_int(select_observable_index_.column_int64(2), "tap");
+    k.per_grain = select_observable_index_.column_int64(3) != 0;
+    keys.push_back(std::move(k));
+  }
+  return keys;
 }
 
 std::optional<JobRow> Store::job(std::int64_t id) const {
@@ -1068,6 +1228,9 @@ std::optional<Claim> Store::claim_task(std::string_view worker, double lease_sec
   // What the previous holder recorded after its checkpoint is recomputed, bit for bit, by the
   // new one: drop it so that every tap is recorded once. (A fresh task has nothing to drop.)
   const std::int64_t keep = claim.checkpoint_tap.value_or(-1);
+  // (The foreign keys would cascade from the taps; deleting explicitly says what goes.)
+  delete_observable_grains_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
+  delete_observables_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
   delete_positions_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
   delete_taps_after_.bind(1, claim.job).bind(2, claim.realization).bind(3, keep).run();
   if (!claim.checkpoint_tap) delete_floor_.bind(1, claim.job).bind(2, claim.realization).run();
@@ -1099,7 +1262,8 @@ void Store::renew_lease(std::int64_t job, int realization, std::string_view work
 
 void Store::append_task_tap(std::int64_t job, const engine::TapRecord& rec,
                             std::span<const engine::Vec3> positions, std::string_view worker,
-                            double lease_seconds, std::span<const std::byte> checkpoint) {
+                            double lease_seconds, std::span<const std::byte> checkpoint,
+                            std::span<const ObservableInput> observables) {
   constexpr std::string_view kDoing = "append_task_tap";
   require_worker(worker, kDoing);
   require_lease(lease_seconds, kDoing);
@@ -1107,6 +1271,10 @@ void Store::append_task_tap(std::int64_t job, const engine::TapRecord& rec,
   require_finite(positions, kDoing, "positions");
   if (rec.realization < 0 || rec.tap < 0)
     throw StoreError("append_task_tap: realization and tap must be >= 0");
+  for (const ObservableInput& o : observables) {
+    require_observable_key(rec.realization, rec.tap, o.name, kDoing);
+    require_no_infinity(o.per_grain, kDoing, o.name);
+  }
   const std::vector<std::byte> data = encode_points(positions);
 
   Transaction tx(db_);
@@ -1118,6 +1286,8 @@ void Store::append_task_tap(std::int64_t job, const engine::TapRecord& rec,
       .run();
   if (db_.changes() == 0) throw_not_held(job, rec.realization, worker, kDoing);
   insert_tap_rows(job, rec, data, kDoing);
+  for (const ObservableInput& o : observables)
+    insert_observable_rows(job, rec.realization, rec.tap, o.name, o.json, o.per_grain, kDoing);
   if (!checkpoint.empty())
     upsert_checkpoint_.bind(1, job).bind(2, rec.realization).bind(3, rec.tap).bind(4, checkpoint).run();
   tx.commit();

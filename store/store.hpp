@@ -161,9 +161,15 @@ std::vector<std::byte> encode_points(std::span<const engine::Vec3> points);
 // Throws StoreError if the size is not a multiple of 24 bytes.
 std::vector<engine::Vec3> decode_points(std::span<const std::byte> bytes);
 
+// ---- Encoding of per-grain values: N little-endian IEEE-754 doubles, copied bit for bit.
+
+std::vector<std::byte> encode_doubles(std::span<const double> values);
+// Throws StoreError if the size is not a multiple of 8 bytes.
+std::vector<double> decode_doubles(std::span<const std::byte> bytes);
+
 // ---- The store.
 
-inline constexpr int kSchemaVersion = 2;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 3;  // the newest schema this build knows
 
 // Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
 struct JobRow {
@@ -221,6 +227,31 @@ struct Claim {
   bool resumed = false;                   // claimed before (attempts > 1 now)
 };
 
+// An observable computed after one tap of one realization (server/observe.hpp): its result as
+// JSON text, exactly as stored.
+struct ObservableRow {
+  int realization = 0;
+  int tap = 0;
+  std::string name;
+  std::string json;
+};
+
+// What observable_index lists: one entry per stored result.
+struct ObservableKey {
+  std::string name;
+  int realization = 0;
+  int tap = 0;
+  bool per_grain = false;  // per-grain values are stored too (observable_grains)
+};
+
+// One observable to store with a tap record (append_tap, append_task_tap), as put_observable
+// takes it: the JSON text of the result and, optionally, one value per mobile grain.
+struct ObservableInput {
+  std::string name;
+  std::string json;
+  std::vector<double> per_grain;  // empty: none stored
+};
+
 // For /metrics and /v1/health: one consistent snapshot.
 struct Counts {
   std::int64_t queued_tasks = 0, running_tasks = 0;
@@ -269,8 +300,11 @@ class Store {
   // not at all. Throws if (job, realization, tap) is already recorded (the first record stays),
   // if the job does not exist, or if any double of the record or the positions is not finite
   // (naming the field): nothing non-finite is ever stored.
+  // `observables` are stored in the same transaction, with put_observable's checks (all of them
+  // made before anything is written).
   void append_tap(std::int64_t job, const engine::TapRecord& rec,
-                  std::span<const engine::Vec3> positions);
+                  std::span<const engine::Vec3> positions,
+                  std::span<const ObservableInput> observables = {});
   // The centres of a realization's frozen floor grains. Throws if already stored for
   // (job, realization), if the job does not exist, or if any value is not finite.
   void put_floor(std::int64_t job, int realization, std::span<const engine::Vec3> floor);
@@ -283,9 +317,9 @@ class Store {
   // 'running' with lease_until < now -- of a job that is neither ended nor cancel_requested,
   // ordered by job id then realization; sets it 'running', worker, lease_until = now +
   // lease_seconds, attempts += 1, started_at if unset; marks the job 'running' (started_at) if
-  // it was 'queued'. Deletes the task's tap and positions rows with tap > the checkpoint's tap
-  // (all of them, and the realization's floor, when there is no checkpoint): they will be
-  // recomputed, so no tap is ever recorded twice. Also ends, as 'cancelled', every expired task
+  // it was 'queued'. Deletes the task's tap, positions and observables rows (with their per-grain
+  // values) with tap > the checkpoint's tap (all of them, and the realization's floor, when there
+  // is no checkpoint): they will be recomputed, so no tap is ever recorded twice. Also ends, as 'cancelled', every expired task
   // of a cancel_requested job (its worker died before it could stop), deriving the job's status.
   // Returns nullopt when nothing is claimable.
   std::optional<Claim> claim_task(std::string_view worker, double lease_seconds);
@@ -295,11 +329,38 @@ class Store {
                    double lease_seconds);
   // One transaction: the tap's record and positions (as append_tap, with the same checks),
   // taps_done = max(taps_done, rec.tap), the lease renewed, and -- when checkpoint is not empty
-  // -- the task's checkpoint replaced by (rec.tap, checkpoint). The task is (job,
+  // -- the task's checkpoint replaced by (rec.tap, checkpoint), and the tap's `observables`
+  // (as put_observable, every check made before anything is written). The task is (job,
   // rec.realization). Throws LeaseLost (and writes nothing) if this worker no longer holds it.
+  // A worker stores a tap's observables here rather than with put_observable afterwards: a tap
+  // is then never recorded without them, and a worker that lost its lease writes none.
   void append_task_tap(std::int64_t job, const engine::TapRecord& rec,
                        std::span<const engine::Vec3> positions, std::string_view worker,
-                       double lease_seconds, std::span<const std::byte> checkpoint = {});
+                       double lease_seconds, std::span<const std::byte> checkpoint = {},
+                       std::span<const ObservableInput> observables = {});
+
+  // ---- Observables (schema 3): one JSON result per (job, realization, tap, name), stored with
+  // ---- the tap row and deleted with it (also by claim_task, beyond a checkpoint).
+
+  // Stores one result in one transaction: `json` (must be valid JSON text; stored as given) and,
+  // when per_grain is not empty, its per-grain values (N little-endian doubles, bit for bit).
+  // NaN is allowed in per_grain and means "undefined for this grain" (e.g. cos alpha of a zero
+  // displacement); +-infinity is refused, naming the index. Throws StoreError, writing nothing,
+  // when (job, realization, tap, name) is already stored (the first result stays), when the tap
+  // is not recorded (or the job does not exist), for an empty name, a negative realization or
+  // tap, or JSON that is not valid.
+  void put_observable(std::int64_t job, int realization, int tap, std::string_view name,
+                      std::string_view json, std::span<const double> per_grain = {});
+  // The stored results of a job, each filter optional; ordered by name, then tap, then
+  // realization (the results one endpoint pools across realizations are adjacent).
+  std::vector<ObservableRow> observables(std::int64_t job, std::optional<int> realization = {},
+                                         std::optional<std::string> name = {},
+                                         std::optional<int> tap = {}) const;
+  // The per-grain values of one result; nullopt when none were stored (or no such result).
+  std::optional<std::vector<double>> observable_grains(std::int64_t job, int realization, int tap,
+                                                       std::string_view name) const;
+  // What is stored for a job: (name, realization, tap, per_grain), ordered as observables().
+  std::vector<ObservableKey> observable_index(std::int64_t job) const;
   // Ends the task this worker holds as 'done', 'failed' or 'cancelled' (the task keeps error)
   // and deletes its checkpoint; then, in the same transaction, derives the job: a failed task ->
   // job 'failed' with error "realization N: <error>" and every other unfinished task
@@ -360,6 +421,9 @@ class Store {
                               std::string_view expected_status);
   void insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
                        std::span<const std::byte> data, std::string_view doing);
+  void insert_observable_rows(std::int64_t job, int realization, int tap, std::string_view name,
+                              std::string_view json, std::span<const double> per_grain,
+                              std::string_view doing);
   [[noreturn]] void throw_not_held(std::int64_t job, int realization, std::string_view worker,
                                    std::string_view doing);
   std::string derive_job(std::int64_t job, double now);
@@ -375,6 +439,13 @@ class Store {
   Statement insert_tap_;
   Statement insert_positions_;
   Statement insert_floor_;
+  Statement insert_observable_;
+  Statement insert_observable_grains_;
+  mutable Statement select_observables_;
+  mutable Statement select_observable_grains_;
+  mutable Statement select_observable_index_;
+  Statement delete_observable_grains_after_;
+  Statement delete_observables_after_;
   mutable Statement select_job_;
   mutable Statement select_status_;
   mutable Statement select_jobs_;

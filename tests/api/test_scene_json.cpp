@@ -2,10 +2,13 @@
 // kept in step with the parser.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <regex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -119,6 +122,22 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
     EXPECT_EQ(a.initial->velocities, b.initial->velocities);
     EXPECT_EQ(a.initial->angular_velocities, b.initial->angular_velocities);
   }
+  EXPECT_TRUE(a.observe == b.observe) << scene_to_json(a)["observe"].dump() << "\n  vs\n"
+                                      << scene_to_json(b)["observe"].dump();
+}
+
+// Every observable present, with its defaults.
+engine::ObserveSpec every_observable() {
+  engine::ObserveSpec o;
+  o.voronoi.emplace();
+  o.gr.emplace();
+  o.forces.emplace();
+  o.displacements.emplace();
+  o.heterogeneity.emplace();
+  o.correlations.emplace();
+  o.msd.emplace();
+  o.trajectories.emplace();
+  return o;
 }
 
 // Simple cubic lattice, spacing d, nx * nx per layer, `layers` layers from z = z0.
@@ -187,7 +206,7 @@ Scene full_scene() {
   s.contact = {1.234567890123e7, 0.9999999999999999, 0.0, 5e-324, 1e300};
   s.fluid = {0.0, 3.7, 2.5, engine::LocalFraction::centres, 0.7400000000000001, 3};
   s.gravity.acceleration = 978.49;
-  s.protocol.type = engine::ProtocolType::run;
+  s.protocol.type = engine::ProtocolType::tap;  // observables need the tap protocol
   s.protocol.taps = 12;
   s.protocol.pulse_duration = 0.0;
   s.protocol.fluid_velocity = -0.35;
@@ -211,6 +230,16 @@ Scene full_scene() {
     init.angular_velocities.push_back({std::exp(-i), 1e22 / 3, -1.0 / (i + 1)});
   }
   s.initial = init;
+  // Every observable, every field away from its default (half the box is 5.55 d).
+  using engine::TapSchedule;
+  s.observe.voronoi = engine::VoronoiObserve{TapSchedule::taps({12, 0, 5}), 7, {0.1 + 0.2, 1.0 / 3 + 1}};
+  s.observe.gr = engine::GrObserve{TapSchedule::every_k(12), 5.5, 1};
+  s.observe.forces = engine::ForcesObserve{TapSchedule::last_tap(), std::array<double, 2>{-0.5, 1e-3}, 10000, {0.0, 2.5}};
+  s.observe.displacements = engine::DisplacementsObserve{TapSchedule::every_k(3), 3, 1.0 / 7};
+  s.observe.heterogeneity = engine::HeterogeneityObserve{TapSchedule::taps({1}), {1.0, 0.3, 1e-3}, 5.5};
+  s.observe.correlations = engine::CorrelationsObserve{TapSchedule::all_taps(), 2, {0.0, 0.7}, {1e-3, 1e9}};
+  s.observe.msd = engine::MsdObserve{11};
+  s.observe.trajectories = engine::TrajectoriesObserve{{7, 0, 3}};
   return s;
 }
 
@@ -247,6 +276,12 @@ TEST(SceneJson, RoundTripIsExact) {
   expect_scenes_equal(parse_scene(scene_to_json(s).dump(2)), s);
   // The default scene too.
   expect_scenes_equal(parse_scene(scene_to_json(Scene{}).dump()), Scene{});
+  // And a run (which has no observables).
+  Scene run = full_scene();
+  run.protocol.type = engine::ProtocolType::run;
+  run.observe = {};
+  ASSERT_TRUE(validate_scene(run).empty()) << listing(validate_scene(run));
+  expect_scenes_equal(parse_scene(scene_to_json(run).dump()), run);
 }
 
 TEST(SceneJson, PartialSectionsKeepOtherDefaults) {
@@ -684,6 +719,195 @@ TEST(SceneJson, FloorGrains) {
   EXPECT_TRUE(errors_of(json{{"floor", {{"positions", triples(floor)}}}}).empty());
 }
 
+// ---- observe
+
+TEST(SceneObserve, AbsentOrEmptyComputesNothing) {
+  EXPECT_TRUE(parse_scene("{}").observe.empty());
+  EXPECT_TRUE(parse_scene(R"({"observe": {}})").observe.empty());
+  EXPECT_EQ(scene_to_json(Scene{}).at("observe"), json::object());
+}
+
+TEST(SceneObserve, EmptyEntriesTakeTheDocumentedDefaults) {
+  const Scene s = parse_scene(R"({"observe": {"voronoi": {}, "gr": {}, "forces": {}, "displacements": {},
+      "heterogeneity": {}, "correlations": {}, "msd": {}, "trajectories": {}}})");
+  EXPECT_TRUE(s.observe == every_observable());
+  using engine::TapSchedule;
+  EXPECT_EQ(s.observe.voronoi->taps, TapSchedule::every_k(10));
+  EXPECT_EQ(s.observe.voronoi->bins, 80);
+  EXPECT_EQ(s.observe.voronoi->range, (std::array<double, 2>{0.6, 1.4}));
+  EXPECT_EQ(s.observe.gr->taps, TapSchedule::every_k(50));
+  EXPECT_EQ(s.observe.gr->r_max, 5.0);
+  EXPECT_EQ(s.observe.gr->bins, 100);
+  EXPECT_FALSE(s.observe.forces->slab.has_value());  // "bulk"
+  EXPECT_EQ(s.observe.displacements->taps, TapSchedule::all_taps());
+  EXPECT_EQ(s.observe.displacements->max, 0.05);
+  EXPECT_EQ(s.observe.heterogeneity->fractions, (std::vector<double>{0.01, 0.02, 0.05, 0.1}));
+  EXPECT_EQ(s.observe.heterogeneity->cutoff, 1.2);
+  EXPECT_EQ(s.observe.correlations->compression_range, (std::array<double, 2>{0.0, 60.0}));
+  EXPECT_EQ(s.observe.msd->waiting_taps, 100);
+  EXPECT_EQ(s.observe.trajectories->grains, (std::vector<int>{0}));
+  const json written = scene_to_json(s).at("observe");
+  EXPECT_EQ(written.at("voronoi").at("taps"), "every 10");
+  EXPECT_EQ(written.at("displacements").at("taps"), "all");
+  EXPECT_EQ(written.at("forces").at("slab"), "bulk");
+}
+
+TEST(SceneObserve, TheBriefsExampleParsesAndRoundTrips) {
+  const Scene s = parse_scene(R"({"observe": {"voronoi": {"taps": [1, 10, 100, 300]},
+      "forces": {"taps": "every 10", "slab": [8, 10]}, "gr": {"taps": "every 50", "r_max": 5.0, "bins": 100},
+      "displacements": {"taps": "all"}, "heterogeneity": {"taps": "every 10", "fractions": [0.01, 0.02, 0.05, 0.1],
+      "cutoff": 1.2}, "trajectories": {"grains": [0, 17, 42]}, "msd": {"waiting_taps": 100},
+      "correlations": {"taps": "every 10"}}})");
+  EXPECT_EQ(s.observe.voronoi->taps, engine::TapSchedule::taps({1, 10, 100, 300}));
+  EXPECT_EQ(s.observe.forces->slab, (std::array<double, 2>{8, 10}));
+  EXPECT_EQ(s.observe.trajectories->grains, (std::vector<int>{0, 17, 42}));
+  expect_scenes_equal(parse_scene(scene_to_json(s).dump()), s);
+  EXPECT_EQ(scene_to_json(parse_scene(scene_to_json(s).dump())), scene_to_json(s));
+}
+
+TEST(SceneObserve, ScheduleForms) {
+  using engine::TapSchedule;
+  auto schedule = [](json taps) {
+    return parse_scene(with("/observe/voronoi/taps", std::move(taps)).dump()).observe.voronoi->taps;
+  };
+  EXPECT_EQ(schedule("all"), TapSchedule::all_taps());
+  EXPECT_EQ(schedule("last"), TapSchedule::last_tap());
+  EXPECT_EQ(schedule("every 1"), TapSchedule::every_k(1));
+  EXPECT_EQ(schedule("every 300"), TapSchedule::every_k(300));
+  EXPECT_EQ(schedule({300, 0, 7}), TapSchedule::taps({300, 0, 7}));  // order kept
+  for (json bad : {json("every"), json("every 0"), json("every -3"), json("every 05"), json("every 2.5"),
+                   json("every  5"), json("Every 5"), json("every 5 taps"), json("first"), json(5), json(true),
+                   json::object(), json("every 99999999999")}) {
+    const std::string m = single_error(with("/observe/voronoi/taps", bad), "/observe/voronoi/taps");
+    EXPECT_NE(m.find("\"every K\""), std::string::npos) << bad.dump() << ": " << m;
+  }
+  single_error(with("/observe/voronoi/taps", json::array()), "/observe/voronoi/taps");
+  // Elements: integers, in 0 .. protocol.taps, distinct.
+  single_error(with("/observe/voronoi/taps", {1, 2.0}), "/observe/voronoi/taps/1");
+  single_error(with("/observe/voronoi/taps", {1, "2"}), "/observe/voronoi/taps/1");
+  single_error(with("/observe/voronoi/taps", {-1, 2}), "/observe/voronoi/taps/0");
+  EXPECT_EQ(single_error(with("/observe/voronoi/taps", {1, 301}), "/observe/voronoi/taps/1"),
+            "tap 301 is beyond protocol.taps = 300");
+  EXPECT_EQ(single_error(with("/observe/voronoi/taps", {4, 9, 4}), "/observe/voronoi/taps/2"),
+            "duplicate of /observe/voronoi/taps/0");
+  EXPECT_TRUE(errors_of(with("/observe/voronoi/taps", {0, 300})).empty());
+  // "every K" within the protocol; against a shorter protocol.
+  single_error(with("/observe/voronoi/taps", "every 301"), "/observe/voronoi/taps");
+  single_error(with("/observe/gr/taps", {5, 20}, {{"protocol", {{"taps", 19}}}}), "/observe/gr/taps/1");
+  // A bad protocol.taps is reported once, not again against every schedule.
+  EXPECT_EQ(pointers(errors_of(with("/observe/gr/taps", {5, 20}, {{"protocol", {{"taps", "many"}}}}))),
+            (std::vector<std::string>{"/protocol/taps"}));
+}
+
+TEST(SceneObserve, DisplacementsNeedAPreviousTap) {
+  for (const char* name : {"displacements", "heterogeneity", "correlations"}) {
+    const std::string p = std::string("/observe/") + name + "/taps";
+    EXPECT_NE(single_error(with(p, {0, 5}), p + "/0").find("no previous tap"), std::string::npos) << name;
+    EXPECT_TRUE(errors_of(with(p, "all")).empty()) << name;  // tap 0 is skipped
+    EXPECT_TRUE(errors_of(with(p, "every 10")).empty()) << name;
+  }
+  EXPECT_TRUE(errors_of(with("/observe/voronoi/taps", {0})).empty());  // a static observable may take tap 0
+}
+
+TEST(SceneObserve, UnknownNamesAndFieldsAreErrors) {
+  auto errors = errors_of_text(R"({"observe": {"voronoy": {}, "gr": {"rmax": 3}, "msd": {"taps": "all"},
+                                   "trajectories": {"taps": [1]}}})");
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/observe/voronoy", "/observe/gr/rmax", "/observe/msd/taps",
+                                                              "/observe/trajectories/taps"}))
+      << listing(errors);
+  for (const auto& e : errors) EXPECT_EQ(e.message, "unknown field") << e.pointer;
+  single_error(with("/observe", json::array()), "/observe");
+  single_error(with("/observe/gr", 5), "/observe/gr");
+  single_error(with("/observe/gr", nullptr), "/observe/gr");
+}
+
+TEST(SceneObserve, ParametersAreChecked) {
+  // Ranges: [lo, hi], 0 <= lo < hi.
+  for (const char* p : {"/observe/voronoi/range", "/observe/forces/range", "/observe/correlations/volume_range",
+                        "/observe/correlations/compression_range"}) {
+    single_error(with(p, {1.0, 1.0}), p);
+    single_error(with(p, {-0.1, 1.0}), p);
+    single_error(with(p, {2.0, 1.0}), p);
+    single_error(with(p, {1.0}), p);
+    single_error(with(p, {1.0, 2.0, 3.0}), p);
+    single_error(with(p, "wide"), p);
+    single_error(with(p, {1.0, "2"}), std::string(p) + "/1");
+    EXPECT_TRUE(errors_of(with(p, {0, 3})).empty()) << p;
+  }
+  // The forces' slab: "bulk" or [z_lo, z_hi] with z_lo < z_hi, any height.
+  EXPECT_TRUE(errors_of(with("/observe/forces/slab", {-1.5, 0.5})).empty());
+  EXPECT_TRUE(errors_of(with("/observe/forces/slab", "bulk")).empty());
+  single_error(with("/observe/forces/slab", {10, 8}), "/observe/forces/slab");
+  single_error(with("/observe/forces/slab", "top"), "/observe/forces/slab");
+  // Distances within half the box (box.side / 2 = 5 d by default; 2.5 d for a 5 cm box).
+  EXPECT_TRUE(errors_of(with("/observe/gr/r_max", 5.0)).empty());
+  EXPECT_NE(single_error(with("/observe/gr/r_max", 5.01), "/observe/gr/r_max").find("box.side / (2 d) = 5"),
+            std::string::npos);
+  single_error(json{{"observe", {{"gr", json::object()}}}, {"box", {{"side", 5.0}}}}, "/observe/gr/r_max");
+  EXPECT_TRUE(errors_of(json{{"observe", {{"gr", {{"r_max", 2.5}}}}}, {"box", {{"side", 5.0}}}}).empty());
+  single_error(with("/observe/heterogeneity/cutoff", 6.0), "/observe/heterogeneity/cutoff");
+  // A bad box is reported once.
+  EXPECT_EQ(pointers(errors_of(with("/observe/gr/r_max", 50.0, {{"box", {{"side", -1.0}}}}))),
+            (std::vector<std::string>{"/box/side"}));
+  // Fractions in (0, 1], distinct, at least one.
+  single_error(with("/observe/heterogeneity/fractions", {0.1, 0.0}), "/observe/heterogeneity/fractions/1");
+  single_error(with("/observe/heterogeneity/fractions", {1.5}), "/observe/heterogeneity/fractions/0");
+  single_error(with("/observe/heterogeneity/fractions", {0.1, 0.1}), "/observe/heterogeneity/fractions/1");
+  single_error(with("/observe/heterogeneity/fractions", {0.1, "x"}), "/observe/heterogeneity/fractions/1");
+  single_error(with("/observe/heterogeneity/fractions", json::array()), "/observe/heterogeneity/fractions");
+  EXPECT_TRUE(errors_of(with("/observe/heterogeneity/fractions", {1.0})).empty());
+  // The msd's waiting time below protocol.taps.
+  EXPECT_TRUE(errors_of(with("/observe/msd/waiting_taps", 299)).empty());
+  single_error(with("/observe/msd/waiting_taps", 300), "/observe/msd/waiting_taps");
+  single_error(json{{"observe", {{"msd", json::object()}}}, {"protocol", {{"taps", 20}}}}, "/observe/msd/waiting_taps");
+  // Trajectories of grains that exist, once each.
+  EXPECT_TRUE(errors_of(with("/observe/trajectories/grains", {1599, 0})).empty());
+  EXPECT_EQ(single_error(with("/observe/trajectories/grains", {0, 1600}), "/observe/trajectories/grains/1"),
+            "grain 1600 does not exist: grains.count is 1600 (indices 0 to count - 1)");
+  single_error(with("/observe/trajectories/grains", {3, 3}), "/observe/trajectories/grains/1");
+  single_error(with("/observe/trajectories/grains", {-3}), "/observe/trajectories/grains/0");
+  single_error(with("/observe/trajectories/grains", {1.0}), "/observe/trajectories/grains/0");
+  single_error(with("/observe/trajectories/grains", json::array()), "/observe/trajectories/grains");
+  // Bins.
+  single_error(with("/observe/voronoi/bins", 0), "/observe/voronoi/bins");
+  single_error(with("/observe/displacements/bins", 10001), "/observe/displacements/bins");
+  single_error(with("/observe/displacements/max", 0.0), "/observe/displacements/max");
+}
+
+TEST(SceneObserve, NeedsTheTapProtocol) {
+  const json run = {{"protocol", {{"type", "run"}, {"duration", 1.0}}}};
+  EXPECT_NE(single_error(with("/observe/voronoi", json::object(), run), "/observe").find("\"tap\""), std::string::npos);
+  EXPECT_TRUE(errors_of(with("/observe", json::object(), run)).empty());
+}
+
+TEST(SceneObserve, ValidateSceneChecksBuiltScenes) {
+  Scene s;
+  s.observe.voronoi = engine::VoronoiObserve{engine::TapSchedule::every_k(0)};
+  s.observe.gr = engine::GrObserve{engine::TapSchedule::taps({}), 1.0, 5};
+  s.observe.forces = engine::ForcesObserve{};
+  s.observe.forces->slab = std::array<double, 2>{std::nan(""), 1.0};
+  s.observe.trajectories = engine::TrajectoriesObserve{{1, 2, 1}};
+  auto errors = validate_scene(s);
+  EXPECT_EQ(pointer_set(errors), (std::multiset<std::string>{"/observe/voronoi/taps", "/observe/gr/taps",
+                                                              "/observe/forces/slab", "/observe/trajectories/grains/2"}))
+      << listing(errors);
+}
+
+TEST(SceneObserve, TapScheduleIncludes) {
+  using engine::TapSchedule;
+  auto selected = [](const TapSchedule& t, int last) {
+    std::vector<int> out;
+    for (int n = -1; n <= last + 1; ++n)
+      if (t.includes(n, last)) out.push_back(n);
+    return out;
+  };
+  EXPECT_EQ(selected(TapSchedule::all_taps(), 4), (std::vector<int>{0, 1, 2, 3, 4}));
+  EXPECT_EQ(selected(TapSchedule::last_tap(), 4), (std::vector<int>{4}));
+  EXPECT_EQ(selected(TapSchedule::every_k(10), 35), (std::vector<int>{0, 10, 20, 30}));
+  EXPECT_EQ(selected(TapSchedule::every_k(1), 2), (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(selected(TapSchedule::taps({7, 3, 40}), 10), (std::vector<int>{3, 7}));
+}
+
 // ---- the user documentation
 
 // docs/SCENE.md opens with "{}" written out in full, and gives examples: they must parse, and
@@ -744,7 +968,9 @@ TEST(SceneSchema, EveryLevelIsClosedAndEveryFieldDescribed) {
 
 TEST(SceneSchema, DefaultsAreTheStructDefaults) {
   const json schema = load_schema();
-  const json defaults = scene_to_json(Scene{});
+  Scene with_observables;  // so that the observables' defaults are written too
+  with_observables.observe = every_observable();
+  const json defaults = scene_to_json(with_observables);
   std::vector<std::pair<std::string, const json*>> properties;
   schema_properties(schema, "", properties);
   int compared = 0;
@@ -758,7 +984,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 41);
+  EXPECT_EQ(compared, 41 + 22);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.
@@ -800,6 +1026,31 @@ TEST(SceneSchema, EnumsMatchTheParser) {
   EXPECT_EQ(schema.at("properties").at("effects").at("items").at("enum").get<std::vector<std::string>>(), registry);
 }
 
+// The schedule strings the schema allows are those the parser reads (K within protocol.taps).
+TEST(SceneSchema, ScheduleFormsMatchTheParser) {
+  const json schema = load_schema();
+  const json& one_of = schema.at("$defs").at("schedule").at("oneOf");
+  ASSERT_EQ(one_of.size(), 3u);
+  const auto words = one_of.at(1).at("enum").get<std::vector<std::string>>();
+  const std::regex every(one_of.at(2).at("pattern").get<std::string>());
+  for (const std::string text : {"all", "last", "every 1", "every 10", "every 300", "every", "every 0", "every 01",
+                                 "every -1", "every +5", "every 1.5", "every  2", " every 2", "every 2 ", "ALL",
+                                 "Last", "every 1e2", "first", ""}) {
+    const bool in_schema = std::find(words.begin(), words.end(), text) != words.end() || std::regex_match(text, every);
+    EXPECT_EQ(errors_of(with("/observe/voronoi/taps", text)).empty(), in_schema) << "\"" << text << "\"";
+  }
+  // Every schedule field refers to it.
+  std::vector<std::pair<std::string, const json*>> properties;
+  schema_properties(schema, "", properties);
+  int schedules = 0;
+  for (const auto& [pointer, node] : properties)
+    if (pointer.starts_with("/observe/") && pointer.ends_with("/taps")) {
+      EXPECT_EQ(node->value("$ref", ""), "#/$defs/schedule") << pointer;
+      ++schedules;
+    }
+  EXPECT_EQ(schedules, 6);
+}
+
 TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
   const json schema = load_schema();
   std::vector<std::pair<std::string, const json*>> properties;
@@ -807,7 +1058,9 @@ TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
   // Inside the bound these fields meet a consistency check instead (tested above): a tiny box
   // side fails 2 (1 + skin) d, ten million grains do not fit the default box.
   // Zero gravity is fine for a run but not for the default tap protocol.
-  const std::set<std::string> consistency_bound = {"/box/side", "/grains/count", "/gravity/acceleration"};
+  // The msd's waiting time must also be below protocol.taps.
+  const std::set<std::string> consistency_bound = {"/box/side", "/grains/count", "/gravity/acceleration",
+                                                   "/observe/msd/waiting_taps"};
   int bounds = 0;
   for (const auto& [pointer, node] : properties) {
     const std::string type = node->value("type", "");

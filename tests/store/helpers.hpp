@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <system_error>
 #include <vector>
 
@@ -42,6 +43,100 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+// The schema of version 1, exactly as migration 1 creates it.
+inline constexpr std::string_view kSchemaV1 = R"sql(
+CREATE TABLE jobs (
+  id             INTEGER PRIMARY KEY,
+  created_at     REAL NOT NULL,       -- [s] Unix time
+  started_at     REAL,
+  finished_at    REAL,
+  status         TEXT NOT NULL
+                 CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
+  scene_given    TEXT NOT NULL,
+  scene_resolved TEXT NOT NULL,
+  seed           TEXT NOT NULL,       -- uint64 as decimal text: SQLite integers are signed
+  realizations   INTEGER NOT NULL,
+  taps           INTEGER NOT NULL,
+  grains         INTEGER NOT NULL,
+  error          TEXT,
+  steps          INTEGER NOT NULL DEFAULT 0,
+  particle_steps INTEGER NOT NULL DEFAULT 0,
+  wall_seconds   REAL NOT NULL DEFAULT 0
+);
+CREATE INDEX jobs_by_status ON jobs (status, id);
+
+CREATE TABLE taps (
+  job_id            INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  realization       INTEGER NOT NULL,
+  tap               INTEGER NOT NULL,
+  phi               REAL NOT NULL,
+  slab_lo           REAL NOT NULL,
+  slab_hi           REAL NOT NULL,
+  pulse_steps       INTEGER NOT NULL,
+  settle_steps      INTEGER NOT NULL,
+  settle_time       REAL NOT NULL,
+  kinetic_energy    REAL NOT NULL,
+  rotational_energy REAL NOT NULL,
+  max_overlap       REAL NOT NULL,
+  wall_seconds      REAL NOT NULL,
+  PRIMARY KEY (job_id, realization, tap)
+) WITHOUT ROWID;
+
+-- Unwrapped positions of every mobile grain after the tap: N*3 little-endian doubles.
+CREATE TABLE positions (
+  job_id      INTEGER NOT NULL,
+  realization INTEGER NOT NULL,
+  tap         INTEGER NOT NULL,
+  data        BLOB NOT NULL,
+  PRIMARY KEY (job_id, realization, tap),
+  FOREIGN KEY (job_id, realization, tap)
+    REFERENCES taps (job_id, realization, tap) ON DELETE CASCADE
+);
+
+-- Centres of the frozen floor grains of a realization, same encoding.
+CREATE TABLE floors (
+  job_id      INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  realization INTEGER NOT NULL,
+  data        BLOB NOT NULL,
+  PRIMARY KEY (job_id, realization)
+);
+)sql";
+
+// What migration 2 adds to it, exactly (the queue): kSchemaV1 then this is schema version 2.
+inline constexpr std::string_view kSchemaV2Delta = R"sql(
+ALTER TABLE jobs ADD COLUMN cancel_requested INTEGER NOT NULL DEFAULT 0
+  CHECK (cancel_requested IN (0, 1));
+
+CREATE TABLE tasks (
+  job_id      INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
+  realization INTEGER NOT NULL CHECK (realization >= 0),
+  status      TEXT NOT NULL
+              CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
+  worker      TEXT,                          -- who holds (or last held) it
+  lease_until REAL,                          -- [s] Unix time; claimable again once passed
+  taps_done   INTEGER NOT NULL DEFAULT -1,   -- highest tap recorded, -1 before tap 0
+  attempts    INTEGER NOT NULL DEFAULT 0,    -- claims so far
+  error       TEXT,
+  started_at  REAL,                          -- [s] Unix time of the first claim
+  finished_at REAL,
+  PRIMARY KEY (job_id, realization)
+) WITHOUT ROWID;
+-- Claiming walks the unfinished tasks in (job, realization) order and nothing else.
+CREATE INDEX tasks_claimable ON tasks (job_id, realization)
+  WHERE status IN ('queued', 'running');
+
+-- The latest checkpoint of a task (full engine state after `tap`), for resuming only.
+CREATE TABLE checkpoints (
+  job_id      INTEGER NOT NULL,
+  realization INTEGER NOT NULL,
+  tap         INTEGER NOT NULL CHECK (tap >= 0),
+  data        BLOB NOT NULL,
+  PRIMARY KEY (job_id, realization),
+  FOREIGN KEY (job_id, realization)
+    REFERENCES tasks (job_id, realization) ON DELETE CASCADE
+);
+)sql";
 
 inline NewJob new_job(std::uint64_t seed = 42) {
   return NewJob{.scene_given = R"({"grains":100})",

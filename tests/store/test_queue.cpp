@@ -62,64 +62,6 @@ void expect_lease_lost(F&& f, const std::string& needle) {
   }
 }
 
-// The schema of version 1, exactly as migration 1 creates it.
-constexpr std::string_view kSchemaV1 = R"sql(
-CREATE TABLE jobs (
-  id             INTEGER PRIMARY KEY,
-  created_at     REAL NOT NULL,       -- [s] Unix time
-  started_at     REAL,
-  finished_at    REAL,
-  status         TEXT NOT NULL
-                 CHECK (status IN ('queued', 'running', 'done', 'failed', 'cancelled')),
-  scene_given    TEXT NOT NULL,
-  scene_resolved TEXT NOT NULL,
-  seed           TEXT NOT NULL,       -- uint64 as decimal text: SQLite integers are signed
-  realizations   INTEGER NOT NULL,
-  taps           INTEGER NOT NULL,
-  grains         INTEGER NOT NULL,
-  error          TEXT,
-  steps          INTEGER NOT NULL DEFAULT 0,
-  particle_steps INTEGER NOT NULL DEFAULT 0,
-  wall_seconds   REAL NOT NULL DEFAULT 0
-);
-CREATE INDEX jobs_by_status ON jobs (status, id);
-
-CREATE TABLE taps (
-  job_id            INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
-  realization       INTEGER NOT NULL,
-  tap               INTEGER NOT NULL,
-  phi               REAL NOT NULL,
-  slab_lo           REAL NOT NULL,
-  slab_hi           REAL NOT NULL,
-  pulse_steps       INTEGER NOT NULL,
-  settle_steps      INTEGER NOT NULL,
-  settle_time       REAL NOT NULL,
-  kinetic_energy    REAL NOT NULL,
-  rotational_energy REAL NOT NULL,
-  max_overlap       REAL NOT NULL,
-  wall_seconds      REAL NOT NULL,
-  PRIMARY KEY (job_id, realization, tap)
-) WITHOUT ROWID;
-
--- Unwrapped positions of every mobile grain after the tap: N*3 little-endian doubles.
-CREATE TABLE positions (
-  job_id      INTEGER NOT NULL,
-  realization INTEGER NOT NULL,
-  tap         INTEGER NOT NULL,
-  data        BLOB NOT NULL,
-  PRIMARY KEY (job_id, realization, tap),
-  FOREIGN KEY (job_id, realization, tap)
-    REFERENCES taps (job_id, realization, tap) ON DELETE CASCADE
-);
-
--- Centres of the frozen floor grains of a realization, same encoding.
-CREATE TABLE floors (
-  job_id      INTEGER NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
-  realization INTEGER NOT NULL,
-  data        BLOB NOT NULL,
-  PRIMARY KEY (job_id, realization)
-);
-)sql";
 
 // ---- Migration ----------------------------------------------------------------------------
 
@@ -154,7 +96,7 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
 
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 2);
+    EXPECT_EQ(store.schema_version(), kSchemaVersion);  // through 2 to the newest
     // The old jobs read as before.
     const auto old = store.job(1);
     ASSERT_TRUE(old.has_value());
@@ -190,10 +132,10 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
   EXPECT_EQ(cols.column_text(2), "0");
   Statement v = raw.prepare("PRAGMA user_version");
   ASSERT_TRUE(v.step());
-  EXPECT_EQ(v.column_int64(0), 2);
+  EXPECT_EQ(v.column_int64(0), kSchemaVersion);
   // Opening again does not migrate again.
   Store again(path);
-  EXPECT_EQ(again.schema_version(), 2);
+  EXPECT_EQ(again.schema_version(), kSchemaVersion);
   EXPECT_EQ(again.job(1)->status, "running");
 }
 

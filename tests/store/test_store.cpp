@@ -28,20 +28,20 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion2WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion3WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 2);
-    EXPECT_EQ(kSchemaVersion, 2);
+    EXPECT_EQ(store.schema_version(), 3);
+    EXPECT_EQ(kSchemaVersion, 3);
   }
   Database raw(path);
   Statement s = raw.prepare("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name");
   std::vector<std::string> tables;
   while (s.step()) tables.push_back(s.column_text(0));
-  EXPECT_EQ(tables, (std::vector<std::string>{"checkpoints", "floors", "jobs", "positions",
-                                              "taps", "tasks"}));
+  EXPECT_EQ(tables, (std::vector<std::string>{"checkpoints", "floors", "jobs", "observable_grains",
+                                              "observables", "positions", "taps", "tasks"}));
   Statement i = raw.prepare(
       "SELECT name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL ORDER BY name");
   std::vector<std::string> indexes;

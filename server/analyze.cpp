@@ -1,0 +1,849 @@
+#include "server/analyze.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <fstream>
+#include <iostream>
+#include <iterator>
+#include <limits>
+#include <numbers>
+#include <sstream>
+#include <tuple>
+
+#include "engine/neighbors.hpp"
+#include "engine/scene.hpp"
+#include "observables/contacts.hpp"
+#include "observables/histogram.hpp"
+#include "observables/radial_distribution.hpp"
+#include "observables/voronoi.hpp"
+
+namespace taplab::server::analyze {
+
+InputError::InputError(int line, const std::string& message)
+    : std::runtime_error(line > 0 ? "line " + std::to_string(line) + ": " + message : message),
+      line_(line) {}
+
+namespace {
+
+using engine::Vec3;
+using nlohmann::json;
+
+// Aste and Di Matteo's minimum Voronoi volume of monodisperse spheres, in units of d^3
+// (PHYSICS.md §5), for the k-Gamma k reported beside the one from the sample minimum.
+constexpr double kAsteVMin = 0.694;
+
+// --- numbers and text --------------------------------------------------------------------------
+
+std::string number(double v) {
+  if (std::isnan(v)) return "nan";
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);  // shortest round trip
+  return std::string(buf, r.ptr);
+}
+
+std::optional<double> to_double(std::string_view t) {
+  if (!t.empty() && t.front() == '+') t.remove_prefix(1);
+  double v = 0;
+  const auto r = std::from_chars(t.data(), t.data() + t.size(), v);
+  if (r.ec != std::errc() || r.ptr != t.data() + t.size()) return std::nullopt;
+  return v;
+}
+
+std::optional<long long> to_integer(std::string_view t) {
+  if (!t.empty() && t.front() == '+') t.remove_prefix(1);
+  long long v = 0;
+  const auto r = std::from_chars(t.data(), t.data() + t.size(), v);
+  if (r.ec != std::errc() || r.ptr != t.data() + t.size()) return std::nullopt;
+  return v;
+}
+
+std::vector<std::string_view> fields(std::string_view s) {
+  std::vector<std::string_view> out;
+  std::size_t i = 0;
+  while (i < s.size()) {
+    while (i < s.size() && (s[i] == ' ' || s[i] == '\t')) ++i;
+    const std::size_t b = i;
+    while (i < s.size() && s[i] != ' ' && s[i] != '\t') ++i;
+    if (i > b) out.push_back(s.substr(b, i - b));
+  }
+  return out;
+}
+
+std::string lower(std::string_view s) {
+  std::string o(s);
+  for (char& c : o) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return o;
+}
+
+std::string quoted(std::string_view s) {
+  std::string shown(s.substr(0, 40));
+  if (s.size() > 40) shown += "...";
+  return "'" + shown + "'";
+}
+
+struct Line {
+  int number;
+  std::string_view text;
+};
+
+std::vector<Line> split_lines(std::string_view text) {
+  std::vector<Line> out;
+  int n = 0;
+  std::size_t i = 0;
+  while (i <= text.size()) {
+    const std::size_t e = text.find('\n', i);
+    std::string_view l = text.substr(i, e == std::string_view::npos ? text.npos : e - i);
+    if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+    ++n;
+    if (!(e == std::string_view::npos && l.empty())) out.push_back({n, l});
+    if (e == std::string_view::npos) break;
+    i = e + 1;
+  }
+  return out;
+}
+
+bool blank_or_comment(std::string_view l) {
+  const std::size_t k = l.find_first_not_of(" \t");
+  return k == std::string_view::npos || l[k] == '#';
+}
+
+// A finite coordinate, or an InputError naming the line and the field.
+double coordinate(std::string_view token, int line, int field, const char* what) {
+  const auto v = to_double(token);
+  if (!v)
+    throw InputError(line, "field " + std::to_string(field) + " (" + what + ") " + quoted(token) +
+                               " is not a number");
+  if (!std::isfinite(*v))
+    throw InputError(line, "field " + std::to_string(field) + " (" + what + ") is not finite");
+  return *v;
+}
+
+// --- plain and XYZ rows ------------------------------------------------------------------------
+
+// `x y z` or `species x y z`; false when the line is not a row at all (an XYZ comment line).
+bool plain_row(std::string_view text, int line, Packing& p, bool throw_if_not) {
+  const std::size_t hash = text.find('#');
+  if (hash != std::string_view::npos) text = text.substr(0, hash);
+  const auto f = fields(text);
+  const bool species = f.size() == 4 && !to_double(f[0]);
+  if (f.size() != 3 && !species) {
+    if (!throw_if_not) return false;
+    throw InputError(line, "expected `x y z` (three numbers) or `species x y z`, got " +
+                               std::to_string(f.size()) + " field" + (f.size() == 1 ? "" : "s"));
+  }
+  const std::size_t o = species ? 1 : 0;
+  if (!throw_if_not)
+    for (std::size_t k = o; k < f.size(); ++k)
+      if (!to_double(f[k])) return false;
+  const char* names[] = {"x", "y", "z"};
+  Vec3 x;
+  double* c[] = {&x.x, &x.y, &x.z};
+  for (int k = 0; k < 3; ++k) *c[k] = coordinate(f[o + k], line, static_cast<int>(o + k + 1), names[k]);
+  p.positions.push_back(x);
+  p.line.push_back(line);
+  return true;
+}
+
+// --- extended XYZ ------------------------------------------------------------------------------
+
+struct Column {
+  std::string name;
+  char type = 'R';  // S R I L
+  int count = 1;
+  int offset = 0;   // first field of the column in a row
+};
+
+std::vector<std::pair<std::string, std::string>> header_pairs(std::string_view h, int line) {
+  std::vector<std::pair<std::string, std::string>> out;
+  std::size_t i = 0;
+  while (i < h.size()) {
+    while (i < h.size() && (h[i] == ' ' || h[i] == '\t')) ++i;
+    if (i >= h.size()) break;
+    const std::size_t k0 = i;
+    while (i < h.size() && h[i] != '=' && h[i] != ' ' && h[i] != '\t') ++i;
+    std::string key = lower(h.substr(k0, i - k0));
+    std::string value;
+    if (i < h.size() && h[i] == '=') {
+      ++i;
+      if (i < h.size() && (h[i] == '"' || h[i] == '\'')) {
+        const char q = h[i++];
+        const std::size_t e = h.find(q, i);
+        if (e == std::string_view::npos)
+          throw InputError(line, "the value of " + key + "= opens a quote that never closes");
+        value = std::string(h.substr(i, e - i));
+        i = e + 1;
+      } else {
+        const std::size_t v0 = i;
+        while (i < h.size() && h[i] != ' ' && h[i] != '\t') ++i;
+        value = std::string(h.substr(v0, i - v0));
+      }
+    } else {
+      value = "T";  // a bare key is a flag
+    }
+    out.emplace_back(std::move(key), std::move(value));
+  }
+  return out;
+}
+
+std::vector<Column> properties(std::string_view spec, int line) {
+  std::vector<std::string_view> parts;
+  std::size_t i = 0;
+  for (;;) {
+    const std::size_t c = spec.find(':', i);
+    parts.push_back(spec.substr(i, c == std::string_view::npos ? spec.npos : c - i));
+    if (c == std::string_view::npos) break;
+    i = c + 1;
+  }
+  if (parts.size() % 3 != 0)
+    throw InputError(line, "Properties= must be name:type:count triples, got " + quoted(spec));
+  std::vector<Column> cols;
+  int offset = 0;
+  for (std::size_t k = 0; k < parts.size(); k += 3) {
+    Column c;
+    c.name = lower(parts[k]);
+    const std::string type = lower(parts[k + 1]);
+    const auto count = to_integer(parts[k + 2]);
+    if (c.name.empty() || type.size() != 1 || std::string("sril").find(type[0]) == std::string::npos)
+      throw InputError(line, "Properties=: column " + quoted(parts[k]) + " has type " +
+                                 quoted(parts[k + 1]) + " (S, R, I or L expected)");
+    if (!count || *count < 1 || *count > 1000)
+      throw InputError(line, "Properties=: column " + quoted(parts[k]) + " has count " +
+                                 quoted(parts[k + 2]));
+    c.type = static_cast<char>(std::toupper(type[0]));
+    c.count = static_cast<int>(*count);
+    c.offset = offset;
+    offset += c.count;
+    cols.push_back(c);
+  }
+  return cols;
+}
+
+std::vector<double> numbers(std::string_view s, std::size_t want, int line, const char* key) {
+  std::vector<double> v;
+  for (auto f : fields(s)) {
+    const auto d = to_double(f);
+    if (!d || !std::isfinite(*d))
+      throw InputError(line, std::string(key) + "= holds " + quoted(f) + ", not a number");
+    v.push_back(*d);
+  }
+  if (v.size() != want)
+    throw InputError(line, std::string(key) + "= needs " + std::to_string(want) + " numbers, got " +
+                               std::to_string(v.size()));
+  return v;
+}
+
+bool logical(std::string_view t, bool& value) {
+  const std::string l = lower(t);
+  if (l == "t" || l == "true" || l == "1") return value = true, true;
+  if (l == "f" || l == "false" || l == "0") return value = false, true;
+  return false;
+}
+
+void read_extxyz_header(std::string_view header, int line, Packing& p, std::vector<Column>& cols,
+                        const Column*& pos, const Column*& radius, const Column*& frozen) {
+  std::optional<std::vector<double>> lattice, origin;
+  std::optional<std::string> pbc;
+  for (const auto& [key, value] : header_pairs(header, line)) {
+    if (key == "properties") cols = properties(value, line);
+    else if (key == "lattice") lattice = numbers(value, 9, line, "Lattice");
+    else if (key == "origin") origin = numbers(value, 3, line, "Origin");
+    else if (key == "pbc") pbc = value;
+  }
+  if (cols.empty())  // extended XYZ without Properties= is species:S:1:pos:R:3
+    cols = {{"species", 'S', 1, 0}, {"pos", 'R', 3, 1}};
+  for (const auto& c : cols) {
+    if (c.name == "pos") pos = &c;
+    if (c.name == "radius" || c.name == "radii") radius = &c;
+    if (c.name == "frozen") frozen = &c;
+  }
+  if (!pos) throw InputError(line, "Properties= has no pos column (pos:R:3)");
+  if (pos->type != 'R' || pos->count != 3)
+    throw InputError(line, "Properties=: pos must be R:3, not " + std::string(1, pos->type) + ":" +
+                               std::to_string(pos->count));
+  if (radius && (radius->type != 'R' || radius->count != 1))
+    throw InputError(line, "Properties=: " + radius->name + " must be R:1");
+  if (frozen && !((frozen->type == 'I' || frozen->type == 'L') && frozen->count == 1))
+    throw InputError(line, "Properties=: frozen must be I:1 or L:1");
+  if (lattice) {
+    const auto& a = *lattice;
+    const double scale = std::max({std::abs(a[0]), std::abs(a[4]), std::abs(a[8])});
+    for (int k : {1, 2, 3, 5, 6, 7})
+      if (std::abs(a[k]) > 1e-12 * scale)
+        throw InputError(line, "Lattice= is not an axis-aligned box (off-diagonal entries); "
+                               "analyze takes an orthorhombic cell: pass --box");
+    if (!(a[0] > 0 && a[4] > 0 && a[8] > 0))
+      throw InputError(line, "Lattice= has a non-positive diagonal");
+    const std::vector<double> o = origin.value_or(std::vector<double>{0, 0, 0});
+    p.lattice = Box{o[0], o[0] + a[0], o[1], o[1] + a[4], o[2], o[2] + a[8]};
+  }
+  if (pbc) {
+    const auto f = fields(*pbc);
+    bool px = true, py = true, pz = false;
+    if (f.size() != 3 || !logical(f[0], px) || !logical(f[1], py) || !logical(f[2], pz))
+      throw InputError(line, "pbc=\"" + *pbc + "\" is not three of T/F");
+    if (!px || !py)
+      throw InputError(line, "pbc=\"" + *pbc + "\": analyze needs x and y periodic (its box is "
+                             "periodic in x and y with flat walls in z)");
+    if (pz) p.notes.push_back("the file says z is periodic; analyze puts flat walls at z_lo and z_hi");
+  }
+}
+
+void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols, const Column& pos,
+                const Column* radius, const Column* frozen, Packing& p) {
+  const auto f = fields(text);
+  const int want = cols.back().offset + cols.back().count;
+  if (static_cast<int>(f.size()) != want)
+    throw InputError(line, "Properties= describes " + std::to_string(want) + " fields, the row has " +
+                               std::to_string(f.size()));
+  Vec3 x{coordinate(f[pos.offset], line, pos.offset + 1, "pos x"),
+         coordinate(f[pos.offset + 1], line, pos.offset + 2, "pos y"),
+         coordinate(f[pos.offset + 2], line, pos.offset + 3, "pos z")};
+  p.positions.push_back(x);
+  p.line.push_back(line);
+  if (radius) {
+    const double r = coordinate(f[radius->offset], line, radius->offset + 1, "radius");
+    if (!(r > 0)) throw InputError(line, "the radius must be positive, got " + number(r));
+    p.radius.push_back(r);
+  }
+  if (frozen) {
+    const std::string_view t = f[frozen->offset];
+    bool value = false;
+    if (frozen->type == 'L') {
+      if (!logical(t, value))
+        throw InputError(line, "frozen " + quoted(t) + " is not T or F");
+    } else {
+      const auto i = to_integer(t);
+      if (!i) throw InputError(line, "frozen " + quoted(t) + " is not an integer");
+      value = *i != 0;
+    }
+    p.frozen.push_back(value);
+  }
+}
+
+// --- the packing's geometry --------------------------------------------------------------------
+
+double wrap(double v, double lo, double period) {
+  double w = v - lo;
+  w -= period * std::floor(w / period);
+  if (w >= period) w = 0;  // -tiny wraps to period in floating point
+  return w;
+}
+
+std::string grain(const Packing& p, std::size_t i) {
+  return "grain " + std::to_string(i) + " (line " + std::to_string(p.line[i]) + ")";
+}
+
+json histogram_json(const observables::Histogram& h) {
+  return {{"edges", h.edges}, {"counts", h.counts}, {"density", h.density}, {"samples", h.samples}};
+}
+
+struct Moments {
+  double mean = NAN, sigma = NAN, min = NAN, max = NAN;
+};
+Moments moments(const std::vector<double>& v) {
+  Moments m;
+  if (v.empty()) return m;
+  double s = 0;
+  for (double x : v) s += x;
+  m.mean = s / v.size();
+  double ss = 0;
+  for (double x : v) ss += (x - m.mean) * (x - m.mean);
+  m.sigma = v.size() > 1 ? std::sqrt(ss / (v.size() - 1)) : NAN;
+  m.min = *std::min_element(v.begin(), v.end());
+  m.max = *std::max_element(v.begin(), v.end());
+  return m;
+}
+
+// Coincident generators always; with a known diameter also pairs closer than d/2, which no
+// packing at rest has (DEM overlaps are ~1e-3 d). `pos` is wrapped into [0, side) in x and y.
+void check_separations(const Packing& p, const std::vector<Vec3>& pos, double side,
+                       double coincident, std::optional<double> too_close, double diameter) {
+  const double reach = std::max(coincident, too_close.value_or(0.0));
+  if (pos.size() < 2 || !(reach > 0)) return;
+  const double height = [&] {
+    double lo = pos[0].z, hi = pos[0].z;
+    for (const auto& x : pos) lo = std::min(lo, x.z), hi = std::max(hi, x.z);
+    return std::max(hi - lo, reach);
+  }();
+  const double spacing = std::cbrt(side * side * height / pos.size());
+  engine::CellGrid grid;
+  grid.build(pos, side, std::max(reach, std::min(spacing, side)));
+  const double reach2 = reach * reach;
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    grid.for_each_near(pos[i], reach, [&](int j, int kx, int ky) {
+      if (static_cast<std::size_t>(j) <= i) return;
+      const Vec3 d{pos[j].x + kx * side - pos[i].x, pos[j].y + ky * side - pos[i].y,
+                   pos[j].z - pos[i].z};
+      const double r2 = engine::norm2(d);
+      if (r2 >= reach2) return;
+      const double r = std::sqrt(r2);
+      // Close only through the periodicity: say so, the file's own coordinates are far apart.
+      const double raw = engine::norm(p.positions[j] - p.positions[i]);
+      const bool image = std::abs(raw - r) > 1e-9 * (raw + r);
+      if (r < coincident)
+        throw InputError(p.line[j], "grain " + std::to_string(j) + " coincides with " + grain(p, i) +
+                                        (image ? " (x and y periodic)" : "") + ", distance " +
+                                        number(r) + ": two Voronoi generators cannot share a point");
+      if (too_close && r < *too_close)
+        throw InputError(p.line[j], "grain " + std::to_string(j) + " and " + grain(p, i) + " are " + number(r) +
+                                        " apart, less than d/2 = " + number(0.5 * diameter) +
+                                        ": overlapping grains (check --diameter and the units)");
+    });
+  }
+}
+
+}  // namespace
+
+// --- reading -----------------------------------------------------------------------------------
+
+Packing read_packing(std::string_view text) {
+  Packing p;
+  const std::vector<Line> lines = split_lines(text);
+  std::size_t k = 0;
+  while (k < lines.size() && blank_or_comment(lines[k].text)) ++k;
+  if (k == lines.size()) throw InputError(0, "the file holds no grains");
+
+  const auto first = fields(lines[k].text);
+  std::optional<long long> count;
+  if (first.size() == 1) count = to_integer(first[0]);
+  if (!count) {  // plain rows from here
+    p.format = "plain";
+    for (; k < lines.size(); ++k)
+      if (!blank_or_comment(lines[k].text)) plain_row(lines[k].text, lines[k].number, p, true);
+    return p;
+  }
+  const int count_line = lines[k].number;
+  if (*count < 1 || *count > 100'000'000)
+    throw InputError(count_line, "the grain count must be between 1 and 10^8, got " +
+                                     std::to_string(*count));
+  ++k;
+  // The line after the count: an extended XYZ header, an XYZ comment, or already a row.
+  std::vector<Column> cols;
+  const Column *pos = nullptr, *radius = nullptr, *frozen = nullptr;
+  bool extended = false;
+  if (k < lines.size()) {
+    const std::string l = lower(lines[k].text);
+    if (l.find("properties=") != std::string::npos || l.find("lattice=") != std::string::npos) {
+      extended = true;
+      p.format = "extxyz";
+      read_extxyz_header(lines[k].text, lines[k].number, p, cols, pos, radius, frozen);
+      ++k;
+    } else if (!blank_or_comment(lines[k].text) &&
+               plain_row(lines[k].text, lines[k].number, p, false)) {
+      p.format = "plain";
+      ++k;
+    } else {
+      p.format = "xyz";
+      ++k;  // the comment line
+    }
+  }
+  for (; k < lines.size(); ++k) {
+    const Line& l = lines[k];
+    if (blank_or_comment(l.text)) continue;
+    if (static_cast<long long>(p.positions.size()) == *count) {
+      const auto f = fields(l.text);
+      if (f.size() == 1 && to_integer(f[0]))
+        throw InputError(l.number, "a second frame starts here; analyze reads one packing "
+                                   "(keep one frame of the file)");
+      throw InputError(l.number, "more rows than the count " + std::to_string(*count) +
+                                     " on line " + std::to_string(count_line));
+    }
+    if (extended) extxyz_row(l.text, l.number, cols, *pos, radius, frozen, p);
+    else plain_row(l.text, l.number, p, true);
+  }
+  if (static_cast<long long>(p.positions.size()) != *count)
+    throw InputError(count_line, "the count says " + std::to_string(*count) + " grains but " +
+                                     std::to_string(p.positions.size()) + " row" +
+                                     (p.positions.size() == 1 ? " follows" : "s follow"));
+  return p;
+}
+
+// --- the observables ---------------------------------------------------------------------------
+
+const std::vector<ObservableInfo>& known_observables() {
+  static const std::vector<ObservableInfo> kObservables = {
+      {"voronoi", "Voronoi volumes: mean, sigma, k-Gamma k, v_min, P(v), sigma P(v) collapse"},
+      {"gr", "radial distribution function g(r) of the bulk grains"},
+      {"forces", "normal contact forces: P(f/<f>), compression C_i, coordination"},
+  };
+  return kObservables;
+}
+
+std::vector<std::string> parse_observables(std::string_view list) {
+  std::string known;
+  for (const auto& o : known_observables()) known += (known.empty() ? "" : ", ") + std::string(o.name);
+  std::vector<bool> asked(known_observables().size(), false);
+  std::size_t i = 0;
+  for (;;) {
+    const std::size_t c = list.find(',', i);
+    std::string name = lower(list.substr(i, c == std::string_view::npos ? list.npos : c - i));
+    name.erase(0, name.find_first_not_of(' '));
+    name.erase(name.find_last_not_of(' ') + 1);
+    const auto& reg = known_observables();
+    const auto it = std::find_if(reg.begin(), reg.end(), [&](const ObservableInfo& o) { return name == o.name; });
+    if (it == reg.end())
+      throw std::invalid_argument(name.empty() ? "--observe: an empty name (known: " + known + ")"
+                                               : "--observe: unknown observable '" + name +
+                                                     "' (known: " + known + ")");
+    asked[it - reg.begin()] = true;
+    if (c == std::string_view::npos) break;
+    i = c + 1;
+  }
+  std::vector<std::string> out;
+  for (std::size_t k = 0; k < asked.size(); ++k)
+    if (asked[k]) out.push_back(known_observables()[k].name);
+  return out;
+}
+
+Result analyze(const Packing& packing, const Options& options) {
+  const std::size_t n = packing.positions.size();
+  if (n == 0) throw InputError(0, "the file holds no grains");
+  const auto wants = [&](const char* name) {
+    return std::find(options.observe.begin(), options.observe.end(), name) != options.observe.end();
+  };
+  if (options.observe.empty()) throw InputError(0, "nothing to observe");
+  std::vector<std::string> notes = packing.notes;
+
+  // The box.
+  if (!options.box && !packing.lattice)
+    throw InputError(0, "no box: " + std::string(packing.format == "extxyz" ? "the header has no Lattice=, "
+                                                                            : "plain files carry none, ") +
+                            "pass --box XMIN XMAX YMIN YMAX ZMIN ZMAX");
+  const Box box = options.box ? *options.box : *packing.lattice;
+  for (auto [lo, hi, axis] : {std::tuple{box.x_lo, box.x_hi, "x"}, std::tuple{box.y_lo, box.y_hi, "y"},
+                              std::tuple{box.z_lo, box.z_hi, "z"}})
+    if (!(std::isfinite(lo) && std::isfinite(hi) && lo < hi))
+      throw InputError(0, std::string("the box is empty in ") + axis + ": [" + number(lo) + ", " +
+                              number(hi) + "]");
+  const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo;
+  if (std::abs(lx - ly) > 1e-9 * std::max(lx, ly))
+    throw InputError(0, "the base is " + number(lx) + " x " + number(ly) +
+                            ": the observables library takes one period for x and y, so the base "
+                            "must be square (x_hi - x_lo = y_hi - y_lo); non-square bases are not "
+                            "supported yet");
+  const double side = lx, z_lo = box.z_lo, z_hi = box.z_hi;
+
+  if (options.slab) {
+    const auto [lo, hi] = *options.slab;
+    if (!(std::isfinite(lo) && std::isfinite(hi) && lo < hi))
+      throw InputError(0, "the slab must have ZLO < ZHI");
+    if (lo < z_lo || hi > z_hi)
+      throw InputError(0, "the slab [" + number(lo) + ", " + number(hi) + "] is not inside the box [" +
+                              number(z_lo) + ", " + number(z_hi) + "] in z");
+  }
+  if (!(options.bins >= 1)) throw InputError(0, "bins must be at least 1");
+
+  // The diameter: --diameter, else a radius column (one radius: the observables are for
+  // monodisperse packs), else the scene's d.
+  double d = engine::GrainsSpec{}.diameter;
+  std::string d_source = "default (the scene's d; pass --diameter)";
+  const bool d_known = options.diameter || !packing.radius.empty();
+  if (options.diameter) {
+    d = *options.diameter;
+    d_source = "--diameter";
+    if (!(d > 0 && std::isfinite(d))) throw InputError(0, "--diameter must be positive");
+  } else if (!packing.radius.empty()) {
+    const double r0 = packing.radius[0];
+    for (std::size_t i = 1; i < n; ++i)
+      if (std::abs(packing.radius[i] - r0) > 1e-9 * r0)
+        throw InputError(packing.line[i], "grain " + std::to_string(i) + " has radius " +
+                                              number(packing.radius[i]) + ", " + grain(packing, 0) +
+                                              " has " + number(r0) +
+                                              ": the observables take one diameter (monodisperse "
+                                              "packs); pass --diameter to choose it");
+    d = 2 * r0;
+    d_source = "radius column";
+  }
+  if (!d_known) notes.push_back("no diameter given: d = " + number(d) + " assumed (--diameter D)");
+
+  // Mobile grains first, then frozen ones (the layout normal_contacts() expects), x and y wrapped.
+  std::vector<std::size_t> order;
+  for (std::size_t i = 0; i < n; ++i)
+    if (packing.frozen.empty() || !packing.frozen[i]) order.push_back(i);
+  const std::size_t n_mobile = order.size();
+  for (std::size_t i = 0; i < n; ++i)
+    if (!packing.frozen.empty() && packing.frozen[i]) order.push_back(i);
+  std::vector<Vec3> all(n);
+  std::vector<Vec3> wrapped_in(n);  // input order
+  std::size_t wrapped = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3& x = packing.positions[i];
+    if (x.z < z_lo || x.z > z_hi)
+      throw InputError(packing.line[i], "grain " + std::to_string(i) + " has z = " + number(x.z) +
+                                            ", outside the box's walls [" + number(z_lo) + ", " +
+                                            number(z_hi) + "]");
+    if (x.x < box.x_lo || x.x >= box.x_hi || x.y < box.y_lo || x.y >= box.y_hi) ++wrapped;
+    wrapped_in[i] = {wrap(x.x, box.x_lo, side), wrap(x.y, box.y_lo, side), x.z};
+  }
+  for (std::size_t k = 0; k < n; ++k) all[k] = wrapped_in[order[k]];
+  if (wrapped)
+    notes.push_back(std::to_string(wrapped) + " grain" + (wrapped == 1 ? " lies" : "s lie") +
+                    " outside the box in x or y: wrapped into it (x and y are periodic)");
+
+  const double spacing = std::cbrt(side * side * (z_hi - z_lo) / n);
+  check_separations(packing, wrapped_in, side, 1e-9 * spacing,
+                    d_known ? std::optional<double>(0.5 * d) : std::nullopt, d);
+
+  // The bulk: mobile grains, within the slab when one is given.
+  std::vector<int> bulk;  // indices into `all`
+  for (std::size_t k = 0; k < n_mobile; ++k)
+    if (!options.slab || (all[k].z >= options.slab->first && all[k].z <= options.slab->second))
+      bulk.push_back(static_cast<int>(k));
+  const std::string bulk_rule =
+      std::string(packing.frozen.empty() ? "all grains" : "grains not frozen") +
+      (options.slab ? " with " + number(options.slab->first) + " <= z <= " + number(options.slab->second)
+                    : "");
+  if (!options.slab)
+    notes.push_back("statistics over all " + std::string(packing.frozen.empty() ? "" : "mobile ") +
+                    "grains: pass --slab ZLO ZHI to keep only the bulk (the paper leaves out 2 d at "
+                    "the floor and at the top)");
+
+  Result result;
+  json& r = result.report;
+  r["input"] = {{"format", packing.format},
+                {"grains", n},
+                {"mobile", n_mobile},
+                {"frozen", n - n_mobile},
+                {"radius_column", !packing.radius.empty()}};
+  r["box"] = {{"x_lo", box.x_lo}, {"x_hi", box.x_hi}, {"y_lo", box.y_lo}, {"y_hi", box.y_hi},
+              {"z_lo", z_lo},     {"z_hi", z_hi},     {"side", side},
+              {"source", options.box ? "--box" : "Lattice="},
+              {"periodic", "x y"}, {"walls", "z"}};
+  r["diameter"] = {{"value", d}, {"source", d_source}};
+  r["bulk"] = {{"grains", bulk.size()}, {"rule", bulk_rule}};
+  if (options.slab) r["bulk"]["slab"] = {{"z_lo", options.slab->first}, {"z_hi", options.slab->second}};
+  r["observe"] = options.observe;
+
+  auto to_input_order = [&](const std::vector<double>& v) {
+    std::vector<double> out(n);
+    for (std::size_t k = 0; k < n; ++k) out[order[k]] = v[k];
+    return out;
+  };
+  // An observable refusing this packing is a problem with the input, not with the arguments.
+  auto guarded = [&](const char* name, auto&& f) {
+    try {
+      f();
+    } catch (const std::invalid_argument& e) {
+      throw InputError(0, std::string(name) + ": " + e.what());
+    }
+  };
+
+  if (wants("voronoi")) guarded("voronoi", [&] {
+    observables::VoronoiOptions vo;
+    vo.margin_at_least = 2.0 * d;  // 2 d: the library's start, in this packing's length unit
+    const auto cells = observables::voronoi_cells(all, side, z_lo, z_hi, vo);
+    std::vector<double> bulk_v;
+    for (int k : bulk) bulk_v.push_back(cells.volumes[k]);
+    double sum = 0;
+    for (double v : cells.volumes) sum += v;
+    json j = {{"grains", bulk_v.size()},
+              {"generators", n},
+              {"sum_of_cells", sum},
+              {"box_volume", side * side * (z_hi - z_lo)},
+              {"tessellation",
+               {{"attempts", cells.attempts}, {"margin_xy", cells.margin_xy},
+                {"margin_z", cells.margin_z}, {"points", cells.points}}}};
+    if (bulk_v.size() >= 2) {
+      const auto st = observables::voronoi_stats(bulk_v, options.bins);
+      const double v_aste = kAsteVMin * d * d * d;
+      j["mean"] = st.mean;
+      j["sigma"] = st.sigma;
+      j["skewness"] = st.skewness;
+      j["v_min"] = st.v_min;
+      j["k"] = st.k;
+      j["k_moments"] = st.k_moments;
+      j["v_min_moments"] = st.v_min_moments;
+      j["k_aste"] = {{"v_min", v_aste},
+                     {"k", st.sigma > 0 ? (st.mean - v_aste) * (st.mean - v_aste) / (st.sigma * st.sigma)
+                                        : NAN}};
+      j["free_volume_mean"] = st.mean - std::numbers::pi * d * d * d / 6;
+      j["p_v"] = histogram_json(st.p_v);
+      j["collapsed"] = histogram_json(st.collapsed);
+    } else {
+      notes.push_back("voronoi: fewer than 2 bulk grains, no statistics");
+    }
+    r["voronoi"] = std::move(j);
+    result.columns.push_back("voronoi_volume");
+    result.values.push_back(to_input_order(cells.volumes));
+  });
+
+  if (wants("gr")) guarded("gr", [&] {
+    const double r_max = std::min(4.0 * d, 0.5 * side);
+    const int bins = static_cast<int>(std::clamp(std::lround(r_max / (0.05 * d)), 20L, 2000L));
+    const auto g = observables::radial_distribution(all, bulk, side, z_lo, z_hi, r_max, bins);
+    r["gr"] = {{"r", g.r},
+               {"g", g.g},
+               {"edges", g.edges},
+               {"pairs", g.pairs},
+               {"r_max", r_max},
+               {"bins", bins},
+               {"bulk_grains", g.bulk_grains},
+               {"partners", g.partners},
+               {"density", g.density},
+               {"normalisation", "exact sphere-in-slab shells, partners: every grain in the box"}};
+  });
+
+  if (wants("forces")) guarded("forces", [&] {
+    const double kn = options.stiffness.value_or(engine::ContactSpec{}.normal_stiffness);
+    if (!(kn > 0 && std::isfinite(kn))) throw InputError(0, "--stiffness must be positive");
+    if (!options.stiffness)
+      notes.push_back("forces: k_n = " + number(kn) + " assumed (the scene's; --stiffness KN)");
+    if (side < 2 * d)
+      throw InputError(0, "forces: the base side " + number(side) + " is less than 2 diameters (d = " +
+                              number(d) + "): a pair could touch through two images");
+    const auto contacts = observables::normal_contacts(all, static_cast<int>(n_mobile), side, d, kn);
+    const double lo = options.slab ? options.slab->first : -INFINITY;
+    const double hi = options.slab ? options.slab->second : INFINITY;
+    const auto fd = observables::forces_in_slab(contacts, lo, hi, options.bins);
+    const std::vector<double> c = observables::compression(contacts, n);
+    std::vector<double> z(n, 0.0);
+    double max_overlap = 0;
+    for (const auto& k : contacts) {
+      z[k.i] += 1;
+      z[k.j] += 1;
+      max_overlap = std::max(max_overlap, k.overlap);
+    }
+    std::vector<double> bulk_c, bulk_z;
+    std::size_t rattlers = 0;
+    for (int k : bulk) {
+      bulk_c.push_back(c[k]);
+      bulk_z.push_back(z[k]);
+      rattlers += z[k] == 0;
+    }
+    const Moments mc = moments(bulk_c), mz = moments(bulk_z);
+    json j = {{"stiffness", kn},
+              {"diameter", d},
+              {"contacts", contacts.size()},
+              {"max_overlap", max_overlap},
+              {"slab", options.slab ? json{{"z_lo", lo}, {"z_hi", hi}} : json("whole box")},
+              {"in_slab", fd.contacts},
+              {"mean_force", fd.mean_force},
+              {"p", histogram_json(fd.p)},
+              {"compression",
+               {{"grains", bulk_c.size()}, {"mean", mc.mean}, {"sigma", mc.sigma}, {"min", mc.min},
+                {"max", mc.max},
+                {"histogram", bulk_c.empty() ? json(nullptr)
+                                             : histogram_json(observables::histogram(bulk_c, options.bins))}}},
+              {"coordination", {{"mean", mz.mean}, {"rattlers", rattlers}}}};
+    if (contacts.empty()) notes.push_back("forces: no two grains closer than d = " + number(d));
+    r["forces"] = std::move(j);
+    result.columns.push_back("compression");
+    result.values.push_back(to_input_order(c));
+    result.columns.push_back("coordination");
+    result.values.push_back(to_input_order(z));
+  });
+
+  r["notes"] = notes;
+  return result;
+}
+
+std::string per_grain_csv(const Packing& packing, const Result& result) {
+  std::string out = "id,x,y,z";
+  for (const auto& c : result.columns) out += "," + c;
+  out += '\n';
+  for (std::size_t i = 0; i < packing.positions.size(); ++i) {
+    const Vec3& x = packing.positions[i];
+    out += std::to_string(i) + ',' + number(x.x) + ',' + number(x.y) + ',' + number(x.z);
+    for (const auto& v : result.values) out += ',' + number(v[i]);
+    out += '\n';
+  }
+  return out;
+}
+
+// --- the command -------------------------------------------------------------------------------
+
+namespace {
+
+double flag_number(const std::string& flag, const std::string& v) {
+  const auto d = to_double(v);
+  if (!d || !std::isfinite(*d))
+    throw std::invalid_argument(flag + " needs numbers, got '" + v + "'");
+  return *d;
+}
+
+}  // namespace
+
+int analyze_command(const std::vector<std::string>& args) {
+  std::optional<std::string> path, csv;
+  Options opt;
+  bool observe_given = false;
+  auto values = [&](std::size_t& k, const std::string& flag, std::size_t count, const char* names) {
+    if (k + count >= args.size())
+      throw std::invalid_argument(flag + " needs " + std::to_string(count) + " value" +
+                                  (count == 1 ? "" : "s") + ": " + names);
+    std::vector<std::string> v(args.begin() + k + 1, args.begin() + k + 1 + count);
+    k += count;
+    return v;
+  };
+  for (std::size_t k = 0; k < args.size(); ++k) {
+    const std::string& a = args[k];
+    if (a == "--observe") {
+      opt.observe = parse_observables(values(k, a, 1, "LIST")[0]);
+      observe_given = true;
+    } else if (a == "--box") {
+      const auto v = values(k, a, 6, "XMIN XMAX YMIN YMAX ZMIN ZMAX");
+      opt.box = Box{flag_number(a, v[0]), flag_number(a, v[1]), flag_number(a, v[2]),
+                    flag_number(a, v[3]), flag_number(a, v[4]), flag_number(a, v[5])};
+    } else if (a == "--slab") {
+      const auto v = values(k, a, 2, "ZLO ZHI");
+      opt.slab = std::pair{flag_number(a, v[0]), flag_number(a, v[1])};
+    } else if (a == "--per-grain") {
+      csv = values(k, a, 1, "OUT.csv")[0];
+    } else if (a == "--diameter" || a == "--stiffness") {
+      const double v = flag_number(a, values(k, a, 1, a == "--diameter" ? "D" : "KN")[0]);
+      if (!(v > 0)) throw std::invalid_argument(a + " must be positive");
+      (a == "--diameter" ? opt.diameter : opt.stiffness) = v;
+    } else if (a == "--bins") {
+      const auto v = to_integer(values(k, a, 1, "N")[0]);
+      if (!v || *v < 1 || *v > 100000) throw std::invalid_argument("--bins needs a whole number in [1, 100000]");
+      opt.bins = static_cast<int>(*v);
+    } else if (a.rfind("--", 0) == 0) {
+      throw std::invalid_argument("unknown option " + a);
+    } else if (path) {
+      throw std::invalid_argument("analyze takes one packing file");
+    } else {
+      path = a;
+    }
+  }
+  if (!path) throw std::invalid_argument("analyze takes one packing file");
+  if (!observe_given) {
+    std::string known;
+    for (const auto& o : known_observables()) known += (known.empty() ? "" : ",") + std::string(o.name);
+    throw std::invalid_argument("analyze needs --observe LIST (from " + known + ")");
+  }
+
+  std::ifstream in(*path, std::ios::binary);
+  if (!in) {
+    std::cerr << "taplab analyze: cannot read " << *path << '\n';
+    return 2;
+  }
+  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  Packing packing;
+  Result result;
+  try {
+    packing = read_packing(text);
+    result = analyze(packing, opt);
+  } catch (const InputError& e) {
+    std::cerr << "taplab analyze: " << *path << ": " << e.what() << '\n';
+    return 2;
+  }
+  result.report["input"]["file"] = *path;
+  if (csv) {
+    std::ofstream out(*csv, std::ios::binary);
+    out << per_grain_csv(packing, result);
+    out.close();
+    if (!out) {
+      std::cerr << "taplab analyze: cannot write " << *csv << '\n';
+      return 1;
+    }
+    std::vector<std::string> header = {"id", "x", "y", "z"};
+    header.insert(header.end(), result.columns.begin(), result.columns.end());
+    result.report["per_grain"] = {{"file", *csv}, {"columns", header}};
+  }
+  for (const auto& note : result.report["notes"]) std::cerr << "taplab analyze: note: " << note.get<std::string>() << '\n';
+  std::cout << result.report.dump(2) << '\n';
+  return 0;
+}
+
+}  // namespace taplab::server::analyze

@@ -1,0 +1,93 @@
+// `taplab analyze`: the service's analyses (PHYSICS.md §5: Voronoi volumes, g(r), normal contact
+// forces) on a packing the user brings, as plain `x y z` rows or extended XYZ.
+//
+// The box: periodic in x and y, flat walls at z_lo and z_hi, every grain a Voronoi generator.
+// The observables library takes one period for x and y, so the base must be square
+// (x_hi - x_lo = y_hi - y_lo); other boxes are refused with a message, not silently squared.
+#pragma once
+
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "engine/vec3.hpp"
+
+namespace taplab::server::analyze {
+
+// A problem with the input file (line > 0: its 1-based line) or with the packing it describes.
+class InputError : public std::runtime_error {
+ public:
+  InputError(int line, const std::string& message);
+  int line() const { return line_; }
+
+ private:
+  int line_;
+};
+
+struct Box {
+  double x_lo = 0, x_hi = 0, y_lo = 0, y_hi = 0, z_lo = 0, z_hi = 0;  // [length]
+};
+
+struct Packing {
+  std::string format;                   // "plain", "xyz" (count + comment line) or "extxyz"
+  std::vector<engine::Vec3> positions;  // input order, as written (x and y may be unwrapped)
+  std::vector<int> line;                // the line each grain was read from
+  std::vector<bool> frozen;             // per grain; empty without a `frozen` column
+  std::vector<double> radius;           // per grain; empty without a `radius` column
+  std::optional<Box> lattice;           // extended XYZ Lattice= (+ Origin=), axis-aligned
+  std::vector<std::string> notes;       // things the reader assumed, for the report
+};
+
+// Plain: one `x y z` row per grain (or `species x y z`), '#' comments and blank lines ignored,
+// optionally a first line holding the count (then a second line that is not a row is taken as
+// the XYZ comment line). Extended XYZ: count, then a header with Properties= (pos:R:3 required;
+// radius:R:1 and frozen:I:1 or frozen:L:1 honoured), Lattice= (a diagonal cell) with an optional
+// Origin=, pbc= (x and y must be periodic). One frame only. Throws InputError naming the line.
+Packing read_packing(std::string_view text);
+
+// The observables `analyze` knows, in the order they are reported.
+struct ObservableInfo {
+  const char* name;
+  const char* what;
+};
+const std::vector<ObservableInfo>& known_observables();
+
+// "voronoi,gr" -> {"voronoi", "gr"} in the registry's order, duplicates dropped. Throws
+// std::invalid_argument naming an unknown or empty name and listing the known ones.
+std::vector<std::string> parse_observables(std::string_view list);
+
+struct Options {
+  std::vector<std::string> observe;                  // names from known_observables()
+  std::optional<Box> box;                            // absent: the file's Lattice=
+  std::optional<std::pair<double, double>> slab;     // bulk z range (statistics, contacts)
+  std::optional<double> diameter;                    // d [length]; absent: radius column, or 1
+  std::optional<double> stiffness;                   // k_n [force/length]; absent: the scene's
+  int bins = 30;                                     // histogram bins
+};
+
+struct Result {
+  nlohmann::json report;      // what `taplab analyze` prints
+  std::vector<std::string> columns;          // per-grain quantities: voronoi_volume, ...
+  std::vector<std::vector<double>> values;   // values[c][i], grain i in input order
+};
+
+// Runs the observables on the packing. Throws InputError for grains outside the box in z (x and
+// y are periodic: they are wrapped), coincident generators, grains overlapping by more than half
+// a diameter (when the diameter is known: --diameter or a radius column), a non-square base,
+// a box or slab that is empty, or what an observable cannot do with this packing.
+Result analyze(const Packing& packing, const Options& options);
+
+// The per-grain table: header `id,x,y,z,<columns>`, one row per grain in input order, id 0-based,
+// x y z as read, every number in the shortest form that reads back to the same double.
+std::string per_grain_csv(const Packing& packing, const Result& result);
+
+// The command: arguments after `analyze`. Prints the report on stdout; returns 0, or 2 for a
+// problem with the input (message on stderr). Throws std::invalid_argument for bad arguments.
+int analyze_command(const std::vector<std::string>& args);
+
+}  // namespace taplab::server::analyze
