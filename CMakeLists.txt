@@ -89,7 +89,9 @@ add_library(taplab_server
   server/log.cpp
   server/client.cpp
   server/svg.cpp
+  server/results.cpp
   server/analyze.cpp
+  server/observe.cpp
 )
 target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

@@ -21,6 +21,7 @@
 #include "engine/effects.hpp"
 #include "server/embedded.hpp"
 #include "server/log.hpp"
+#include "server/results.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -411,38 +412,63 @@ void Service::routes() {
   svr.Get(R"(/v1/jobs/(\d+)/phi)", [db](const httplib::Request& rq, httplib::Response& rs) {
     const auto id_ = job_id(rq);
     if (!id_) return no_such_job(rs, rq);
-    const std::int64_t id = *id_;
     store::Store& st = reader(db);
-    const auto job = st.job(id);
-    if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
-    std::map<int, std::vector<std::pair<int, double>>> by_real;
-    std::map<int, std::vector<double>> by_tap;
-    for (const auto& t : st.taps(id)) {
-      by_real[t.realization].push_back({t.tap, t.phi});
-      by_tap[t.tap].push_back(t.phi);
+    const auto job = st.job(*id_);
+    if (!job) return no_such_job(rs, rq);
+    reply(rs, 200, phi_json(*job, st.taps(*id_)));
+  });
+
+  // The compaction fit; ?from=&to= select the taps (default: all), ?c= fixes the exponent.
+  auto fit_of = [](const httplib::Request& rq, const PhiMean& m) {
+    const int last = m.tap.empty() ? 0 : m.tap.back();
+    const int from = int_param(rq, "from").value_or(0);
+    const int to = int_param(rq, "to").value_or(last);
+    std::optional<double> c;
+    if (rq.has_param("c")) {
+      const std::string v = rq.get_param_value("c");
+      std::size_t used = 0;
+      double x = 0;
+      try {
+        x = std::stod(v, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used == 0 || used != v.size() || !(x > 0) || !std::isfinite(x))
+        throw std::invalid_argument("c must be a positive number, got '" + v + "'");
+      c = x;
     }
-    json reals = json::array();
-    for (const auto& [r, pts] : by_real) {
-      json taps = json::array(), phis = json::array();
-      for (const auto& [n, phi] : pts) { taps.push_back(n); phis.push_back(phi); }
-      reals.push_back({{"realization", r}, {"tap", taps}, {"phi", phis}});
-    }
-    json tap = json::array(), mean = json::array(), sem = json::array(), count = json::array();
-    for (const auto& [n, v] : by_tap) {
-      double m = 0;
-      for (double x : v) m += x;
-      m /= static_cast<double>(v.size());
-      double var = 0;
-      for (double x : v) var += (x - m) * (x - m);
-      const double k = static_cast<double>(v.size());
-      tap.push_back(n);
-      mean.push_back(m);
-      count.push_back(v.size());
-      sem.push_back(v.size() > 1 ? json(std::sqrt(var / (k - 1) / k)) : json(nullptr));
-    }
-    reply(rs, 200, {{"job", id}, {"status", job->status}, {"realizations", reals},
-                    {"mean", {{"tap", tap}, {"phi", mean}, {"standard_error", sem},
-                              {"count", count}}}});
+    if (from < 0 || to < from) throw std::invalid_argument("need 0 <= from <= to");
+    return fit_phi(m, from, to, c);
+  };
+
+  svr.Get(R"(/v1/jobs/(\d+)/fit)", [db, fit_of](const httplib::Request& rq, httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    if (!st.job(*id_)) return no_such_job(rs, rq);
+    const PhiMean m = phi_mean(st.taps(*id_));
+    reply(rs, 200, fit_json(*id_, fit_of(rq, m)));
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/plots/phi\.svg)", [db, fit_of](const httplib::Request& rq,
+                                                            httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    const auto job = st.job(*id_);
+    if (!job) return no_such_job(rs, rq);
+    const PhiMean m = phi_mean(st.taps(*id_));
+    std::optional<PhiFit> fit;
+    if (m.tap.size() >= 5) fit = fit_of(rq, m);
+    rs.set_content(phi_plot_svg(*job, m, fit), "image/svg+xml");
+  });
+
+  svr.Get("/", [db](const httplib::Request&, httplib::Response& rs) {
+    store::Store& st = reader(db);
+    const auto jobs = st.jobs(std::nullopt, 50, 0);
+    std::vector<std::vector<store::TaskRow>> tasks;
+    for (const auto& j : jobs) tasks.push_back(st.tasks(j.id));
+    rs.set_content(index_html(jobs, tasks), "text/html; charset=utf-8");
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/taps)", [db](const httplib::Request& rq, httplib::Response& rs) {

@@ -19,6 +19,7 @@ taplab_test_suite(test_store store taplab_store)
 taplab_test_suite(test_server server taplab_server)
 taplab_test_suite(test_svg svg taplab_server)
 taplab_test_suite(test_analyze analyze taplab_server)
+taplab_test_suite(test_observe observe taplab_server)
 if(TARGET test_server)
   # The crash test starts the real daemon as a separate process.
   target_compile_definitions(test_server PRIVATE TAPLAB_BINARY="$<TARGET_FILE:taplab>")

@@ -127,7 +127,7 @@ TEST(SvgExamples, VoronoiVolumesOfSeveralTapsAndTheirCollapse) {
     const double mean = std::numbers::pi / 6 / phis[t], theta = (mean - v_min) / k;
     std::vector<double> v;
     for (int i = 0; i < 1600; ++i) v.push_back(v_min + theta * gamma(rng, 12, false));
-    const auto st = observables::voronoi_stats(v, 30);
+    const auto st = observables::voronoi_stats(v, 30, v_min);  // Aste's v_min = 0.694 d^3
     const std::string label = "n = " + std::to_string(taps[t]) + ", k = " + fmt(st.k, 1);
     pv.series.push_back({label, st.p_v.edges, st.p_v.density, {}, Series::steps});
     collapse.series.push_back({"n = " + std::to_string(taps[t]), centres(st.collapsed.edges),

@@ -1,0 +1,193 @@
+#include "server/results.hpp"
+
+#include <cmath>
+#include <limits>
+#include <map>
+#include <sstream>
+
+#include "server/svg.hpp"
+
+namespace taplab::server {
+
+using nlohmann::json;
+
+PhiMean phi_mean(const std::vector<engine::TapRecord>& taps) {
+  std::map<int, std::vector<double>> by_tap;
+  for (const auto& t : taps) by_tap[t.tap].push_back(t.phi);
+  PhiMean m;
+  for (const auto& [n, v] : by_tap) {
+    const double k = static_cast<double>(v.size());
+    double mean = 0;
+    for (double x : v) mean += x;
+    mean /= k;
+    double var = 0;
+    for (double x : v) var += (x - mean) * (x - mean);
+    m.tap.push_back(n);
+    m.mean.push_back(mean);
+    m.count.push_back(static_cast<int>(v.size()));
+    m.standard_error.push_back(v.size() > 1 ? std::sqrt(var / (k - 1) / k)
+                                            : std::numeric_limits<double>::quiet_NaN());
+  }
+  return m;
+}
+
+namespace {
+
+json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
+
+}  // namespace
+
+json phi_json(const store::JobRow& job, const std::vector<engine::TapRecord>& taps) {
+  std::map<int, std::pair<json, json>> by_real;
+  for (const auto& t : taps) {
+    auto& [tap, phi] = by_real[t.realization];
+    if (tap.is_null()) { tap = json::array(); phi = json::array(); }
+    tap.push_back(t.tap);
+    phi.push_back(t.phi);
+  }
+  json reals = json::array();
+  for (const auto& [r, tp] : by_real)
+    reals.push_back({{"realization", r}, {"tap", tp.first}, {"phi", tp.second}});
+  const PhiMean m = phi_mean(taps);
+  json sem = json::array();
+  for (double s : m.standard_error) sem.push_back(finite_or_null(s));
+  return {{"job", job.id},
+          {"status", job.status},
+          {"realizations", reals},
+          {"mean", {{"tap", m.tap}, {"phi", m.mean}, {"standard_error", sem}, {"count", m.count}}}};
+}
+
+PhiFit fit_phi(const PhiMean& m, int from, int to, std::optional<double> fixed_c) {
+  PhiFit f;
+  f.from = from;
+  f.to = to;
+  std::vector<double> n, phi, sigma;
+  bool all_sigma = true;
+  for (std::size_t k = 0; k < m.tap.size(); ++k) {
+    if (m.tap[k] < from || m.tap[k] > to) continue;
+    n.push_back(m.tap[k]);
+    phi.push_back(m.mean[k]);
+    sigma.push_back(m.standard_error[k]);
+    if (!(m.standard_error[k] > 0)) all_sigma = false;
+  }
+  f.points = static_cast<int>(n.size());
+  f.weighted = all_sigma && !n.empty();
+  const std::vector<double> none;
+  f.fit = observables::fit_stretched_exponential(n, phi, f.weighted ? sigma : none, fixed_c);
+  return f;
+}
+
+json fit_json(std::int64_t job, const PhiFit& f) {
+  const auto& r = f.fit;
+  return {{"job", job},
+          {"model", "phi(n) = phi_inf - (phi_inf - phi_0) exp(-(n/tau)^c)"},
+          {"converged", r.converged},
+          {"message", r.message},
+          {"taps", {f.from, f.to}},
+          {"points", f.points},
+          {"weighted", f.weighted},
+          {"errors_scaled_by_chi2", r.errors_scaled},
+          {"c_fixed", r.c_fixed},
+          {"parameters",
+           {{"phi_inf", {{"value", finite_or_null(r.phi_inf)}, {"error", finite_or_null(r.sigma_phi_inf)}}},
+            {"phi_0", {{"value", finite_or_null(r.phi_0)}, {"error", finite_or_null(r.sigma_phi_0)}}},
+            {"tau", {{"value", finite_or_null(r.tau)}, {"error", finite_or_null(r.sigma_tau)}}},
+            {"c", {{"value", finite_or_null(r.c)}, {"error", finite_or_null(r.sigma_c)}}}}},
+          {"chi2", finite_or_null(r.chi2)},
+          {"dof", r.dof},
+          {"chi2_per_dof", finite_or_null(r.chi2_per_dof)},
+          {"iterations", r.iterations}};
+}
+
+std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f) {
+  svg::Plot plot;
+  plot.title = "job " + std::to_string(job.id) + ": bulk volume fraction after each tap";
+  plot.x = {"tap n", "", true, std::nullopt};
+  plot.y = {"Φ", "", false, std::nullopt};
+  svg::Series data;
+  data.label = "Φ(n), mean of " + std::to_string(job.realizations) + " realization(s)";
+  data.style = svg::Series::points;
+  bool errors = false;
+  for (std::size_t k = 0; k < m.tap.size(); ++k) {
+    data.x.push_back(m.tap[k]);
+    data.y.push_back(m.mean[k]);
+    data.y_err.push_back(std::isfinite(m.standard_error[k]) ? m.standard_error[k] : 0.0);
+    errors = errors || std::isfinite(m.standard_error[k]);
+  }
+  if (!errors) data.y_err.clear();
+  plot.series.push_back(std::move(data));
+  if (f && f->fit.converged && !m.tap.empty()) {
+    const auto& r = f->fit;
+    svg::Series curve;
+    char label[160];
+    std::snprintf(label, sizeof label, "fit: Φ∞ = %.4f, Φ₀ = %.4f, τ = %.3g, c = %.3g", r.phi_inf,
+                  r.phi_0, r.tau, r.c);
+    curve.label = label;
+    const double lo = std::max(1.0, static_cast<double>(f->from));
+    const double hi = std::max(lo * 1.01, static_cast<double>(std::min(f->to, m.tap.back())));
+    for (int k = 0; k <= 200; ++k) {
+      const double n = lo * std::pow(hi / lo, k / 200.0);
+      curve.x.push_back(n);
+      curve.y.push_back(observables::stretched_exponential(n, r.phi_inf, r.phi_0, r.tau, r.c));
+    }
+    plot.series.push_back(std::move(curve));
+  }
+  return svg::render(plot);
+}
+
+namespace {
+
+std::string html_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    switch (c) {
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '&': out += "&amp;"; break;
+      case '"': out += "&quot;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::string index_html(const std::vector<store::JobRow>& jobs,
+                       const std::vector<std::vector<store::TaskRow>>& tasks) {
+  std::ostringstream out;
+  out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+      << "<meta http-equiv=\"refresh\" content=\"10\">"
+      << "<title>taplab jobs</title><style>"
+      << "body{font-family:sans-serif;margin:2em;color:#222}"
+      << "table{border-collapse:collapse}td,th{padding:.3em .8em;border-bottom:1px solid #ddd;"
+      << "text-align:left}.done{color:#0a7}.failed{color:#c33}.running{color:#06c}"
+      << ".cancelled{color:#888}figure{display:inline-block;margin:1em}</style></head><body>\n"
+      << "<h1>taplab</h1><p>Jobs in this store, newest first (the page refreshes every 10 s). "
+      << "API: <a href=\"/v1/openapi.yaml\">/v1/openapi.yaml</a>.</p>\n<table><tr><th>job</th>"
+      << "<th>status</th><th>progress</th><th>grains</th><th>realizations</th><th>taps</th>"
+      << "<th>error</th></tr>\n";
+  for (std::size_t k = 0; k < jobs.size(); ++k) {
+    const auto& j = jobs[k];
+    int done = 0;
+    for (const auto& t : tasks[k]) done += std::max(0, t.taps_done + 1);
+    const int total = (j.taps + 1) * j.realizations;
+    char pct[32];
+    std::snprintf(pct, sizeof pct, "%.0f%%", total > 0 ? 100.0 * std::min(done, total) / total : 0.0);
+    out << "<tr><td><a href=\"/v1/jobs/" << j.id << "\">" << j.id << "</a></td><td class=\""
+        << html_escape(j.status) << "\">" << html_escape(j.status) << "</td><td>" << pct
+        << "</td><td>" << j.grains << "</td><td>" << j.realizations << "</td><td>" << j.taps
+        << "</td><td>" << html_escape(j.error.value_or("")) << "</td></tr>\n";
+  }
+  out << "</table>\n";
+  for (const auto& j : jobs)
+    if (j.status != "queued")
+      out << "<figure><img src=\"/v1/jobs/" << j.id << "/plots/phi.svg\" alt=\"Phi(n) of job "
+          << j.id << "\" width=\"640\" height=\"420\"><figcaption>job " << j.id << " (<a href=\"/v1/jobs/"
+          << j.id << "/fit\">fit</a>, <a href=\"/v1/jobs/" << j.id << "/phi\">data</a>)"
+          << "</figcaption></figure>\n";
+  out << "</body></html>\n";
+  return out.str();
+}
+
+}  // namespace taplab::server

@@ -1,0 +1,464 @@
+// `taplab analyze`: both input formats, the per-grain CSV (a simple-cubic packing has every Voronoi
+// cell a^3; header and row order exact), the contact analysis of a lattice, and errors that name
+// the line.
+#include <gtest/gtest.h>
+
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "server/analyze.hpp"
+
+using namespace taplab::server::analyze;
+using taplab::engine::Vec3;
+
+namespace {
+
+std::string shortest(double v) {
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+
+// Simple cubic of spacing a, n x n x layers, sites at origin + (i + 1/2, j + 1/2, k + 1/2) a, in a
+// scrambled (but fixed) order so that input order is not lattice order.
+std::vector<Vec3> simple_cubic(int n, int layers, double a, Vec3 origin) {
+  std::vector<Vec3> x;
+  for (int k = 0; k < layers; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i)
+        x.push_back({origin.x + (i + 0.5) * a, origin.y + (j + 0.5) * a, origin.z + (k + 0.5) * a});
+  std::vector<Vec3> scrambled;
+  const std::size_t m = x.size();
+  for (std::size_t s = 0; s < m; ++s) scrambled.push_back(x[(s * 7 + 3) % m]);  // 7 coprime to m
+  return scrambled;
+}
+
+std::string plain_text(const std::vector<Vec3>& x) {
+  std::string t = "# a simple-cubic packing\n";
+  for (const auto& p : x) t += shortest(p.x) + " " + shortest(p.y) + " " + shortest(p.z) + "\n";
+  return t;
+}
+
+std::vector<std::vector<std::string>> csv_rows(const std::string& csv) {
+  std::vector<std::vector<std::string>> rows;
+  std::istringstream in(csv);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cells;
+    std::size_t i = 0;
+    for (;;) {
+      const std::size_t c = line.find(',', i);
+      cells.push_back(line.substr(i, c == std::string::npos ? std::string::npos : c - i));
+      if (c == std::string::npos) break;
+      i = c + 1;
+    }
+    rows.push_back(cells);
+  }
+  return rows;
+}
+
+// The InputError that `f` throws (fails the test if it throws none).
+template <class F>
+InputError input_error(F&& f) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    return e;
+  }
+  ADD_FAILURE() << "no InputError";
+  return InputError(-1, "none");
+}
+
+Options observe(std::vector<std::string> names, std::optional<Box> box = std::nullopt) {
+  Options o;
+  o.observe = std::move(names);
+  o.box = box;
+  return o;
+}
+
+struct TempFile {
+  std::filesystem::path path;
+  explicit TempFile(const std::string& name, const std::string& text = "")
+      : path(std::filesystem::temp_directory_path() /
+             ("taplab-test-analyze-" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()) +
+              "-" + name)) {
+    if (!text.empty()) std::ofstream(path, std::ios::binary) << text;
+  }
+  ~TempFile() { std::filesystem::remove(path); }
+};
+
+// Runs the command with stdout and stderr captured.
+int run(const std::vector<std::string>& args, std::string& out, std::string& err) {
+  std::ostringstream o, e;
+  auto* old_out = std::cout.rdbuf(o.rdbuf());
+  auto* old_err = std::cerr.rdbuf(e.rdbuf());
+  int rc = -1;
+  try {
+    rc = analyze_command(args);
+  } catch (...) {
+    std::cout.rdbuf(old_out);
+    std::cerr.rdbuf(old_err);
+    throw;
+  }
+  std::cout.rdbuf(old_out);
+  std::cerr.rdbuf(old_err);
+  out = o.str();
+  err = e.str();
+  return rc;
+}
+
+}  // namespace
+
+// --- reading ---------------------------------------------------------------------------------
+
+TEST(ReadPacking, PlainRowsWithCommentsAndCount) {
+  const Packing p = read_packing(
+      "# written by hand\n"
+      "\n"
+      "3\n"
+      "0.5 1.5 2.5   # first\n"
+      "  1e0\t2 3\n"
+      "# between\n"
+      "Fe -1 -2 -3\r\n");
+  EXPECT_EQ(p.format, "plain");
+  ASSERT_EQ(p.positions.size(), 3u);
+  EXPECT_EQ(p.positions[0], (Vec3{0.5, 1.5, 2.5}));
+  EXPECT_EQ(p.positions[1], (Vec3{1, 2, 3}));
+  EXPECT_EQ(p.positions[2], (Vec3{-1, -2, -3}));
+  EXPECT_EQ(p.line, (std::vector<int>{4, 5, 7}));
+  EXPECT_TRUE(p.frozen.empty());
+  EXPECT_TRUE(p.radius.empty());
+  EXPECT_FALSE(p.lattice);
+  // Without a count line.
+  const Packing q = read_packing("1 2 3\n4 5 6\n");
+  EXPECT_EQ(q.format, "plain");
+  EXPECT_EQ(q.positions.size(), 2u);
+  EXPECT_EQ(q.line, (std::vector<int>{1, 2}));
+}
+
+TEST(ReadPacking, XyzWithACommentLine) {
+  const Packing p = read_packing("2\nsome comment, not a row\nC 0 0 1\nC 0 1 1\n");
+  EXPECT_EQ(p.format, "xyz");
+  ASSERT_EQ(p.positions.size(), 2u);
+  EXPECT_EQ(p.positions[1], (Vec3{0, 1, 1}));
+  EXPECT_EQ(p.line, (std::vector<int>{3, 4}));
+}
+
+TEST(ReadPacking, ExtendedXyzAsTheEngineWritesIt) {
+  const Packing p = read_packing(
+      "3\n"
+      "Lattice=\"5 0 0 0 5 0 0 0 8.5\" "
+      "Properties=species:S:1:pos:R:3:velo:R:3:omega:R:3:radius:R:1:frozen:I:1 "
+      "pbc=\"T T F\" Time=10.5 Comment=\"taplab job 1 realization 0\"\n"
+      "G 3.1 0.9 1.6 0 0 0 0 0 0 0.5 0\n"
+      "G -0.2 5.6 7.9 0 0 0 0 0 0 0.5 0\n"
+      "F 1 1 0.5 0 0 0 0 0 0 0.5 1\n");
+  EXPECT_EQ(p.format, "extxyz");
+  ASSERT_EQ(p.positions.size(), 3u);
+  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
+  EXPECT_EQ(p.frozen, (std::vector<bool>{false, false, true}));
+  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
+  ASSERT_TRUE(p.lattice);
+  EXPECT_EQ(p.lattice->x_hi, 5);
+  EXPECT_EQ(p.lattice->z_lo, 0);
+  EXPECT_EQ(p.lattice->z_hi, 8.5);
+  EXPECT_EQ(p.line, (std::vector<int>{3, 4, 5}));
+}
+
+TEST(ReadPacking, ExtendedXyzColumnsInAnyOrderWithOriginAndLogicalFrozen) {
+  const Packing p = read_packing(
+      "2\n"
+      "properties=id:I:1:frozen:L:1:pos:R:3 Origin=\"-1 -2 -3\" Lattice=\"2 0 0 0 2 0 0 0 4\"\n"
+      "7 T 0 -1 -2\n"
+      "8 F 0.5 -1.5 0\n");
+  ASSERT_EQ(p.positions.size(), 2u);
+  EXPECT_EQ(p.positions[0], (Vec3{0, -1, -2}));
+  EXPECT_EQ(p.frozen, (std::vector<bool>{true, false}));
+  ASSERT_TRUE(p.lattice);
+  EXPECT_EQ(p.lattice->x_lo, -1);
+  EXPECT_EQ(p.lattice->x_hi, 1);
+  EXPECT_EQ(p.lattice->z_lo, -3);
+  EXPECT_EQ(p.lattice->z_hi, 1);
+}
+
+TEST(ReadPacking, ErrorsNameTheLine) {
+  struct Case {
+    const char* text;
+    int line;
+    const char* says;
+  };
+  const Case cases[] = {
+      {"0 0 0\n1 1 1\n# c\n2 2 zz\n", 4, "'zz' is not a number"},
+      {"0 0 0\n1 1\n", 2, "got 2 fields"},
+      {"0 0 0\n1 1 1 1\n", 2, "got 4 fields"},
+      {"0 0 0\n1 nan 1\n", 2, "not finite"},
+      {"3\n\n0 0 0\n1 1 1\n", 1, "the count says 3 grains but 2 rows follow"},
+      {"1\ncomment\n0 0 0\n1 1 1\n", 4, "more rows than the count 1 on line 1"},
+      {"1\nProperties=pos:R:3\n0 0 0\n1\nProperties=pos:R:3\n0 0 0\n", 4, "a second frame"},
+      {"2\nProperties=species:S:1:pos:R:3\nA 0 0 0\nA 0 0\n", 4, "describes 4 fields, the row has 3"},
+      {"1\nProperties=species:S:1:velo:R:3\nA 0 0 0\n", 2, "no pos column"},
+      {"1\nProperties=pos:R:3:radius:R:1\n0 0 0 -1\n", 3, "radius must be positive"},
+      {"1\nProperties=pos:R:3:frozen:I:1\n0 0 0 maybe\n", 3, "not an integer"},
+      {"1\nProperties=pos:Q:3\n0 0 0\n", 2, "type 'Q'"},
+      {"1\nLattice=\"1 0 0 0 1 0 0 0\" Properties=pos:R:3\n0 0 0\n", 2, "needs 9 numbers"},
+      {"1\nLattice=\"1 1 0 0 1 0 0 0 1\" Properties=pos:R:3\n0 0 0\n", 2, "not an axis-aligned box"},
+      {"1\nLattice=\"1 0 0 0 1 0 0 0 1\" pbc=\"T F F\" Properties=pos:R:3\n0 0 0\n", 2,
+       "x and y periodic"},
+      {"1\nLattice=\"1 0 0 0 1 0 0 0 1\" Comment=\"open\n0 0 0\n", 2, "never closes"},
+  };
+  for (const auto& c : cases) {
+    const InputError e = input_error([&] { read_packing(c.text); });
+    EXPECT_EQ(e.line(), c.line) << c.text;
+    EXPECT_NE(std::string(e.what()).find(c.says), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).rfind("line " + std::to_string(c.line) + ": ", 0), 0u)
+        << e.what();
+  }
+  EXPECT_NE(std::string(input_error([] { read_packing("# nothing\n\n"); }).what()).find("no grains"),
+            std::string::npos);
+}
+
+TEST(ParseObservables, KnownNamesInRegistryOrder) {
+  EXPECT_EQ(parse_observables("forces,voronoi"), (std::vector<std::string>{"voronoi", "forces"}));
+  EXPECT_EQ(parse_observables("gr,gr"), (std::vector<std::string>{"gr"}));
+  try {
+    parse_observables("voronoi,rdf");
+    FAIL() << "no error";
+  } catch (const std::invalid_argument& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("unknown observable 'rdf'"), std::string::npos) << what;
+    EXPECT_NE(what.find("known: voronoi, gr, forces"), std::string::npos) << what;
+  }
+  EXPECT_THROW(parse_observables("voronoi,"), std::invalid_argument);
+}
+
+// --- analysis ------------------------------------------------------------------------------------
+
+TEST(Analyze, SimpleCubicCellsAreACubeEachInTheCsv) {
+  const double a = 1.3;
+  const int n = 4, layers = 3;
+  const Vec3 origin{-2.0, 0.7, 5.0};
+  const auto x = simple_cubic(n, layers, a, origin);
+  const Packing p = read_packing(plain_text(x));
+  const Box box{origin.x, origin.x + n * a, origin.y, origin.y + n * a, origin.z, origin.z + layers * a};
+  const Result r = analyze(p, observe({"voronoi"}, box));
+  const std::string csv = per_grain_csv(p, r);
+  const auto rows = csv_rows(csv);
+  ASSERT_EQ(rows.size(), x.size() + 1);
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "id,x,y,z,voronoi_volume");
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const auto& row = rows[i + 1];
+    ASSERT_EQ(row.size(), 5u);
+    EXPECT_EQ(row[0], std::to_string(i));
+    // Input order and the coordinates as read, exactly.
+    EXPECT_EQ(std::stod(row[1]), x[i].x);
+    EXPECT_EQ(std::stod(row[2]), x[i].y);
+    EXPECT_EQ(std::stod(row[3]), x[i].z);
+    EXPECT_NEAR(std::stod(row[4]), a * a * a, 1e-9 * a * a * a) << "grain " << i;
+  }
+  const auto& v = r.report.at("voronoi");
+  EXPECT_NEAR(v.at("mean").get<double>(), a * a * a, 1e-9);
+  EXPECT_NEAR(v.at("sigma").get<double>(), 0, 1e-9);
+  EXPECT_NEAR(v.at("sum_of_cells").get<double>(), v.at("box_volume").get<double>(), 1e-9);
+  EXPECT_EQ(r.report.at("input").at("grains").get<int>(), n * n * layers);
+  EXPECT_EQ(r.report.at("box").at("side").get<double>(), n * a);
+}
+
+TEST(Analyze, UnwrappedCoordinatesAreWrappedAndReportedAsRead) {
+  const double a = 1.0;
+  auto x = simple_cubic(3, 2, a, {0, 0, 0});
+  x[0].x += 3 * 3;  // three periods away
+  x[1].y -= 3;
+  const Packing p = read_packing(plain_text(x));
+  const Result r = analyze(p, observe({"voronoi"}, Box{0, 3, 0, 3, 0, 2}));
+  for (double v : r.values.at(0)) EXPECT_NEAR(v, 1.0, 1e-9);
+  const auto rows = csv_rows(per_grain_csv(p, r));
+  EXPECT_EQ(std::stod(rows[1][1]), x[0].x);
+  EXPECT_EQ(std::stod(rows[2][2]), x[1].y);
+  bool noted = false;
+  for (const auto& note : r.report.at("notes")) noted |= note.get<std::string>().find("2 grains lie outside") == 0;
+  EXPECT_TRUE(noted) << r.report.at("notes").dump();
+}
+
+TEST(Analyze, ContactsOfACompressedLattice) {
+  // Simple cubic at spacing a with d = 1.01 a: every lattice neighbour is a contact of overlap
+  // 0.01 a. Walls carry no contacts, so the bottom and top layers have 5, the middle one 6.
+  const double a = 1.0, d = 1.01, kn = 1000;
+  const int n = 4, layers = 3;
+  const auto x = simple_cubic(n, layers, a, {0, 0, 0});
+  const Packing p = read_packing(plain_text(x));
+  Options o = observe({"forces", "voronoi", "gr"}, Box{0, n * a, 0, n * a, 0, layers * a});
+  o.diameter = d;
+  o.stiffness = kn;
+  const Result r = analyze(p, o);
+  EXPECT_EQ(r.columns, (std::vector<std::string>{"voronoi_volume", "compression", "coordination"}));
+  const std::string csv = per_grain_csv(p, r);
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "id,x,y,z,voronoi_volume,compression,coordination");
+  const double f = kn * (d - a);
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const bool middle = std::abs(x[i].z - 1.5 * a) < 1e-9;
+    EXPECT_EQ(r.values[2][i], middle ? 6 : 5) << i;
+    EXPECT_NEAR(r.values[1][i], (middle ? 6 : 5) * f, 1e-9 * f) << i;
+  }
+  const auto& forces = r.report.at("forces");
+  // 3 in-plane bonds per grain (x, y periodic) plus the 2 layers' vertical bonds.
+  EXPECT_EQ(forces.at("contacts").get<int>(), n * n * layers * 2 + n * n * (layers - 1));
+  EXPECT_NEAR(forces.at("mean_force").get<double>(), f, 1e-9 * f);
+  EXPECT_NEAR(forces.at("coordination").at("mean").get<double>(), (5 + 6 + 5) / 3.0, 1e-12);
+  // g(r): nothing closer than a, the first neighbours at a.
+  const auto& gr = r.report.at("gr");
+  const auto rr = gr.at("r").get<std::vector<double>>();
+  const auto pairs = gr.at("pairs").get<std::vector<double>>();
+  for (std::size_t b = 0; b < rr.size(); ++b)
+    if (rr[b] < 0.95 * a) {
+      EXPECT_EQ(pairs[b], 0) << rr[b];
+    }
+  double first = 0;
+  for (std::size_t b = 0; b < rr.size(); ++b)
+    if (std::abs(rr[b] - a) < 0.05 * a) first += pairs[b];
+  EXPECT_EQ(first, n * n * (4 * layers + 2 * (layers - 1)));  // bonds counted from both ends
+}
+
+TEST(Analyze, FrozenGrainsAreGeneratorsButNotBulk) {
+  // Extended XYZ with the bottom layer frozen: all cells are a^3, statistics over the others.
+  const double a = 1.0;
+  const auto x = simple_cubic(3, 3, a, {0, 0, 0});
+  std::string t = std::to_string(x.size()) +
+                  "\nLattice=\"3 0 0 0 3 0 0 0 3\" Properties=species:S:1:pos:R:3:frozen:I:1 pbc=\"T T F\"\n";
+  int frozen = 0;
+  for (const auto& p : x) {
+    const bool f = p.z < a;
+    frozen += f;
+    t += std::string(f ? "F " : "G ") + shortest(p.x) + " " + shortest(p.y) + " " + shortest(p.z) +
+         (f ? " 1\n" : " 0\n");
+  }
+  const Packing p = read_packing(t);
+  Options o = observe({"voronoi", "forces"});
+  o.diameter = 1.001;
+  const Result r = analyze(p, o);
+  EXPECT_EQ(r.report.at("box").at("source"), "Lattice=");
+  EXPECT_EQ(r.report.at("input").at("frozen").get<int>(), frozen);
+  EXPECT_EQ(r.report.at("voronoi").at("grains").get<int>(), 27 - frozen);
+  EXPECT_EQ(r.report.at("voronoi").at("generators").get<int>(), 27);
+  for (double v : r.values.at(0)) EXPECT_NEAR(v, 1.0, 1e-9);
+  // A frozen grain's coordination counts its mobile partners only: 1 (the grain above).
+  for (std::size_t i = 0; i < x.size(); ++i)
+    if (x[i].z < a) {
+      EXPECT_EQ(r.values.at(2)[i], 1) << i;
+    }
+}
+
+TEST(Analyze, TheSlabSelectsTheBulkAndTheContacts) {
+  const auto x = simple_cubic(4, 5, 1.0, {0, 0, 0});
+  const Packing p = read_packing(plain_text(x));
+  Options o = observe({"voronoi", "forces"}, Box{0, 4, 0, 4, 0, 5});
+  o.diameter = 1.01;
+  o.slab = std::pair{1.2, 3.8};  // layers at z = 1.5, 2.5, 3.5
+  const Result r = analyze(p, o);
+  EXPECT_EQ(r.report.at("bulk").at("grains").get<int>(), 48);
+  EXPECT_EQ(r.report.at("voronoi").at("grains").get<int>(), 48);
+  // Contact points strictly inside: the in-plane ones of 3 layers, vertical ones at z = 2, 3.
+  EXPECT_EQ(r.report.at("forces").at("in_slab").get<int>(), 3 * 32 + 2 * 16);
+}
+
+TEST(Analyze, ErrorsAboutThePacking) {
+  const auto x = simple_cubic(2, 2, 1.0, {0, 0, 0});
+  const Packing p = read_packing(plain_text(x));
+  // No box.
+  EXPECT_NE(std::string(input_error([&] { analyze(p, observe({"voronoi"})); }).what()).find("no box"),
+            std::string::npos);
+  // A non-square base is refused, naming both sides.
+  const std::string square = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 3, 0, 2})); }).what();
+  EXPECT_NE(square.find("the base is 2 x 3"), std::string::npos) << square;
+  EXPECT_NE(square.find("square"), std::string::npos) << square;
+  // A grain outside the walls: its line (the comment is line 1, grain i is line i + 2).
+  const InputError z = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1.4})); });
+  std::size_t high = 0;
+  while (x[high].z < 1.4) ++high;
+  EXPECT_EQ(z.line(), static_cast<int>(high) + 2);
+  EXPECT_NE(std::string(z.what()).find("outside the box's walls [0, 1.4]"), std::string::npos) << z.what();
+  // Coincident generators, also through the periodic image.
+  const Packing twice = read_packing("0.5 0.5 0.5\n1.5 0.5 0.5\n2.5 0.5 0.5\n");
+  const InputError c = input_error([&] { analyze(twice, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1})); });
+  EXPECT_EQ(c.line(), 3);
+  EXPECT_NE(std::string(c.what()).find("coincides with grain 0 (line 1) (x and y periodic)"),
+            std::string::npos) << c.what();
+  // Overlaps deeper than d/2 once the diameter is known.
+  const Packing close = read_packing("0.5 0.5 0.5\n0.5 0.5 0.9\n");
+  Options o = observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1});
+  EXPECT_NO_THROW(analyze(close, o));
+  o.diameter = 1.0;
+  const InputError ov = input_error([&] { analyze(close, o); });
+  EXPECT_EQ(ov.line(), 2);
+  EXPECT_NE(std::string(ov.what()).find("overlapping"), std::string::npos) << ov.what();
+  // Radii that differ.
+  const Packing poly = read_packing("2\nProperties=pos:R:3:radius:R:1\n0.5 0.5 0.5 0.5\n1.5 0.5 0.5 0.4\n");
+  const InputError rad = input_error([&] { analyze(poly, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1})); });
+  EXPECT_EQ(rad.line(), 4);
+  EXPECT_NE(std::string(rad.what()).find("monodisperse"), std::string::npos) << rad.what();
+  // Contacts need a base of at least two diameters.
+  Options f = observe({"forces"}, Box{0, 2, 0, 2, 0, 2});
+  f.diameter = 1.5;
+  EXPECT_NE(std::string(input_error([&] { analyze(p, f); }).what()).find("less than 2 diameters"),
+            std::string::npos);
+  // A slab outside the box.
+  Options s = observe({"voronoi"}, Box{0, 2, 0, 2, 0, 2});
+  s.slab = std::pair{1.0, 3.0};
+  EXPECT_NE(std::string(input_error([&] { analyze(p, s); }).what()).find("slab"), std::string::npos);
+}
+
+// --- the command ---------------------------------------------------------------------------------
+
+TEST(AnalyzeCommand, PrintsTheReportAndWritesTheCsv) {
+  const auto x = simple_cubic(3, 2, 2.0, {0, 0, 0});
+  const TempFile in("sc.txt", plain_text(x));
+  const TempFile csv("sc.csv");
+  std::string out, err;
+  const int rc = run({in.path.string(), "--observe", "voronoi", "--box", "0", "6", "0", "6", "0", "4",
+                      "--per-grain", csv.path.string(), "--diameter", "2"},
+                     out, err);
+  ASSERT_EQ(rc, 0) << err;
+  const auto report = nlohmann::json::parse(out);
+  EXPECT_NEAR(report.at("voronoi").at("mean").get<double>(), 8.0, 1e-9);
+  EXPECT_EQ(report.at("per_grain").at("columns"),
+            (nlohmann::json{"id", "x", "y", "z", "voronoi_volume"}));
+  std::ifstream f(csv.path);
+  const std::string text{std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+  const auto rows = csv_rows(text);
+  ASSERT_EQ(rows.size(), x.size() + 1);
+  EXPECT_EQ(rows[0], (std::vector<std::string>{"id", "x", "y", "z", "voronoi_volume"}));
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    EXPECT_EQ(rows[i + 1][0], std::to_string(i));
+    EXPECT_EQ(std::stod(rows[i + 1][3]), x[i].z);
+    EXPECT_NEAR(std::stod(rows[i + 1][4]), 8.0, 1e-9);
+  }
+}
+
+TEST(AnalyzeCommand, BadFilesExitTwoWithTheLine) {
+  const TempFile in("bad.txt", "0 0 0.5\n1 1 0.5\n1 1 x\n");
+  std::string out, err;
+  EXPECT_EQ(run({in.path.string(), "--observe", "voronoi", "--box", "0", "2", "0", "2", "0", "1"}, out, err), 2);
+  EXPECT_NE(err.find(in.path.string() + ": line 3: "), std::string::npos) << err;
+  EXPECT_TRUE(out.empty());
+  EXPECT_EQ(run({"/nonexistent/packing.xyz", "--observe", "voronoi"}, out, err), 2);
+  EXPECT_NE(err.find("cannot read"), std::string::npos);
+}
+
+TEST(AnalyzeCommand, BadArgumentsThrow) {
+  std::string out, err;
+  EXPECT_THROW(run({"p.xyz"}, out, err), std::invalid_argument);  // no --observe
+  EXPECT_THROW(run({"p.xyz", "--observe", "voronoi,nope"}, out, err), std::invalid_argument);
+  EXPECT_THROW(run({"p.xyz", "--observe", "gr", "--box", "0", "1", "0", "1", "0"}, out, err),
+               std::invalid_argument);
+  EXPECT_THROW(run({"p.xyz", "--observe", "gr", "--diameter", "-1"}, out, err), std::invalid_argument);
+  EXPECT_THROW(run({"p.xyz", "--observe", "gr", "--frobnicate"}, out, err), std::invalid_argument);
+  EXPECT_THROW(run({"a.xyz", "b.xyz", "--observe", "gr"}, out, err), std::invalid_argument);
+}
