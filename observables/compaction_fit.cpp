@@ -138,7 +138,12 @@ StretchedExpFit fit_stretched_exponential(std::span<const double> n, std::span<c
 
   // Levenberg-Marquardt.
   constexpr int kMaxIterations = 500;
-  constexpr double kGtol = 1e-10, kFtol = 1e-14, kXtol = 1e-12;
+  constexpr double kGtol = 1e-10, kXtol = 1e-12;
+  // chi2 is a sum of n squares: it is known only to ~n machine epsilons relative, so a predicted
+  // reduction below that is round-off (with 200 points a fixed 1e-14 was below it, and a fit
+  // sitting at its minimum ended as "no step reduces chi2").
+  const double kFtol = std::max(1e-14, 16.0 * std::numeric_limits<double>::epsilon() *
+                                           static_cast<double>(n.size()));
   Eigen::VectorXd r, r_try;
   Eigen::MatrixXd J;
   double chi2 = evaluate(P, q, r, &J);
