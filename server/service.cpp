@@ -21,6 +21,7 @@
 #include "engine/effects.hpp"
 #include "server/embedded.hpp"
 #include "server/log.hpp"
+#include "server/observe.hpp"
 #include "server/results.hpp"
 #include "store/store.hpp"
 
@@ -461,6 +462,119 @@ void Service::routes() {
     std::optional<PhiFit> fit;
     if (m.tap.size() >= 5) fit = fit_of(rq, m);
     rs.set_content(phi_plot_svg(*job, m, fit), "image/svg+xml");
+  });
+
+  // Observables: what is stored, one observable pooled over realizations (or one realization),
+  // and per-grain values as CSV. msd and trajectories are computed from the stored positions.
+  svr.Get(R"(/v1/jobs/(\d+)/observables)", [db](const httplib::Request& rq, httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    const auto job = st.job(*id_);
+    if (!job) return no_such_job(rs, rq);
+    std::map<std::string, std::pair<std::set<int>, std::set<int>>> index;
+    std::set<std::string> per_grain;
+    for (const auto& k : st.observable_index(*id_)) {
+      index[k.name].first.insert(k.tap);
+      index[k.name].second.insert(k.realization);
+      if (k.per_grain) per_grain.insert(k.name);
+    }
+    json out = json::object();
+    for (const auto& [name, tr] : index)
+      out[name] = {{"taps", tr.first}, {"realizations", tr.second},
+                   {"per_grain", per_grain.count(name) > 0}};
+    const json scene = json::parse(job->scene_resolved);
+    for (const char* name : {"msd", "trajectories"})
+      if (scene.contains("observe") && scene["observe"].contains(name))
+        out[name] = {{"from_positions", true}};
+    reply(rs, 200, {{"job", *id_}, {"observables", out}});
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+)\.csv)", [db](const httplib::Request& rq,
+                                                                 httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    if (!st.job(*id_)) return no_such_job(rs, rq);
+    const std::string name = rq.matches[2];
+    const auto tap = int_param(rq, "tap");
+    if (!tap) return error_reply(rs, 400, "bad parameter", "tap is required");
+    const int realization = int_param(rq, "realization").value_or(0);
+    const auto values = st.observable_grains(*id_, realization, *tap, name);
+    const auto pos = st.positions(*id_, realization, *tap);
+    if (!values || !pos)
+      return error_reply(rs, 404, "no per-grain values",
+                         name + " at tap " + std::to_string(*tap) + " of realization " +
+                             std::to_string(realization));
+    std::string csv = "grain,x,y,z," + name + "\n";
+    char line[200];
+    for (std::size_t i = 0; i < values->size() && i < pos->size(); ++i) {
+      const auto& p = (*pos)[i];
+      const double v = (*values)[i];
+      if (std::isnan(v))
+        std::snprintf(line, sizeof line, "%zu,%.17g,%.17g,%.17g,\n", i, p.x, p.y, p.z);
+      else
+        std::snprintf(line, sizeof line, "%zu,%.17g,%.17g,%.17g,%.17g\n", i, p.x, p.y, p.z, v);
+      csv += line;
+    }
+    rs.set_content(csv, "text/csv");
+  });
+
+  svr.Get(R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+))", [db](const httplib::Request& rq,
+                                                            httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    const auto job = st.job(*id_);
+    if (!job) return no_such_job(rs, rq);
+    const std::string name = rq.matches[2];
+    const engine::Scene scene = api::parse_scene(job->scene_resolved);
+    const auto realization = int_param(rq, "realization");
+    if (name == "msd" || name == "trajectories") {
+      std::vector<json> results;
+      for (const auto& t : st.tasks(*id_)) {
+        if (realization && t.realization != *realization) continue;
+        const int first = name == "msd" && scene.observe.msd ? scene.observe.msd->waiting_taps : 0;
+        std::vector<std::vector<engine::Vec3>> by_tap;
+        for (int n = first; n <= t.taps_done; ++n) {
+          auto p = st.positions(*id_, t.realization, n);
+          if (!p) break;
+          by_tap.push_back(std::move(*p));
+        }
+        try {
+          if (name == "msd") {
+            const auto floor = st.floor(*id_, t.realization).value_or(std::vector<engine::Vec3>{});
+            results.push_back(msd_from_positions(scene, by_tap, first, floor));
+          } else {
+            json tr = trajectories_from_positions(scene, by_tap, first);
+            tr["realization"] = t.realization;
+            results.push_back(std::move(tr));
+          }
+        } catch (const std::invalid_argument& e) {
+          return error_reply(rs, 409, "not available yet", e.what());
+        }
+      }
+      if (results.empty()) return error_reply(rs, 404, "no results", name);
+      if (name == "trajectories") return reply(rs, 200, {{"job", *id_}, {"trajectories", results}});
+      return reply(rs, 200, pool_realizations(name, results));
+    }
+    const auto tap = int_param(rq, "tap");
+    if (!tap) return error_reply(rs, 400, "bad parameter", "tap is required");
+    std::vector<json> results;
+    for (const auto& row : st.observables(*id_, realization, name, *tap))
+      results.push_back(json::parse(row.json));
+    if (results.empty())
+      return error_reply(rs, 404, "no results",
+                         name + " at tap " + std::to_string(*tap) + " (see /v1/jobs/" +
+                             std::to_string(*id_) + "/observables)");
+    if (realization) return reply(rs, 200, results.front());
+    try {
+      json pooled = pool_realizations(name, results);
+      pooled["realizations_expected"] = job->realizations;
+      reply(rs, 200, pooled);
+    } catch (const std::invalid_argument& e) {
+      error_reply(rs, 422, "cannot pool", e.what());
+    }
   });
 
   svr.Get("/", [db](const httplib::Request&, httplib::Response& rs) {

@@ -9,6 +9,7 @@
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "server/log.hpp"
+#include "server/observe.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -128,15 +129,32 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     return bytes;
   };
 
+  // Mobile positions after the last two recorded taps: displacements need tap n-1, cos alpha n-2.
+  std::vector<engine::Vec3> previous, before_previous;
   std::int64_t steps_before = 0;
   auto record = [&](engine::Realization& real, const engine::TapRecord& rec, bool checkpoint) {
     const std::int64_t steps = real.simulation().steps() - steps_before;
     steps_before = real.simulation().steps();
+    std::vector<engine::Vec3> mobile = real.mobile_positions();
+    // The scene's observables for this tap go into the same transaction as its record.
+    std::vector<store::ObservableInput> observed;
+    if (!observables_due(scene, rec.tap).empty()) {
+      const engine::State& st = real.simulation().state();
+      const TapObservables obs = compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
+                                                     real.simulation().model(), before_previous);
+      for (const auto& [name, result] : obs.results)
+        if (result.contains("error"))
+          log_line(who + ": tap " + std::to_string(rec.tap) + ": " + name + ": " +
+                   result.at("error").get<std::string>());
+      observed = to_store(obs);
+    }
     const std::vector<std::byte> ck = checkpoint ? checkpoint_bytes(real, rec.tap)
                                                  : std::vector<std::byte>{};
-    db.append_task_tap(job, rec, real.mobile_positions(), worker, opt_.lease_seconds, ck);
+    db.append_task_tap(job, rec, mobile, worker, opt_.lease_seconds, ck, observed);
     db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
     metrics_.tap_finished(steps * scene.grains.count, rec.wall_seconds);
+    before_previous = std::move(previous);
+    previous = std::move(mobile);
   };
 
   try {
@@ -158,6 +176,10 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
                                  std::to_string(r) + " after tap " +
                                  std::to_string(*claim.checkpoint_tap));
       real = std::make_unique<engine::Realization>(scene, ck);
+      const int c = *claim.checkpoint_tap;
+      if (auto p = db.positions(job, r, c)) previous = std::move(*p);
+      if (c >= 1)
+        if (auto p = db.positions(job, r, c - 1)) before_previous = std::move(*p);
       next_tap = *claim.checkpoint_tap + 1;
       log_line(who + ": resumed from the checkpoint after tap " +
                std::to_string(*claim.checkpoint_tap) + " (" + worker + ")");
