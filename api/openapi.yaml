@@ -137,6 +137,78 @@ paths:
             text/event-stream:
               schema: {type: string}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/fit:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: "Stretched-exponential fit of the realization mean, Phi(n) = Phi_inf - (Phi_inf - Phi_0) exp[-(n/tau)^c], by Levenberg-Marquardt"
+      description: Weighted by the per-tap standard errors when every tap in range has one (two or more realizations); otherwise unweighted with the uncertainties scaled by chi2/dof. A fit that does not converge says so (converged false, message).
+      parameters:
+        - {name: from, in: query, schema: {type: integer, minimum: 0, default: 0}}
+        - {name: to, in: query, schema: {type: integer}, description: default the last recorded tap}
+        - {name: c, in: query, schema: {type: number, exclusiveMinimum: 0}, description: fixes the exponent (c=1 is a plain exponential)}
+      responses:
+        "200":
+          description: Parameters with standard errors, chi2/dof, the tap range and point count.
+          content:
+            application/json:
+              schema: {type: object}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/plots/phi.svg:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: Phi(n) with error bars and its fit, tap n on a log axis (takes the fit's query parameters)
+      responses:
+        "200": {description: image/svg+xml}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/observables:
+    parameters: [{$ref: "#/components/parameters/JobId"}]
+    get:
+      summary: The observables stored for the job (by name, the taps and realizations), and those computed on request from the positions (msd, trajectories)
+      responses:
+        "200":
+          description: The index.
+          content:
+            application/json:
+              schema: {type: object}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/observables/{name}:
+    parameters:
+      - {$ref: "#/components/parameters/JobId"}
+      - {name: name, in: path, required: true, schema: {type: string, enum: [voronoi, gr, forces, displacements, heterogeneity, correlations, msd, trajectories]}}
+    get:
+      summary: One observable at one tap, pooled over the realizations (histogram counts summed over common edges) or of one realization; msd and trajectories from the stored positions
+      parameters:
+        - {name: tap, in: query, schema: {type: integer}, description: required except for msd and trajectories}
+        - {name: realization, in: query, schema: {type: integer}}
+      responses:
+        "200":
+          description: See docs/OBSERVABLES.md for each observable's members.
+          content:
+            application/json:
+              schema: {type: object}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/observables/{name}.csv:
+    parameters:
+      - {$ref: "#/components/parameters/JobId"}
+      - {name: name, in: path, required: true, schema: {type: string}}
+    get:
+      summary: Per-grain raw values of an observable at one tap of one realization (grain, x, y, z, value; undefined values empty)
+      parameters:
+        - {name: tap, in: query, required: true, schema: {type: integer}}
+        - {name: realization, in: query, schema: {type: integer, default: 0}}
+      responses:
+        "200": {description: text/csv}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /:
+    get:
+      summary: A read-only HTML page listing the jobs with their status and progress, and each job's Phi(n) plot
+      responses:
+        "200": {description: text/html}
   /v1/health:
     get:
       summary: Liveness and queue summary

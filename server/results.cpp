@@ -72,6 +72,18 @@ PhiFit fit_phi(const PhiMean& m, int from, int to, std::optional<double> fixed_c
   }
   f.points = static_cast<int>(n.size());
   f.weighted = all_sigma && !n.empty();
+  const int needed = fixed_c ? 4 : 5;  // free parameters + 1
+  if (f.points < needed) {
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    f.fit.converged = false;
+    f.fit.c_fixed = fixed_c.has_value();
+    f.fit.message = "not enough taps to fit: " + std::to_string(f.points) + " in range, " +
+                    std::to_string(needed) + " needed";
+    f.fit.phi_inf = f.fit.phi_0 = f.fit.tau = f.fit.c = nan;
+    f.fit.sigma_phi_inf = f.fit.sigma_phi_0 = f.fit.sigma_tau = f.fit.sigma_c = nan;
+    f.fit.chi2 = f.fit.chi2_per_dof = nan;
+    return f;
+  }
   const std::vector<double> none;
   f.fit = observables::fit_stretched_exponential(n, phi, f.weighted ? sigma : none, fixed_c);
   return f;

@@ -474,12 +474,16 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
   const std::set<std::string> expected{
       "/v1/jobs",        "/v1/jobs/{id}",   "/v1/jobs/{id}/phi",   "/v1/jobs/{id}/taps",
       "/v1/jobs/{id}/events", "/v1/health", "/metrics",            "/v1/effects",
-      "/v1/openapi.yaml", "/v1/scene.schema.json"};
+      "/v1/openapi.yaml", "/v1/scene.schema.json", "/v1/jobs/{id}/fit",
+      "/v1/jobs/{id}/plots/phi.svg", "/v1/jobs/{id}/observables",
+      "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv", "/"};
   EXPECT_EQ(documented, expected);
   // Every documented path is routed (a finished job stands in for {id}).
   const std::int64_t id = submit(port, tiny_scene(1));
   ASSERT_EQ(wait_ended(port, id, 60), "done");
   for (const auto& p : paths) {
+    // Observables of a named kind are tested where a job computes them (test_observables_api).
+    if (p.find("{name}") != std::string::npos) continue;
     const std::string path = std::regex_replace(p, std::regex(R"(\{id\})"), std::to_string(id));
     EXPECT_EQ(http_get(port, path).status, 200) << path;
   }
