@@ -161,6 +161,20 @@ paths:
       responses:
         "200": {description: image/svg+xml}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/plots/{name}.svg:
+    parameters:
+      - {$ref: "#/components/parameters/JobId"}
+      - {name: name, in: path, required: true, schema: {type: string, enum: [voronoi, forces, displacements, gr, msd]}}
+    get:
+      summary: An observable's figure, one curve per tap pooled over the realizations (voronoi P(v), view=collapse; gr; forces P(f/<f>) log-y; displacements P(dz) log-y, view=h or cos; msd log-log)
+      parameters:
+        - {name: taps, in: query, schema: {type: string}, description: "comma-separated taps (default: four spread over the run)"}
+        - {name: view, in: query, schema: {type: string}}
+      responses:
+        "200": {description: image/svg+xml}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
   /v1/jobs/{id}/observables:
     parameters: [{$ref: "#/components/parameters/JobId"}]
     get:

@@ -149,6 +149,113 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
 
 namespace {
 
+// A histogram {edges, density} as a step curve over its bin centres.
+svg::Series histogram_series(const json& h, const std::string& label) {
+  svg::Series out;
+  out.label = label;
+  out.style = svg::Series::steps;
+  const auto& edges = h.at("edges");
+  const auto& density = h.at("density");
+  for (std::size_t k = 0; k + 1 < edges.size() && k < density.size(); ++k) {
+    out.x.push_back(0.5 * (edges[k].get<double>() + edges[k + 1].get<double>()));
+    out.y.push_back(density[k].is_number() ? density[k].get<double>()
+                                           : std::numeric_limits<double>::quiet_NaN());
+  }
+  return out;
+}
+
+double number_or_nan(const json& j) {
+  return j.is_number() ? j.get<double>() : std::numeric_limits<double>::quiet_NaN();
+}
+
+}  // namespace
+
+std::string observable_plot_svg(std::int64_t job, const std::string& name, const std::string& view,
+                                const std::vector<std::pair<int, json>>& by_tap) {
+  svg::Plot plot;
+  const std::string who = "job " + std::to_string(job) + ": ";
+  auto per_tap = [&](const char* member) {
+    for (const auto& [tap, r] : by_tap)
+      plot.series.push_back(histogram_series(r.at(member), "tap " + std::to_string(tap)));
+  };
+  if (name == "voronoi" && (view.empty() || view == "collapse")) {
+    if (view.empty()) {
+      plot.title = who + "Voronoi volume distribution";
+      plot.x = {"v", "d³", false, std::nullopt};
+      plot.y = {"P(v)", "", false, std::nullopt};
+      per_tap("p_v");
+    } else {
+      plot.title = who + "collapse of the Voronoi volume distributions";
+      plot.x = {"(v − ⟨v⟩)/σ_v", "", false, std::nullopt};
+      plot.y = {"σ_v P(v)", "", false, std::nullopt};
+      for (const auto& [tap, r] : by_tap) {
+        svg::Series c;
+        c.label = "tap " + std::to_string(tap);
+        c.style = svg::Series::points;
+        for (const auto& x : r.at("collapse").at("x")) c.x.push_back(number_or_nan(x));
+        for (const auto& y : r.at("collapse").at("y")) c.y.push_back(number_or_nan(y));
+        plot.series.push_back(std::move(c));
+      }
+    }
+  } else if (name == "gr" && view.empty()) {
+    plot.title = who + "radial distribution of bulk grains";
+    plot.x = {"r", "d", false, std::nullopt};
+    plot.y = {"g(r)", "", false, std::nullopt};
+    for (const auto& [tap, r] : by_tap) {
+      svg::Series c;
+      c.label = "tap " + std::to_string(tap);
+      for (const auto& x : r.at("r")) c.x.push_back(number_or_nan(x));
+      for (const auto& y : r.at("g")) c.y.push_back(number_or_nan(y));
+      plot.series.push_back(std::move(c));
+    }
+  } else if (name == "forces" && view.empty()) {
+    plot.title = who + "normal contact forces in the slab";
+    plot.x = {"f/⟨f⟩", "", false, std::nullopt};
+    plot.y = {"P(f/⟨f⟩)", "", true, std::nullopt};
+    per_tap("p_f");
+  } else if (name == "displacements" && (view.empty() || view == "h" || view == "cos")) {
+    plot.y = {"", "", view != "cos", std::nullopt};
+    if (view.empty()) {
+      plot.title = who + "vertical displacements in one tap";
+      plot.x = {"Δz", "d", false, std::nullopt};
+      plot.y.label = "P(Δz)";
+      per_tap("p_dz");
+    } else if (view == "h") {
+      plot.title = who + "horizontal displacements in one tap";
+      plot.x = {"Δh", "d", false, std::nullopt};
+      plot.y.label = "P(Δh)";
+      per_tap("p_dh");
+    } else {
+      plot.title = who + "angle between consecutive displacements";
+      plot.x = {"cos α", "", false, std::nullopt};
+      plot.y.label = "P(cos α)";
+      per_tap("p_cos_alpha");
+    }
+  } else if (name == "msd" && view.empty()) {
+    plot.title = who + "mean square displacement after the waiting time";
+    plot.x = {"t", "taps", true, std::nullopt};
+    plot.y = {"⟨r²⟩", "d²", true, std::nullopt};
+    for (const auto& [tap, r] : by_tap) {
+      (void)tap;
+      svg::Series c;
+      c.label = "t_w = " + std::to_string(r.value("t_w", 0));
+      c.style = svg::Series::points;
+      for (const auto& x : r.at("t")) c.x.push_back(number_or_nan(x));
+      for (const auto& y : r.at("r2").at("mean")) c.y.push_back(number_or_nan(y));
+      if (r.at("r2").contains("standard_error"))
+        for (const auto& e : r.at("r2").at("standard_error"))
+          c.y_err.push_back(e.is_number() ? e.get<double>() : 0.0);
+      if (c.y_err.size() != c.y.size()) c.y_err.clear();
+      plot.series.push_back(std::move(c));
+    }
+  } else {
+    throw std::invalid_argument("no plot for " + name + (view.empty() ? "" : " view " + view));
+  }
+  return svg::render(plot);
+}
+
+namespace {
+
 std::string html_escape(const std::string& s) {
   std::string out;
   for (char c : s) {

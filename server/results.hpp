@@ -41,6 +41,13 @@ nlohmann::json fit_json(std::int64_t job, const PhiFit& f);
 // prepared pack, cannot sit on it and is noted).
 std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f);
 
+// An observable's figure in the paper's style, one curve per tap (pooled results): voronoi P(v)
+// (view "collapse": sigma P(v) against (v - <v>)/sigma), gr g(r), forces P(f/<f>) on a log
+// axis, displacements P(dz) (view "h": P(dh), "cos": P(cos alpha)) on a log axis, msd <r^2>(t)
+// log-log (one curve). Throws std::invalid_argument for another name or view.
+std::string observable_plot_svg(std::int64_t job, const std::string& name, const std::string& view,
+                                const std::vector<std::pair<int, nlohmann::json>>& by_tap);
+
 // GET /: the jobs with their status and progress, and each job's Phi(n) plot.
 std::string index_html(const std::vector<store::JobRow>& jobs,
                        const std::vector<std::vector<store::TaskRow>>& tasks);

@@ -12,6 +12,7 @@
 #include <map>
 #include <regex>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include <httplib.h>
@@ -574,6 +575,79 @@ void Service::routes() {
       reply(rs, 200, pooled);
     } catch (const std::invalid_argument& e) {
       error_reply(rs, 422, "cannot pool", e.what());
+    }
+  });
+
+  // The figure of one observable: ?taps=1,10,100 overlays taps (pooled over the realizations),
+  // ?view= picks a panel (voronoi: collapse; displacements: h, cos). msd needs no taps.
+  svr.Get(R"(/v1/jobs/(\d+)/plots/([a-z_0-9]+)\.svg)", [db](const httplib::Request& rq,
+                                                           httplib::Response& rs) {
+    const auto id_ = job_id(rq);
+    if (!id_) return no_such_job(rs, rq);
+    store::Store& st = reader(db);
+    const auto job = st.job(*id_);
+    if (!job) return no_such_job(rs, rq);
+    const std::string name = rq.matches[2];
+    const std::string view = rq.has_param("view") ? rq.get_param_value("view") : "";
+    std::vector<std::pair<int, json>> by_tap;
+    if (name == "msd") {
+      const engine::Scene scene = api::parse_scene(job->scene_resolved);
+      if (!scene.observe.msd) return error_reply(rs, 404, "no results", "the scene has no msd");
+      std::vector<json> results;
+      for (const auto& t : st.tasks(*id_)) {
+        const int first = scene.observe.msd->waiting_taps;
+        std::vector<std::vector<engine::Vec3>> positions;
+        for (int n = first; n <= t.taps_done; ++n) {
+          auto p = st.positions(*id_, t.realization, n);
+          if (!p) break;
+          positions.push_back(std::move(*p));
+        }
+        try {
+          results.push_back(msd_from_positions(
+              scene, positions, first, st.floor(*id_, t.realization).value_or(std::vector<engine::Vec3>{})));
+        } catch (const std::invalid_argument& e) {
+          return error_reply(rs, 409, "not available yet", e.what());
+        }
+      }
+      by_tap.emplace_back(0, pool_realizations(name, results));
+    } else {
+      std::set<int> taps;
+      if (rq.has_param("taps")) {
+        std::stringstream list(rq.get_param_value("taps"));
+        for (std::string item; std::getline(list, item, ',');) {
+          std::size_t used = 0;
+          int n = -1;
+          try {
+            n = std::stoi(item, &used);
+          } catch (const std::exception&) {
+            used = 0;
+          }
+          if (used == 0 || used != item.size() || n < 0)
+            return error_reply(rs, 400, "bad parameter", "taps must be a comma-separated list of taps");
+          taps.insert(n);
+        }
+      } else {
+        for (const auto& k : st.observable_index(*id_))
+          if (k.name == name) taps.insert(k.tap);
+        // Four taps spread over the run, as the paper overlays them.
+        if (taps.size() > 4) {
+          const std::vector<int> all(taps.begin(), taps.end());
+          taps = {all.front(), all[all.size() / 3], all[2 * all.size() / 3], all.back()};
+        }
+      }
+      for (int n : taps) {
+        std::vector<json> results;
+        for (const auto& row : st.observables(*id_, std::nullopt, name, n))
+          results.push_back(json::parse(row.json));
+        if (!results.empty()) by_tap.emplace_back(n, pool_realizations(name, results));
+      }
+      if (by_tap.empty())
+        return error_reply(rs, 404, "no results", name + " has no stored results at those taps");
+    }
+    try {
+      rs.set_content(observable_plot_svg(*id_, name, view, by_tap), "image/svg+xml");
+    } catch (const std::invalid_argument& e) {
+      error_reply(rs, 404, "no such plot", e.what());
     }
   });
 

@@ -476,7 +476,8 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
       "/v1/jobs/{id}/events", "/v1/health", "/metrics",            "/v1/effects",
       "/v1/openapi.yaml", "/v1/scene.schema.json", "/v1/jobs/{id}/fit",
       "/v1/jobs/{id}/plots/phi.svg", "/v1/jobs/{id}/observables",
-      "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv", "/"};
+      "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv",
+      "/v1/jobs/{id}/plots/{name}.svg", "/"};
   EXPECT_EQ(documented, expected);
   // Every documented path is routed (a finished job stands in for {id}).
   const std::int64_t id = submit(port, tiny_scene(1));

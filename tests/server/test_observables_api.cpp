@@ -52,6 +52,17 @@ TEST(HttpObservables, StoredWithTheTapsPooledAndExported) {
   ASSERT_EQ(traj.status, 200) << traj.body;
   EXPECT_EQ(traj.doc["trajectories"].size(), 2u);
 
+  // The figures: one curve per tap, pooled; unknown views and observables not computed are 404.
+  const std::string plots = "/v1/jobs/" + std::to_string(id) + "/plots/";
+  for (const char* q : {"voronoi.svg", "voronoi.svg?view=collapse&taps=1,3", "displacements.svg",
+                        "displacements.svg?view=h", "displacements.svg?view=cos"}) {
+    const Reply r = http_get(svc.port(), plots + q);
+    EXPECT_EQ(r.status, 200) << q << ": " << r.body;
+    EXPECT_NE(r.body.find("</svg>"), std::string::npos) << q;
+  }
+  EXPECT_EQ(http_get(svc.port(), plots + "voronoi.svg?view=sideways").status, 404);
+  EXPECT_EQ(http_get(svc.port(), plots + "gr.svg").status, 404);
+  EXPECT_EQ(http_get(svc.port(), plots + "voronoi.svg?taps=1,x").status, 400);
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs/" + std::to_string(id) + "/observables/gr?tap=1").status, 404);
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs/" + std::to_string(id) + "/observables/voronoi").status, 400);
 }
