@@ -178,6 +178,33 @@ std::string route_of(const std::string& path) {
   return std::regex_replace(path, digits, "/{id}");
 }
 
+// msd and trajectories of each realization (or of one), computed from the stored positions from
+// the waiting time (msd) or tap 0 (trajectories) to the last recorded tap. Throws
+// std::invalid_argument when not enough taps are recorded yet.
+std::vector<json> from_positions(store::Store& st, std::int64_t id, const engine::Scene& scene,
+                                 const std::string& name, std::optional<int> realization) {
+  std::vector<json> results;
+  const int first = name == "msd" && scene.observe.msd ? scene.observe.msd->waiting_taps : 0;
+  for (const auto& t : st.tasks(id)) {
+    if (realization && t.realization != *realization) continue;
+    std::vector<std::vector<engine::Vec3>> by_tap;
+    for (int n = first; n <= t.taps_done; ++n) {
+      auto p = st.positions(id, t.realization, n);
+      if (!p) break;
+      by_tap.push_back(std::move(*p));
+    }
+    if (name == "msd") {
+      const auto floor = st.floor(id, t.realization).value_or(std::vector<engine::Vec3>{});
+      results.push_back(msd_from_positions(scene, by_tap, first, floor));
+    } else {
+      json tr = trajectories_from_positions(scene, by_tap, first);
+      tr["realization"] = t.realization;
+      results.push_back(std::move(tr));
+    }
+  }
+  return results;
+}
+
 thread_local Clock::time_point request_started;
 
 // Whether a process with this pid may still be running a daemon. kill(pid, 0) alone took EPERM (a
@@ -533,27 +560,10 @@ void Service::routes() {
     const auto realization = int_param(rq, "realization");
     if (name == "msd" || name == "trajectories") {
       std::vector<json> results;
-      for (const auto& t : st.tasks(*id_)) {
-        if (realization && t.realization != *realization) continue;
-        const int first = name == "msd" && scene.observe.msd ? scene.observe.msd->waiting_taps : 0;
-        std::vector<std::vector<engine::Vec3>> by_tap;
-        for (int n = first; n <= t.taps_done; ++n) {
-          auto p = st.positions(*id_, t.realization, n);
-          if (!p) break;
-          by_tap.push_back(std::move(*p));
-        }
-        try {
-          if (name == "msd") {
-            const auto floor = st.floor(*id_, t.realization).value_or(std::vector<engine::Vec3>{});
-            results.push_back(msd_from_positions(scene, by_tap, first, floor));
-          } else {
-            json tr = trajectories_from_positions(scene, by_tap, first);
-            tr["realization"] = t.realization;
-            results.push_back(std::move(tr));
-          }
-        } catch (const std::invalid_argument& e) {
-          return error_reply(rs, 409, "not available yet", e.what());
-        }
+      try {
+        results = from_positions(st, *id_, scene, name, realization);
+      } catch (const std::invalid_argument& e) {
+        return error_reply(rs, 409, "not available yet", e.what());
       }
       if (results.empty()) return error_reply(rs, 404, "no results", name);
       if (name == "trajectories") return reply(rs, 200, {{"job", *id_}, {"trajectories", results}});
@@ -594,20 +604,10 @@ void Service::routes() {
       const engine::Scene scene = api::parse_scene(job->scene_resolved);
       if (!scene.observe.msd) return error_reply(rs, 404, "no results", "the scene has no msd");
       std::vector<json> results;
-      for (const auto& t : st.tasks(*id_)) {
-        const int first = scene.observe.msd->waiting_taps;
-        std::vector<std::vector<engine::Vec3>> positions;
-        for (int n = first; n <= t.taps_done; ++n) {
-          auto p = st.positions(*id_, t.realization, n);
-          if (!p) break;
-          positions.push_back(std::move(*p));
-        }
-        try {
-          results.push_back(msd_from_positions(
-              scene, positions, first, st.floor(*id_, t.realization).value_or(std::vector<engine::Vec3>{})));
-        } catch (const std::invalid_argument& e) {
-          return error_reply(rs, 409, "not available yet", e.what());
-        }
+      try {
+        results = from_positions(st, *id_, scene, name, std::nullopt);
+      } catch (const std::invalid_argument& e) {
+        return error_reply(rs, 409, "not available yet", e.what());
       }
       by_tap.emplace_back(0, pool_realizations(name, results));
     } else {
