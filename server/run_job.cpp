@@ -16,6 +16,7 @@
 #include "api/scene_json.hpp"
 #include "engine/protocol.hpp"
 #include "engine/xyz.hpp"
+#include "server/observe.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -116,9 +117,21 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           std::lock_guard lock(mu);
           db.put_floor(job, r, real->floor());
         }
+        // Mobile positions after the last two taps: displacements need tap n-1, cos alpha n-2.
+        std::vector<engine::Vec3> previous, before_previous;
         auto emit = [&](const engine::TapRecord& rec, std::int64_t steps) {
+          std::vector<engine::Vec3> mobile = real->mobile_positions();
+          // The scene's observables, computed outside the lock, stored with the tap's record.
+          std::vector<store::ObservableInput> observed;
+          if (!observables_due(scene, rec.tap).empty()) {
+            const engine::State& st = real->simulation().state();
+            observed = to_store(compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
+                                                    real->simulation().model(), before_previous));
+          }
           std::lock_guard lock(mu);
-          db.append_tap(job, rec, real->mobile_positions());
+          db.append_tap(job, rec, mobile, observed);
+          before_previous = std::move(previous);
+          previous = std::move(mobile);
           db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
           total_steps += steps;
           total_particle_steps += steps * scene.grains.count;
