@@ -287,20 +287,28 @@ void Simulation::refresh_drag() {
     const double L = model_.side;
     fluid_grid_.build(s_.x, L, reach);
     const bool exact = scene_.fluid.local_fraction == LocalFraction::exact;
+    // The part of sphere j in the cube around i equals the part of sphere i in the cube around j
+    // (the cube and the sphere are symmetric under c -> -c): each pair of mobile grains is
+    // computed once, from its lower index, and counted for both.
+    std::vector<double>& volume = phi_local_;
     for (int i = 0; i < nm; ++i) {
       const Vec3 p = s_.x[i];
-      double volume = 0;
       fluid_grid_.for_each_near(p, reach, [&](int j, std::int32_t kx, std::int32_t ky) {
+        if (j < i) return;  // counted from j
         const Vec3 c{s_.x[j].x + kx * L - p.x, s_.x[j].y + ky * L - p.y, s_.x[j].z - p.z};
+        double v = 0;
         if (exact) {
           if (std::abs(c.x) < reach && std::abs(c.y) < reach && std::abs(c.z) < reach)
-            volume += sphere_box_volume(c, r, Vec3{-half, -half, -half}, Vec3{half, half, half});
+            v = sphere_box_volume(c, r, Vec3{-half, -half, -half}, Vec3{half, half, half});
         } else if (std::abs(c.x) < half && std::abs(c.y) < half && std::abs(c.z) < half) {
-          volume += sphere_volume;
+          v = sphere_volume;
         }
+        if (v == 0) return;
+        volume[i] += v;
+        if (j != i && j < nm) volume[j] += v;  // frozen grains need no Phi_l of their own
       });
-      phi_local_[i] = volume / cube_volume;
     }
+    for (int i = 0; i < nm; ++i) volume[i] /= cube_volume;
   }
   update_drag_coefficients();
   steps_since_refresh_ = 0;

@@ -3,7 +3,9 @@
 
 #include <cmath>
 
+#include "engine/geometry.hpp"
 #include "engine/protocol.hpp"
+#include "engine/random.hpp"
 #include "engine/simulation.hpp"
 #include "tests/engine/helpers.hpp"
 
@@ -89,4 +91,39 @@ TEST(Drag, StiffDragPackStaysFiniteAndSettles) {
   EXPECT_TRUE(std::isfinite(rec.phi));
   EXPECT_LT(rec.kinetic_energy, sc.protocol.rest_energy);
   EXPECT_LT(rec.max_overlap, 0.01);
+}
+
+TEST(Drag, LocalFractionsMatchABruteForceSumAcrossPeriodicImages) {
+  // Each pair is computed once and counted for both grains; check against summing every grain
+  // and every periodic image for every grain, in a box small enough for several images to count.
+  for (double side : {3.0, 7.0}) {
+    engine::Scene sc = test::bare_scene({"fluid_drag"});
+    sc.box.side = side;
+    sc.floor.type = engine::FloorType::rough;
+    engine::Random rng(5);
+    std::vector<Vec3> x, floor;
+    for (int k = 0; k < 40; ++k) x.push_back({rng.uniform(0, side), rng.uniform(0, side), rng.uniform(1, 5)});
+    for (int k = 0; k < 8; ++k) floor.push_back({rng.uniform(0, side), rng.uniform(0, side), 0.5});
+    sc.grains.count = static_cast<int>(x.size());
+    for (auto method : {engine::LocalFraction::exact, engine::LocalFraction::centres}) {
+      sc.fluid.local_fraction = method;
+      engine::Simulation sim(sc, floor, x);
+      std::vector<Vec3> all = x;
+      all.insert(all.end(), floor.begin(), floor.end());
+      const double half = 1.5, r = 0.5, cube = 27.0;
+      for (std::size_t i = 0; i < x.size(); ++i) {
+        double v = 0;
+        for (const auto& g : all)
+          for (int kx = -3; kx <= 3; ++kx)
+            for (int ky = -3; ky <= 3; ++ky) {
+              const Vec3 c{g.x + kx * side - x[i].x, g.y + ky * side - x[i].y, g.z - x[i].z};
+              if (method == engine::LocalFraction::exact)
+                v += engine::sphere_box_volume(c, r, {-half, -half, -half}, {half, half, half});
+              else if (std::abs(c.x) < half && std::abs(c.y) < half && std::abs(c.z) < half)
+                v += M_PI / 6;
+            }
+        EXPECT_NEAR(sim.local_fractions()[i], v / cube, 1e-13) << "side " << side << " grain " << i;
+      }
+    }
+  }
 }
