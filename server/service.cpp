@@ -172,6 +172,16 @@ void no_such_job(httplib::Response& rs, const httplib::Request& rq) {
   error_reply(rs, 404, "no such job", "job " + std::string(rq.matches[1]));
 }
 
+// The job a /v1/jobs/{id}... route names, read through `st`; answers 404 and returns nullopt when
+// there is none.
+std::optional<store::JobRow> find_job(const httplib::Request& rq, httplib::Response& rs,
+                                      store::Store& st) {
+  const auto id = job_id(rq);
+  std::optional<store::JobRow> job = id ? st.job(*id) : std::nullopt;
+  if (!job) no_such_job(rs, rq);
+  return job;
+}
+
 // Metrics group requests by route, not by job id.
 std::string route_of(const std::string& path) {
   static const std::regex digits("/[0-9]+");
@@ -416,21 +426,17 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+))", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
-    const std::int64_t id = *id_;
     store::Store& st = reader(db);
-    const auto job = st.job(id);
-    if (!job) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
-    reply(rs, 200, job_view(*job, st.tasks(id)));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    reply(rs, 200, job_view(*job, st.tasks(job->id)));
   });
 
   svr.Delete(R"(/v1/jobs/(\d+))", [this, db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
-    const std::int64_t id = *id_;
     store::Store& st = reader(db);
-    if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    const std::int64_t id = job->id;
     if (!st.request_cancel(id))
       return error_reply(rs, 409, "job already ended", "job " + std::to_string(id) + " is " + st.job(id)->status);
     workers_->cancel(id);
@@ -439,12 +445,10 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/phi)", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    const auto job = st.job(*id_);
-    if (!job) return no_such_job(rs, rq);
-    reply(rs, 200, phi_json(*job, st.taps(*id_)));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    reply(rs, 200, phi_json(*job, st.taps(job->id)));
   });
 
   // The compaction fit; ?from=&to= select the taps (default: all), ?c= fixes the exponent.
@@ -471,22 +475,18 @@ void Service::routes() {
   };
 
   svr.Get(R"(/v1/jobs/(\d+)/fit)", [db, fit_of](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    if (!st.job(*id_)) return no_such_job(rs, rq);
-    const PhiMean m = phi_mean(st.taps(*id_));
-    reply(rs, 200, fit_json(*id_, fit_of(rq, m)));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    reply(rs, 200, fit_json(job->id, fit_of(rq, phi_mean(st.taps(job->id)))));
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/plots/phi\.svg)", [db, fit_of](const httplib::Request& rq,
                                                             httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    const auto job = st.job(*id_);
-    if (!job) return no_such_job(rs, rq);
-    const PhiMean m = phi_mean(st.taps(*id_));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    const PhiMean m = phi_mean(st.taps(job->id));
     std::optional<PhiFit> fit;
     if (m.tap.size() >= 5) fit = fit_of(rq, m);
     rs.set_content(phi_plot_svg(*job, m, fit), "image/svg+xml");
@@ -495,14 +495,12 @@ void Service::routes() {
   // Observables: what is stored, one observable pooled over realizations (or one realization),
   // and per-grain values as CSV. msd and trajectories are computed from the stored positions.
   svr.Get(R"(/v1/jobs/(\d+)/observables)", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    const auto job = st.job(*id_);
-    if (!job) return no_such_job(rs, rq);
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
     std::map<std::string, std::pair<std::set<int>, std::set<int>>> index;
     std::set<std::string> per_grain;
-    for (const auto& k : st.observable_index(*id_)) {
+    for (const auto& k : st.observable_index(job->id)) {
       index[k.name].first.insert(k.tap);
       index[k.name].second.insert(k.realization);
       if (k.per_grain) per_grain.insert(k.name);
@@ -515,21 +513,20 @@ void Service::routes() {
     for (const char* name : {"msd", "trajectories"})
       if (scene.contains("observe") && scene["observe"].contains(name))
         out[name] = {{"from_positions", true}};
-    reply(rs, 200, {{"job", *id_}, {"observables", out}});
+    reply(rs, 200, {{"job", job->id}, {"observables", out}});
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+)\.csv)", [db](const httplib::Request& rq,
                                                                  httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    if (!st.job(*id_)) return no_such_job(rs, rq);
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
     const std::string name = rq.matches[2];
     const auto tap = int_param(rq, "tap");
     if (!tap) return error_reply(rs, 400, "bad parameter", "tap is required");
     const int realization = int_param(rq, "realization").value_or(0);
-    const auto values = st.observable_grains(*id_, realization, *tap, name);
-    const auto pos = st.positions(*id_, realization, *tap);
+    const auto values = st.observable_grains(job->id, realization, *tap, name);
+    const auto pos = st.positions(job->id, realization, *tap);
     if (!values || !pos)
       return error_reply(rs, 404, "no per-grain values",
                          name + " at tap " + std::to_string(*tap) + " of realization " +
@@ -550,34 +547,32 @@ void Service::routes() {
 
   svr.Get(R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+))", [db](const httplib::Request& rq,
                                                             httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    const auto job = st.job(*id_);
-    if (!job) return no_such_job(rs, rq);
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
     const std::string name = rq.matches[2];
     const engine::Scene scene = api::parse_scene(job->scene_resolved);
     const auto realization = int_param(rq, "realization");
     if (name == "msd" || name == "trajectories") {
       std::vector<json> results;
       try {
-        results = from_positions(st, *id_, scene, name, realization);
+        results = from_positions(st, job->id, scene, name, realization);
       } catch (const std::invalid_argument& e) {
         return error_reply(rs, 409, "not available yet", e.what());
       }
       if (results.empty()) return error_reply(rs, 404, "no results", name);
-      if (name == "trajectories") return reply(rs, 200, {{"job", *id_}, {"trajectories", results}});
+      if (name == "trajectories") return reply(rs, 200, {{"job", job->id}, {"trajectories", results}});
       return reply(rs, 200, pool_realizations(name, results));
     }
     const auto tap = int_param(rq, "tap");
     if (!tap) return error_reply(rs, 400, "bad parameter", "tap is required");
     std::vector<json> results;
-    for (const auto& row : st.observables(*id_, realization, name, *tap))
+    for (const auto& row : st.observables(job->id, realization, name, *tap))
       results.push_back(json::parse(row.json));
     if (results.empty())
       return error_reply(rs, 404, "no results",
                          name + " at tap " + std::to_string(*tap) + " (see /v1/jobs/" +
-                             std::to_string(*id_) + "/observables)");
+                             std::to_string(job->id) + "/observables)");
     if (realization) return reply(rs, 200, results.front());
     try {
       json pooled = pool_realizations(name, results);
@@ -592,11 +587,9 @@ void Service::routes() {
   // ?view= picks a panel (voronoi: collapse; displacements: h, cos). msd needs no taps.
   svr.Get(R"(/v1/jobs/(\d+)/plots/([a-z_0-9]+)\.svg)", [db](const httplib::Request& rq,
                                                            httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
     store::Store& st = reader(db);
-    const auto job = st.job(*id_);
-    if (!job) return no_such_job(rs, rq);
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
     const std::string name = rq.matches[2];
     const std::string view = rq.has_param("view") ? rq.get_param_value("view") : "";
     std::vector<std::pair<int, json>> by_tap;
@@ -605,7 +598,7 @@ void Service::routes() {
       if (!scene.observe.msd) return error_reply(rs, 404, "no results", "the scene has no msd");
       std::vector<json> results;
       try {
-        results = from_positions(st, *id_, scene, name, std::nullopt);
+        results = from_positions(st, job->id, scene, name, std::nullopt);
       } catch (const std::invalid_argument& e) {
         return error_reply(rs, 409, "not available yet", e.what());
       }
@@ -627,7 +620,7 @@ void Service::routes() {
           taps.insert(n);
         }
       } else {
-        for (const auto& k : st.observable_index(*id_))
+        for (const auto& k : st.observable_index(job->id))
           if (k.name == name) taps.insert(k.tap);
         // Four taps spread over the run, as the paper overlays them.
         if (taps.size() > 4) {
@@ -637,7 +630,7 @@ void Service::routes() {
       }
       for (int n : taps) {
         std::vector<json> results;
-        for (const auto& row : st.observables(*id_, std::nullopt, name, n))
+        for (const auto& row : st.observables(job->id, std::nullopt, name, n))
           results.push_back(json::parse(row.json));
         if (!results.empty()) by_tap.emplace_back(n, pool_realizations(name, results));
       }
@@ -645,7 +638,7 @@ void Service::routes() {
         return error_reply(rs, 404, "no results", name + " has no stored results at those taps");
     }
     try {
-      rs.set_content(observable_plot_svg(*id_, name, view, by_tap), "image/svg+xml");
+      rs.set_content(observable_plot_svg(job->id, name, view, by_tap), "image/svg+xml");
     } catch (const std::invalid_argument& e) {
       error_reply(rs, 404, "no such plot", e.what());
     }
@@ -660,11 +653,10 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/taps)", [db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
-    const std::int64_t id = *id_;
     store::Store& st = reader(db);
-    if (!st.job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    const auto job = find_job(rq, rs, st);
+    if (!job) return;
+    const std::int64_t id = job->id;
     const auto from = int_param(rq, "from"), to = int_param(rq, "to");
     const auto realization = int_param(rq, "realization");
     json taps = json::array();
@@ -673,10 +665,9 @@ void Service::routes() {
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/events)", [this, db](const httplib::Request& rq, httplib::Response& rs) {
-    const auto id_ = job_id(rq);
-    if (!id_) return no_such_job(rs, rq);
-    const std::int64_t id = *id_;
-    if (!reader(db).job(id)) return error_reply(rs, 404, "no such job", "job " + std::to_string(id));
+    const auto job = find_job(rq, rs, reader(db));
+    if (!job) return;
+    const std::int64_t id = job->id;
     struct Cursor {
       std::map<int, int> next_tap;  // per realization: the next tap to announce
       std::string status;
