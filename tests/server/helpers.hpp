@@ -4,6 +4,8 @@
 // the number of rounds; nothing asserts on how long anything took.
 #pragma once
 
+#include "tests/common/temp_dir.hpp"
+
 #include <gtest/gtest.h>
 
 #include <arpa/inet.h>
@@ -44,28 +46,7 @@ using Clock = std::chrono::steady_clock;
 
 // ---- Temporary files
 
-// A fresh directory under the system temp dir, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    std::string pattern =
-        (std::filesystem::temp_directory_path() / "taplab-server-XXXXXX").string();
-    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path_ = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
-};
+using taplab::test::TempDir;  // tests/common/temp_dir.hpp
 
 inline std::string read_text(const std::string& path) {
   std::ifstream in(path, std::ios::binary);

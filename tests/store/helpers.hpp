@@ -2,6 +2,8 @@
 // every bit matters, and bit-exact comparisons.
 #pragma once
 
+#include "tests/common/temp_dir.hpp"
+
 #include <gtest/gtest.h>
 
 #include <bit>
@@ -23,26 +25,7 @@ namespace taplab::store::test {
 using engine::TapRecord;
 using engine::Vec3;
 
-// A fresh directory under the system temp dir, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    std::string pattern = (std::filesystem::temp_directory_path() / "taplab-store-XXXXXX").string();
-    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
-    path_ = pattern;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-
- private:
-  std::filesystem::path path_;
-};
+using taplab::test::TempDir;  // tests/common/temp_dir.hpp
 
 // The schema of version 1, exactly as migration 1 creates it.
 inline constexpr std::string_view kSchemaV1 = R"sql(
