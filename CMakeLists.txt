@@ -32,11 +32,17 @@ add_library(taplab_engine
   engine/effects.cpp
   engine/neighbors.cpp
   engine/simulation.cpp
+  engine/contact_kernel.cpp
+  engine/thread_team.cpp
   engine/protocol.cpp
   engine/checkpoint.cpp
   engine/xyz.cpp
 )
 target_include_directories(taplab_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+# The contact kernel is evaluated in vector registers: sqrt without errno and selects instead of
+# branches need these two; neither changes a computed value (IEEE operations, round to nearest).
+set_source_files_properties(engine/contact_kernel.cpp PROPERTIES
+  COMPILE_OPTIONS "$<$<CXX_COMPILER_ID:GNU,Clang>:-fno-math-errno;-fno-trapping-math>")
 target_link_libraries(taplab_engine PUBLIC Threads::Threads)
 
 # observables/: the analysis behind the paper's figures (PHYSICS.md §5), pure functions on resting

@@ -94,6 +94,28 @@ void NeighborList::build(std::span<const Vec3> pos, int n_mobile, double L, doub
     next_mobile.start[i + 1] = static_cast<int>(next_mobile.j.size());
     next_frozen.start[i + 1] = static_cast<int>(next_frozen.j.size());
   }
+  for (PairList* pl : {&next_mobile, &next_frozen}) {
+    pl->owner.resize(pl->size());
+    pl->shift_x.resize(pl->size());
+    pl->shift_y.resize(pl->size());
+    for (int i = 0; i < n_mobile; ++i)
+      for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) {
+        pl->owner[k] = i;
+        pl->shift_x[k] = pl->kx[k] * L;
+        pl->shift_y[k] = pl->ky[k] * L;
+      }
+  }
+  // Transpose of the mobile list by counting sort over j: stable, so each row is in k order.
+  next_mobile.in_start.assign(static_cast<std::size_t>(n_mobile) + 1, 0);
+  for (int jj : next_mobile.j) ++next_mobile.in_start[jj + 1];
+  std::partial_sum(next_mobile.in_start.begin(), next_mobile.in_start.end(),
+                   next_mobile.in_start.begin());
+  next_mobile.in_k.resize(next_mobile.size());
+  {
+    std::vector<int> fill(next_mobile.in_start.begin(), next_mobile.in_start.end() - 1);
+    for (std::size_t k = 0; k < next_mobile.size(); ++k)
+      next_mobile.in_k[fill[next_mobile.j[k]]++] = static_cast<int>(k);
+  }
   if (history) {
     carry_history(mobile, next_mobile, n_mobile);
     carry_history(frozen, next_frozen, n_mobile);
@@ -107,8 +129,12 @@ void NeighborList::build(std::span<const Vec3> pos, int n_mobile, double L, doub
 
 bool NeighborList::stale(std::span<const Vec3> pos) const {
   if (at_build_.empty() && !pos.empty()) return true;
-  const std::size_t n = at_build_.size();
-  for (std::size_t i = 0; i < n; ++i)
+  return stale(pos, 0, static_cast<int>(at_build_.size()));
+}
+
+bool NeighborList::stale(std::span<const Vec3> pos, int begin, int end) const {
+  if (at_build_.empty()) return begin < end;
+  for (int i = begin; i < end; ++i)
     if (norm2(pos[i] - at_build_[i]) > half_skin2_) return true;
   return false;
 }

@@ -75,6 +75,13 @@ struct PairList {
   std::vector<int> j;
   std::vector<std::int32_t> kx, ky;  // periodic image of j: x_j + (kx L, ky L)
   std::vector<Vec3> shear;         // tangential spring per pair (only with shear history)
+  // The same entries for the pair loop, which runs over k without the CSR: i of each entry and
+  // the image offsets kx L, ky L [cm].
+  std::vector<int> owner;
+  std::vector<double> shift_x, shift_y;
+  // Mobile-mobile list only: for each mobile grain g, the entries in which g is j, in increasing
+  // k (a transpose of the CSR), so that each grain sums its forces itself, in a fixed order.
+  std::vector<int> in_start, in_k;
   std::size_t size() const { return j.size(); }
 };
 
@@ -87,6 +94,8 @@ class NeighborList {
 
   // True once some mobile grain has moved more than half the skin since the last build.
   bool stale(std::span<const Vec3> pos) const;
+  // The same test for the mobile grains [begin, end) only (a thread's share).
+  bool stale(std::span<const Vec3> pos, int begin, int end) const;
 
   PairList mobile;  // mobile-mobile
   PairList frozen;  // mobile-frozen

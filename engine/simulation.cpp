@@ -7,7 +7,9 @@
 #include <numbers>
 #include <sstream>
 
+#include "engine/contact_kernel.hpp"
 #include "engine/geometry.hpp"
+#include "engine/thread_team.hpp"
 
 namespace taplab::engine {
 
@@ -156,6 +158,18 @@ Simulation::Simulation(const Scene& scene, std::vector<Vec3> floor, std::vector<
   if (needs_.rotation) s_.t.assign(n_mobile, Vec3{});
   if (friction_ && scene.floor.type == FloorType::flat) s_.wall_shear.assign(n_mobile, Vec3{});
 
+  for (ContactParams* p : {&contact_mobile_, &contact_frozen_}) {
+    const double m_eff = p == &contact_mobile_ ? 0.5 * model_.mass : model_.mass;
+    p->diameter = model_.diameter;
+    p->radius = model_.radius;
+    p->kn = model_.kn;
+    p->kt = model_.kt;
+    p->damp_n = m_eff * model_.gamma_n;
+    p->damp_t = m_eff * model_.gamma_t;
+    p->mu = model_.mu;
+    p->dt = model_.dt;
+  }
+
   switch (scene.floor.type) {
     case FloorType::rough: {
       floor_min_z_ = floor.empty() ? 0.0 : floor[0].z;
@@ -178,9 +192,7 @@ void Simulation::set_drag_enabled(bool on) {
 }
 
 void Simulation::restart_bookkeeping() {
-  if (needs_.neighbors)
-    nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin,
-                 needs_.shear_history);
+  if (needs_.neighbors) rebuild_neighbors();
   if (drag_on_) refresh_drag();
   compute_forces(/*advance_springs=*/false);
 }
@@ -228,8 +240,7 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
 
   // A list built fresh from the positions (it carries the current springs, so a failure below
   // loses nothing); then every spring is located by (i, j) before any is written.
-  if (needs_.neighbors)
-    nlist_.build(s_.x, nm, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
+  if (needs_.neighbors) rebuild_neighbors();
   struct Slot {
     PairList* list;
     int first, last;  // the entries of the pair in the list: one per periodic image
@@ -344,130 +355,184 @@ double Simulation::mean_drag_coefficient() const {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Forces.
+// Forces, in two passes that a team of threads shares (PHYSICS.md §2; ARCHITECTURE.md):
+//  1. the pair pass: every listed pair's force, torque and spring, in blocks of PairBlock::kLanes
+//     pairs (contact_kernel.hpp), written to per-pair arrays; each member takes a range of pairs;
+//  2. the grain pass: each grain sums gravity, its pairs as i (mobile then frozen list, in list
+//     order), its pairs as j (the transpose, in list order) and the flat floor, and integrates.
+// No sum depends on how the work is split: the same bits for any number of threads.
+
+template <Simulation::Kernel kMode, bool kFrozen>
+void Simulation::pair_pass(PairList& pl, const ContactParams& p, std::vector<Vec3>& force,
+                           std::vector<Vec3>& torque, int k0, int k1, double& max_overlap) {
+  constexpr bool kFriction = kMode != Kernel::frictionless;
+  constexpr bool kAdvance = kMode != Kernel::fixed;
+  const Vec3* const x = s_.x.data();
+  const Vec3* const v = s_.v.data();
+  const Vec3* const w = kFriction ? s_.w.data() : nullptr;
+  const int* const owner = pl.owner.data();
+  const int* const jj = pl.j.data();
+  const double* const shx = pl.shift_x.data();
+  const double* const shy = pl.shift_y.data();
+  Vec3* const shear = kFriction ? pl.shear.data() : nullptr;
+  PairBlock b;
+  for (int base = k0; base < k1; base += PairBlock::kLanes) {
+    const int lanes = std::min(PairBlock::kLanes, k1 - base);
+    for (int l = 0; l < lanes; ++l) {
+      const int k = base + l, i = owner[k], j = jj[k];
+      b.dx[l] = x[i].x - x[j].x - shx[k];
+      b.dy[l] = x[i].y - x[j].y - shy[k];
+      b.dz[l] = x[i].z - x[j].z;
+      // A frozen grain neither moves nor turns: its velocities are zero, not stored.
+      if constexpr (kFrozen) {
+        b.vx[l] = v[i].x; b.vy[l] = v[i].y; b.vz[l] = v[i].z;
+      } else {
+        b.vx[l] = v[i].x - v[j].x; b.vy[l] = v[i].y - v[j].y; b.vz[l] = v[i].z - v[j].z;
+      }
+      if constexpr (kFriction) {
+        if constexpr (kFrozen) {
+          b.wx[l] = w[i].x; b.wy[l] = w[i].y; b.wz[l] = w[i].z;
+        } else {
+          b.wx[l] = w[i].x + w[j].x; b.wy[l] = w[i].y + w[j].y; b.wz[l] = w[i].z + w[j].z;
+        }
+        b.sx[l] = shear[k].x; b.sy[l] = shear[k].y; b.sz[l] = shear[k].z;
+      }
+    }
+    if constexpr (kMode == Kernel::advance) contact_block_advance(p, b, lanes);
+    else if constexpr (kMode == Kernel::fixed) contact_block_static(p, b, lanes);
+    else contact_block_frictionless(p, b, lanes);
+    for (int l = 0; l < lanes; ++l) {
+      const int k = base + l;
+      force[k] = {b.fx[l], b.fy[l], b.fz[l]};
+      if constexpr (kFriction) torque[k] = {b.tx[l], b.ty[l], b.tz[l]};
+      if constexpr (kFriction && kAdvance) shear[k] = {b.sx[l], b.sy[l], b.sz[l]};
+      max_overlap = std::max(max_overlap, b.overlap[l]);
+    }
+  }
+}
+
+template <Simulation::Kernel kMode>
+void Simulation::pair_passes(int member, int members, double& max_overlap) {
+  {
+    const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.mobile.size()), member, members);
+    pair_pass<kMode, false>(nlist_.mobile, contact_mobile_, pair_force_m_, pair_torque_m_, k0, k1,
+                            max_overlap);
+  }
+  {
+    const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.frozen.size()), member, members);
+    pair_pass<kMode, true>(nlist_.frozen, contact_frozen_, pair_force_f_, pair_torque_f_, k0, k1,
+                           max_overlap);
+  }
+}
+
+void Simulation::pair_passes(Kernel mode, int member, int members, double& max_overlap) {
+  if (!contact_) return;
+  switch (mode) {
+    case Kernel::frictionless: pair_passes<Kernel::frictionless>(member, members, max_overlap); break;
+    case Kernel::advance: pair_passes<Kernel::advance>(member, members, max_overlap); break;
+    case Kernel::fixed: pair_passes<Kernel::fixed>(member, members, max_overlap); break;
+  }
+}
+
+// Grain pass for grains [g0, g1): sums the forces and torques (gravity, pairs as i, pairs as j,
+// the flat floor) and, with kIntegrate, finishes the step (second half of velocity Verlet, or of
+// the exact drag integrator).
+template <Simulation::Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
+void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
+  constexpr bool kFriction = kMode != Kernel::frictionless;
+  constexpr bool kAdvance = kMode != Kernel::fixed;
+  const Model& md = model_;
+  const Vec3 weight{0, 0, -md.mass * md.g};
+  const PairList& pm = nlist_.mobile;
+  const PairList& pf = nlist_.frozen;
+  const bool pairs = contact_;
+  const double half_dt_m = 0.5 * md.dt / md.mass;
+  const double half_dt_i = 0.5 * md.dt / md.inertia;
+  for (int i = g0; i < g1; ++i) {
+    Vec3 f = gravity_ ? weight : Vec3{};
+    Vec3 t{};
+    if (pairs) {
+      for (int k = pm.start[i]; k < pm.start[i + 1]; ++k) {
+        f += pair_force_m_[k];
+        if constexpr (kFriction) t += pair_torque_m_[k];
+      }
+      for (int k = pf.start[i]; k < pf.start[i + 1]; ++k) {
+        f += pair_force_f_[k];
+        if constexpr (kFriction) t += pair_torque_f_[k];
+      }
+      for (int e = pm.in_start[i]; e < pm.in_start[i + 1]; ++e) {
+        const int k = pm.in_k[e];
+        f -= pair_force_m_[k];
+        if constexpr (kFriction) t += pair_torque_m_[k];
+      }
+    }
+    if constexpr (kFlat) {
+      const double overlap = md.radius - s_.x[i].z;
+      if (overlap > 0) {
+        max_overlap = std::max(max_overlap, overlap);
+        f += contact_force<kFriction, kAdvance>(md, md.mass, Vec3{0, 0, 1}, overlap, s_.v[i],
+                                                kFriction ? s_.w[i] : Vec3{},
+                                                kFriction ? &s_.wall_shear[i] : nullptr, t);
+      } else if constexpr (kFriction && kAdvance) {
+        s_.wall_shear[i] = Vec3{};
+      }
+    }
+    s_.f[i] = f;
+    if (needs_.rotation) s_.t[i] = t;
+    if constexpr (kIntegrate) {
+      if constexpr (kDrag) s_.v[i] += f * c_v_f1_[i];
+      else s_.v[i] += f * half_dt_m;
+      if constexpr (kRotation) s_.w[i] += t * half_dt_i;
+    }
+  }
+}
+
+template <Simulation::Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
+void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
+  if (contact_ && scene_.floor.type == FloorType::flat)
+    grain_pass<kMode, true, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap);
+  else
+    grain_pass<kMode, false, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap);
+}
+
+Simulation::Kernel Simulation::kernel(bool advance_springs) const {
+  if (!friction_) return Kernel::frictionless;
+  return advance_springs ? Kernel::advance : Kernel::fixed;
+}
+
+void Simulation::rebuild_neighbors() {
+  nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
+  pair_force_m_.resize(nlist_.mobile.size());
+  pair_force_f_.resize(nlist_.frozen.size());
+  if (friction_) {
+    pair_torque_m_.resize(nlist_.mobile.size());
+    pair_torque_f_.resize(nlist_.frozen.size());
+  }
+}
 
 void Simulation::compute_forces(bool advance_springs) {
-  const int nm = s_.n_mobile;
-
-  const Vec3 weight{0, 0, -model_.mass * model_.g};
-  std::fill(s_.f.begin(), s_.f.end(), gravity_ ? weight : Vec3{});
-  if (needs_.rotation) std::fill(s_.t.begin(), s_.t.end(), Vec3{});
-  (void)nm;
-  if (contact_) {
-    const bool flat = scene_.floor.type == FloorType::flat;
-    if (!friction_) {
-      contact_forces<false, true>();
-      if (flat) flat_floor_forces<false, true>();
-    } else if (advance_springs) {
-      contact_forces<true, true>();
-      if (flat) flat_floor_forces<true, true>();
-    } else {
-      contact_forces<true, false>();
-      if (flat) flat_floor_forces<true, false>();
-    }
-  }
-}
-
-template <bool kFriction, bool kAdvance>
-void Simulation::contact_forces() {
-  const Model& md = model_;
-  const double L = md.side, d = md.diameter, d2 = d * d;
-  const double m_pair = md.mass * md.mass / (md.mass + md.mass);
-  const int nm = s_.n_mobile;
+  const Kernel mode = kernel(advance_springs);
   double max_overlap = max_overlap_;
-  Vec3* const x = s_.x.data();
-  const Vec3* const v = s_.v.data();
-  Vec3* const f = s_.f.data();
-  const Vec3* const w = kFriction ? s_.w.data() : nullptr;
-  Vec3* const t = kFriction ? s_.t.data() : nullptr;
-
-  // Mobile-mobile pairs: Newton's third law applied to both.
-  PairList& pm = nlist_.mobile;
-  for (int i = 0; i < nm; ++i) {
-    const Vec3 xi = x[i];
-    Vec3 fi{}, ti{};
-    for (int k = pm.start[i]; k < pm.start[i + 1]; ++k) {
-      const int j = pm.j[k];
-      const Vec3 dx{xi.x - x[j].x - pm.kx[k] * L, xi.y - x[j].y - pm.ky[k] * L, xi.z - x[j].z};
-      const double r2 = norm2(dx);
-      if (r2 >= d2) {
-        // The contact opened: drop its spring (written only when there is one to drop).
-        if constexpr (kFriction && kAdvance)
-          if (pm.shear[k].x != 0 || pm.shear[k].y != 0 || pm.shear[k].z != 0) pm.shear[k] = Vec3{};
-        continue;
-      }
-      const double r = std::sqrt(r2);
-      const Vec3 n = dx * (1.0 / r);
-      const double overlap = d - r;
-      max_overlap = std::max(max_overlap, overlap);
-      Vec3 tq{};
-      const Vec3 fc = contact_force<kFriction, kAdvance>(md, m_pair, n, overlap, v[i] - v[j],
-                                               kFriction ? w[i] + w[j] : Vec3{},
-                                               kFriction ? &pm.shear[k] : nullptr, tq);
-      fi += fc;
-      f[j] -= fc;
-      if constexpr (kFriction) { ti += tq; t[j] += tq; }
-    }
-    f[i] += fi;
-    if constexpr (kFriction) t[i] += ti;
-  }
-
-  // Mobile-frozen pairs: the frozen grain is immovable, m_eff = m of the mobile grain.
-  PairList& pf = nlist_.frozen;
-  for (int i = 0; i < nm; ++i) {
-    const Vec3 xi = x[i];
-    for (int k = pf.start[i]; k < pf.start[i + 1]; ++k) {
-      const int j = pf.j[k];
-      const Vec3 dx{xi.x - x[j].x - pf.kx[k] * L, xi.y - x[j].y - pf.ky[k] * L, xi.z - x[j].z};
-      const double r2 = norm2(dx);
-      if (r2 >= d2) {
-        if constexpr (kFriction && kAdvance)
-          if (pf.shear[k].x != 0 || pf.shear[k].y != 0 || pf.shear[k].z != 0) pf.shear[k] = Vec3{};
-        continue;
-      }
-      const double r = std::sqrt(r2);
-      const Vec3 n = dx * (1.0 / r);
-      const double overlap = d - r;
-      max_overlap = std::max(max_overlap, overlap);
-      Vec3 tq{};
-      f[i] += contact_force<kFriction, kAdvance>(md, md.mass, n, overlap, v[i], kFriction ? w[i] : Vec3{},
-                                       kFriction ? &pf.shear[k] : nullptr, tq);
-      if constexpr (kFriction) t[i] += tq;
-    }
+  pair_passes(mode, 0, 1, max_overlap);
+  const int nm = s_.n_mobile;
+  switch (mode) {
+    case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap); break;
+    case Kernel::advance: grain_pass<Kernel::advance, false, false, false>(0, nm, max_overlap); break;
+    case Kernel::fixed: grain_pass<Kernel::fixed, false, false, false>(0, nm, max_overlap); break;
   }
   max_overlap_ = max_overlap;
-}
-
-template <bool kFriction, bool kAdvance>
-void Simulation::flat_floor_forces() {
-  const Model& md = model_;
-  const Vec3 n{0, 0, 1};
-  for (int i = 0; i < s_.n_mobile; ++i) {
-    const double overlap = md.radius - s_.x[i].z;
-    if (overlap <= 0) {
-      if constexpr (kFriction && kAdvance) s_.wall_shear[i] = Vec3{};
-      continue;
-    }
-    max_overlap_ = std::max(max_overlap_, overlap);
-    Vec3 tq{};
-    s_.f[i] += contact_force<kFriction, kAdvance>(md, md.mass, n, overlap, s_.v[i],
-                                        kFriction ? s_.w[i] : Vec3{},
-                                        kFriction ? &s_.wall_shear[i] : nullptr, tq);
-    if constexpr (kFriction) s_.t[i] += tq;
-  }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Integration: velocity Verlet, with the drag integrated exactly over the step.
 
 template <bool kDrag, bool kRotation>
-void Simulation::integrate_first_half() {
-  const int nm = s_.n_mobile;
+void Simulation::integrate_first_half(int g0, int g1) {
   const double dt = model_.dt;
   const double half_dt_m = 0.5 * dt / model_.mass;
   const double half_dt_i = 0.5 * dt / model_.inertia;
   const double vf = fluid_velocity_;
-  for (int i = 0; i < nm; ++i) {
+  for (int i = g0; i < g1; ++i) {
     Vec3& x = s_.x[i];
     Vec3& v = s_.v[i];
     const Vec3 f = s_.f[i];
@@ -485,38 +550,83 @@ void Simulation::integrate_first_half() {
 }
 
 template <bool kDrag, bool kRotation>
-void Simulation::integrate_second_half() {
-  const int nm = s_.n_mobile;
-  const double half_dt_m = 0.5 * model_.dt / model_.mass;
-  const double half_dt_i = 0.5 * model_.dt / model_.inertia;
-  for (int i = 0; i < nm; ++i) {
-    if constexpr (kDrag) s_.v[i] += s_.f[i] * c_v_f1_[i];
-    else s_.v[i] += s_.f[i] * half_dt_m;
-    if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
+void Simulation::run_steps(std::int64_t steps) {
+  const Kernel mode = kernel(true);
+  switch (mode) {
+    case Kernel::frictionless: run_steps<Kernel::frictionless, kDrag, kRotation>(steps); break;
+    case Kernel::advance: run_steps<Kernel::advance, kDrag, kRotation>(steps); break;
+    case Kernel::fixed: break;  // the step always advances the springs
   }
 }
 
-void Simulation::step() {
+template <Simulation::Kernel kMode, bool kDrag, bool kRotation>
+void Simulation::run_steps(std::int64_t steps) {
+  const int members = team_ ? team_->size() : 1;
+  const int nm = s_.n_mobile;
+  stale_flags_.assign(static_cast<std::size_t>(members), 0);
+  member_max_overlap_.assign(static_cast<std::size_t>(members), 0.0);
+  const bool refreshes = drag_on_ && needs_.local_fraction;
+  const std::int64_t refresh_steps = scene_.fluid.refresh_steps;
+  const std::int64_t since_at_start = steps_since_refresh_;
+  const double dt = model_.dt;
+  auto body = [&](int m) {
+    const auto [g0, g1] = ThreadTeam::share(nm, m, members);
+    std::int64_t since = since_at_start;  // every member keeps the same count
+    double max_overlap = max_overlap_;
+    for (std::int64_t s = 0; s < steps; ++s) {
+      integrate_first_half<kDrag, kRotation>(g0, g1);
+      stale_flags_[m] = needs_.neighbors && nlist_.stale(s_.x, g0, g1);
+      barrier();
+      bool rebuild = false;
+      for (int q = 0; q < members; ++q) rebuild |= stale_flags_[q] != 0;
+      const bool refresh = refreshes && ++since >= refresh_steps;
+      if (rebuild || refresh) {
+        // Rare (a rebuild every few tens of steps while the pack moves, Phi_l every
+        // refresh_steps): done by member 0 alone.
+        if (m == 0) {
+          if (rebuild) rebuild_neighbors();
+          if (refresh) refresh_drag();
+        }
+        if (refresh) since = 0;
+        barrier();
+      }
+      pair_passes(kMode, m, members, max_overlap);
+      barrier();
+      grain_pass<kMode, true, kDrag, kRotation>(g0, g1, max_overlap);
+      if (m == 0) {
+        s_.time += dt;
+        ++steps_;
+      }
+    }
+    member_max_overlap_[m] = max_overlap;
+    if (m == 0) steps_since_refresh_ = since;
+  };
+  if (team_) team_->run(body);
+  else body(0);
+  for (double o : member_max_overlap_) max_overlap_ = std::max(max_overlap_, o);
+}
+
+void Simulation::barrier() {
+  if (team_) team_->barrier();
+}
+
+void Simulation::run(std::int64_t steps) {
+  if (steps <= 0) return;
   const bool rot = needs_.rotation;
   if (drag_on_) {
-    if (rot) integrate_first_half<true, true>(); else integrate_first_half<true, false>();
+    if (rot) run_steps<true, true>(steps); else run_steps<true, false>(steps);
   } else {
-    if (rot) integrate_first_half<false, true>(); else integrate_first_half<false, false>();
+    if (rot) run_steps<false, true>(steps); else run_steps<false, false>(steps);
   }
-  if (needs_.neighbors && nlist_.stale(s_.x))
-    nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin,
-                 needs_.shear_history);
-  if (drag_on_ && needs_.local_fraction && ++steps_since_refresh_ >= scene_.fluid.refresh_steps)
-    refresh_drag();
-  compute_forces(/*advance_springs=*/true);
-  if (drag_on_) {
-    if (rot) integrate_second_half<true, true>(); else integrate_second_half<true, false>();
-  } else {
-    if (rot) integrate_second_half<false, true>(); else integrate_second_half<false, false>();
-  }
-  s_.time += model_.dt;
-  ++steps_;
 }
+
+void Simulation::set_threads(int threads) {
+  if (threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(threads));
+  if (threads == this->threads()) return;
+  team_ = threads > 1 ? std::make_unique<ThreadTeam>(threads) : nullptr;
+}
+
+int Simulation::threads() const { return team_ ? team_->size() : 1; }
 
 // ---------------------------------------------------------------------------------------------
 // Measurements.

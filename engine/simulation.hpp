@@ -11,9 +11,11 @@
 #include <vector>
 
 #include "engine/checkpoint.hpp"
+#include "engine/contact_kernel.hpp"
 #include "engine/effects.hpp"
 #include "engine/neighbors.hpp"
 #include "engine/scene.hpp"
+#include "engine/thread_team.hpp"
 #include "engine/vec3.hpp"
 
 namespace taplab::engine {
@@ -78,8 +80,13 @@ class Simulation {
   // Switches drag off or back on (the dry pour of the preparation runs without fluid).
   void set_drag_enabled(bool on);
 
-  void step();
-  void run(std::int64_t steps) { for (std::int64_t k = 0; k < steps; ++k) step(); }
+  void step() { run(1); }
+  void run(std::int64_t steps);
+
+  // Threads that share each step (default 1). The results are the same bits for any count: work
+  // is split by index ranges and every sum is formed by one thread in a fixed order.
+  void set_threads(int threads);
+  int threads() const;
 
   // Rebuilds the neighbour list and refreshes Phi_l now; done at the start of every tap so that a
   // tap's result depends only on the state it starts from (checkpoints resume bit for bit).
@@ -131,13 +138,27 @@ class Simulation {
   void check_sane(const std::string& context) const;
 
  private:
-  void compute_forces(bool advance_springs);
-  template <bool kFriction, bool kAdvance> void contact_forces();
-  template <bool kFriction, bool kAdvance> void flat_floor_forces();
+  // Which contact law the pair pass evaluates: no friction; friction with the springs advanced
+  // by the step; friction with the springs only read (re-evaluating a given state).
+  enum class Kernel { frictionless, advance, fixed };
+  Kernel kernel(bool advance_springs) const;
+  void compute_forces(bool advance_springs);  // single-threaded, outside a step
+  void rebuild_neighbors();
+  template <Kernel kMode, bool kFrozen>
+  void pair_pass(PairList& pl, const ContactParams& p, std::vector<Vec3>& force,
+                 std::vector<Vec3>& torque, int k0, int k1, double& max_overlap);
+  template <Kernel kMode> void pair_passes(int member, int members, double& max_overlap);
+  void pair_passes(Kernel mode, int member, int members, double& max_overlap);
+  template <Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
+  void grain_pass(int g0, int g1, double& max_overlap);
+  template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
+  void grain_pass(int g0, int g1, double& max_overlap);
+  template <bool kDrag, bool kRotation> void integrate_first_half(int g0, int g1);
+  template <bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
+  template <Kernel kMode, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
+  void barrier();
   void refresh_drag();
   void update_drag_coefficients();
-  template <bool kDrag, bool kRotation> void integrate_first_half();
-  template <bool kDrag, bool kRotation> void integrate_second_half();
 
   Scene scene_;
   Model model_;
@@ -154,6 +175,14 @@ class Simulation {
   // Drag: A_i and the exact-integration coefficients per grain, refreshed with Phi_l.
   std::vector<double> phi_local_, drag_a_;
   std::vector<double> c_decay_, c_x_v_, c_x_f_, c_x_flow_, c_v_f0_, c_v_f1_, c_v_flow_;
+  // The contact law's constants for mobile-mobile (m_eff = m/2) and mobile-frozen (m_eff = m)
+  // pairs, and the pair pass's per-pair results (indexed like the lists' entries).
+  ContactParams contact_mobile_, contact_frozen_;
+  std::vector<Vec3> pair_force_m_, pair_torque_m_, pair_force_f_, pair_torque_f_;
+  // Threads sharing each step (none: one thread), and their per-step exchanges.
+  std::unique_ptr<ThreadTeam> team_;
+  std::vector<char> stale_flags_;
+  std::vector<double> member_max_overlap_;
 };
 
 }  // namespace taplab::engine
