@@ -1,5 +1,6 @@
 #include "engine/contact_kernel.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -8,28 +9,64 @@ namespace taplab::engine {
 
 namespace {
 
-// One lane of the contact law, written without branches so that the compiler evaluates a block
-// in vector registers: every value is computed for every lane and the cases are selects. Divisions
-// and square roots whose result a lane does not use get a harmless operand (1) instead of 0.
-template <bool kFriction, bool kAdvance, bool kDampT>
-[[gnu::always_inline]] inline void contact_lanes(const ContactParams& p, PairBlock& b,
-                                                 int lanes) {
+// The grains of a block of pairs, gathered into lanes: dx = x_i - x_j (image of j), v = v_i - v_j,
+// w = w_i + w_j. The gather is plain loads; the law then runs on contiguous lanes.
+struct alignas(64) Lanes {
+  static constexpr int kSize = 64;
+  double dx[kSize], dy[kSize], dz[kSize];
+  double vx[kSize], vy[kSize], vz[kSize];
+  double wx[kSize], wy[kSize], wz[kSize];
+};
+
+template <bool kFriction, bool kFrozen>
+[[gnu::always_inline]] inline void gather(const GrainArrays& g, const PairArrays& a, int base,
+                                          int n, Lanes& b) {
+  const double* __restrict x = g.x;
+  const double* __restrict v = g.v;
+  const double* __restrict w = g.w;
+  for (int l = 0; l < n; ++l) {
+    const int k = base + l;
+    const int i3 = 3 * a.owner[k], j3 = 3 * a.j[k];
+    b.dx[l] = x[i3] - x[j3] - a.shift_x[k];
+    b.dy[l] = x[i3 + 1] - x[j3 + 1] - a.shift_y[k];
+    b.dz[l] = x[i3 + 2] - x[j3 + 2];
+    // A frozen partner neither moves nor turns.
+    if constexpr (kFrozen) {
+      b.vx[l] = v[i3]; b.vy[l] = v[i3 + 1]; b.vz[l] = v[i3 + 2];
+    } else {
+      b.vx[l] = v[i3] - v[j3]; b.vy[l] = v[i3 + 1] - v[j3 + 1]; b.vz[l] = v[i3 + 2] - v[j3 + 2];
+    }
+    if constexpr (kFriction) {
+      if constexpr (kFrozen) {
+        b.wx[l] = w[i3]; b.wy[l] = w[i3 + 1]; b.wz[l] = w[i3 + 2];
+      } else {
+        b.wx[l] = w[i3] + w[j3]; b.wy[l] = w[i3 + 1] + w[j3 + 1]; b.wz[l] = w[i3 + 2] + w[j3 + 2];
+      }
+    }
+  }
+}
+
+// The contact law for n gathered lanes, the pairs base .. base + n - 1 of the list, written
+// without branches so that the compiler evaluates it in vector registers: every value is computed
+// for every pair and the cases are selects. Divisions and square roots whose result a pair does
+// not use get a harmless operand (1) instead of 0.
+template <ContactLaw kLaw, bool kDampT>
+[[gnu::always_inline]] inline void contact_lanes(
+    const ContactParams& p, int n, const double* __restrict dxa, const double* __restrict dya,
+    const double* __restrict dza, const double* __restrict vxa, const double* __restrict vya,
+    const double* __restrict vza, const double* __restrict wxa, const double* __restrict wya,
+    const double* __restrict wza, double* __restrict sx_io, double* __restrict sy_io,
+    double* __restrict sz_io, double* __restrict fx, double* __restrict fy,
+    double* __restrict fz, double* __restrict tx, double* __restrict ty, double* __restrict tz,
+    double* __restrict ov) {
+  constexpr bool kFriction = kLaw != ContactLaw::frictionless;
+  constexpr bool kAdvance = kLaw == ContactLaw::advance;
   const double d = p.diameter, d2 = d * d, R = p.radius;
   const double kn = p.kn, kt = p.kt, damp_n = p.damp_n, damp_t = p.damp_t, dt = p.dt;
   const double mu2 = p.mu * p.mu;
   const double neg_inv_kt = kt > 0 ? -1.0 / kt : 0.0;
-  double* __restrict fx = b.fx; double* __restrict fy = b.fy; double* __restrict fz = b.fz;
-  double* __restrict tx = b.tx; double* __restrict ty = b.ty; double* __restrict tz = b.tz;
-  double* __restrict sx_io = b.sx; double* __restrict sy_io = b.sy; double* __restrict sz_io = b.sz;
-  double* __restrict ov = b.overlap;
-  const double* __restrict dxa = b.dx; const double* __restrict dya = b.dy;
-  const double* __restrict dza = b.dz;
-  const double* __restrict vxa = b.vx; const double* __restrict vya = b.vy;
-  const double* __restrict vza = b.vz;
-  const double* __restrict wxa = b.wx; const double* __restrict wya = b.wy;
-  const double* __restrict wza = b.wz;
-  for (int l = 0; l < lanes; ++l) {
-    const double dx = dxa[l], dy = dya[l], dz = dza[l];
+  for (int k = 0; k < n; ++k) {
+    const double dx = dxa[k], dy = dya[k], dz = dza[k];
     const double r2 = dx * dx + dy * dy + dz * dz;
     const bool touch = r2 < d2;
     const double r = std::sqrt(r2);
@@ -37,23 +74,23 @@ template <bool kFriction, bool kAdvance, bool kDampT>
     const double nx = dx * inv_r, ny = dy * inv_r, nz = dz * inv_r;
     const double overlap = d - r;
     // Relative velocity of the contact point: v_i - v_j - R (w_i + w_j) x n.
-    double vcx = vxa[l], vcy = vya[l], vcz = vza[l];
+    double vcx = vxa[k], vcy = vya[k], vcz = vza[k];
     if constexpr (kFriction) {
-      const double wx = wxa[l], wy = wya[l], wz = wza[l];
+      const double wx = wxa[k], wy = wya[k], wz = wza[k];
       vcx -= R * (wy * nz - wz * ny);
       vcy -= R * (wz * nx - wx * nz);
       vcz -= R * (wx * ny - wy * nx);
     }
     const double vn = vcx * nx + vcy * ny + vcz * nz;
     const double fn = kn * overlap - damp_n * vn;  // along n
+    ov[k] = touch ? overlap : 0.0;
     if constexpr (!kFriction) {
-      fx[l] = touch ? fn * nx : 0.0;
-      fy[l] = touch ? fn * ny : 0.0;
-      fz[l] = touch ? fn * nz : 0.0;
-      ov[l] = touch ? overlap : 0.0;
+      fx[k] = touch ? fn * nx : 0.0;
+      fy[k] = touch ? fn * ny : 0.0;
+      fz[k] = touch ? fn * nz : 0.0;
     } else {
       const double vtx = vcx - vn * nx, vty = vcy - vn * ny, vtz = vcz - vn * nz;
-      double sx = sx_io[l], sy = sy_io[l], sz = sz_io[l];
+      double sx = sx_io[k], sy = sy_io[k], sz = sz_io[k];
       if constexpr (kAdvance) {
         sx += vtx * dt;
         sy += vty * dt;
@@ -81,7 +118,7 @@ template <bool kFriction, bool kAdvance, bool kDampT>
         fty -= damp_t * vty;
         ftz -= damp_t * vtz;
       }
-      // Coulomb cap |F_t| <= mu |F_n|, compared squared: no square root unless sliding.
+      // Coulomb cap |F_t| <= mu |F_n|, compared squared.
       const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
       const double cap2 = mu2 * (fn * fn);
       const bool slide = ft2 > cap2;
@@ -101,59 +138,77 @@ template <bool kFriction, bool kAdvance, bool kDampT>
         cx *= neg_inv_kt;
         cy *= neg_inv_kt;
         cz *= neg_inv_kt;
-        sx_io[l] = touch ? (slide ? cx : sx) : 0.0;
-        sy_io[l] = touch ? (slide ? cy : sy) : 0.0;
-        sz_io[l] = touch ? (slide ? cz : sz) : 0.0;
+        sx_io[k] = touch ? (slide ? cx : sx) : 0.0;
+        sy_io[k] = touch ? (slide ? cy : sy) : 0.0;
+        sz_io[k] = touch ? (slide ? cz : sz) : 0.0;
       }
-      fx[l] = touch ? fn * nx + ftx : 0.0;
-      fy[l] = touch ? fn * ny + fty : 0.0;
-      fz[l] = touch ? fn * nz + ftz : 0.0;
+      fx[k] = touch ? fn * nx + ftx : 0.0;
+      fy[k] = touch ? fn * ny + fty : 0.0;
+      fz[k] = touch ? fn * nz + ftz : 0.0;
       // Torque on i: -R n x F_t (the same vector on j: both lever arms point inward).
-      tx[l] = touch ? -R * (ny * ftz - nz * fty) : 0.0;
-      ty[l] = touch ? -R * (nz * ftx - nx * ftz) : 0.0;
-      tz[l] = touch ? -R * (nx * fty - ny * ftx) : 0.0;
-      ov[l] = touch ? overlap : 0.0;
+      tx[k] = touch ? -R * (ny * ftz - nz * fty) : 0.0;
+      ty[k] = touch ? -R * (nz * ftx - nx * ftz) : 0.0;
+      tz[k] = touch ? -R * (nx * fty - ny * ftx) : 0.0;
     }
   }
 }
 
-}  // namespace
-
-// Every CPU runs the same lanes; the widest instruction set it has computes more of them at a
-// time: 8 with AVX-512, 4 with AVX2, 2 with the x86-64 baseline (SSE2). Same operations per lane,
-// so the same bits on every CPU (tests/engine/test_contact_kernel.cpp compares them).
-#if defined(__x86_64__) && defined(__GNUC__)
-#define TAPLAB_KERNEL_ISAS 1
-#define TAPLAB_TARGET(isa) __attribute__((target(isa)))
-#else
-#define TAPLAB_TARGET(isa)
-#endif
-
-namespace {
-
-using BlockFn = void (*)(const ContactParams&, PairBlock&, int);
-
-struct Kernels {
-  BlockFn advance, fixed, frictionless;
-};
-
-template <bool kFriction, bool kAdvance>
-[[gnu::always_inline]] inline void dispatch_damping(const ContactParams& p, PairBlock& b, int lanes) {
-  if (p.damp_t != 0) contact_lanes<kFriction, kAdvance, true>(p, b, lanes);
-  else contact_lanes<kFriction, kAdvance, false>(p, b, lanes);
+// The lanes of block b are the pairs base .. base + n - 1 of the list (restrict: the lane
+// arrays, the springs and the outputs never overlap, which lets the loop run in vector registers).
+template <ContactLaw kLaw, bool kDampT>
+[[gnu::always_inline]] inline void contact_lanes(const ContactParams& p, const Lanes& b,
+                                                 const PairArrays& a, int base, int n) {
+  contact_lanes<kLaw, kDampT>(p, n, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy, b.wz,
+                              a.sx + base, a.sy + base, a.sz + base, a.fx + base, a.fy + base,
+                              a.fz + base, a.tx + base, a.ty + base, a.tz + base,
+                              a.overlap + base);
 }
 
-void advance_baseline(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, true>(p, b, n); }
-void fixed_baseline(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, false>(p, b, n); }
-void frictionless_baseline(const ContactParams& p, PairBlock& b, int n) { contact_lanes<false, true, false>(p, b, n); }
-#ifdef TAPLAB_KERNEL_ISAS
-TAPLAB_TARGET("avx2") void advance_avx2(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, true>(p, b, n); }
-TAPLAB_TARGET("avx2") void fixed_avx2(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, false>(p, b, n); }
-TAPLAB_TARGET("avx2") void frictionless_avx2(const ContactParams& p, PairBlock& b, int n) { contact_lanes<false, true, false>(p, b, n); }
-TAPLAB_TARGET("avx512f") void advance_avx512(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, true>(p, b, n); }
-TAPLAB_TARGET("avx512f") void fixed_avx512(const ContactParams& p, PairBlock& b, int n) { dispatch_damping<true, false>(p, b, n); }
-TAPLAB_TARGET("avx512f") void frictionless_avx512(const ContactParams& p, PairBlock& b, int n) { contact_lanes<false, true, false>(p, b, n); }
+// Every CPU runs the same lane loop; the widest instruction set it has computes more pairs at a
+// time: 8 with AVX-512, 4 with AVX2, 2 with the x86-64 baseline (SSE2). Same operations per pair,
+// so the same bits on every CPU (tests/engine/test_contact_kernel.cpp compares them). Each
+// instruction set has its own copy of the lane loop, a function never inlined elsewhere.
+#if defined(__x86_64__) && defined(__GNUC__)
+#define TAPLAB_KERNEL_ISAS 1
 #endif
+
+using LanesFn = void (*)(const ContactParams&, const Lanes&, const PairArrays&, int, int);
+
+struct Kernels {
+  LanesFn advance, advance_damped, fixed, fixed_damped, frictionless;
+};
+
+#define TAPLAB_KERNELS(suffix, attributes)                                                       \
+  attributes void advance_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a, \
+                                   int base, int n) {                                           \
+    contact_lanes<ContactLaw::advance, false>(p, b, a, base, n);                                \
+  }                                                                                             \
+  attributes void advance_damped_##suffix(const ContactParams& p, const Lanes& b,               \
+                                          const PairArrays& a, int base, int n) {               \
+    contact_lanes<ContactLaw::advance, true>(p, b, a, base, n);                                 \
+  }                                                                                             \
+  attributes void fixed_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a,   \
+                                 int base, int n) {                                             \
+    contact_lanes<ContactLaw::fixed, false>(p, b, a, base, n);                                  \
+  }                                                                                             \
+  attributes void fixed_damped_##suffix(const ContactParams& p, const Lanes& b,                 \
+                                        const PairArrays& a, int base, int n) {                 \
+    contact_lanes<ContactLaw::fixed, true>(p, b, a, base, n);                                   \
+  }                                                                                             \
+  attributes void frictionless_##suffix(const ContactParams& p, const Lanes& b,                 \
+                                        const PairArrays& a, int base, int n) {                 \
+    contact_lanes<ContactLaw::frictionless, false>(p, b, a, base, n);                           \
+  }                                                                                             \
+  constexpr Kernels kernels_##suffix = {advance_##suffix, advance_damped_##suffix,              \
+                                        fixed_##suffix, fixed_damped_##suffix,                  \
+                                        frictionless_##suffix};
+
+TAPLAB_KERNELS(baseline, __attribute__((noinline)))
+#ifdef TAPLAB_KERNEL_ISAS
+TAPLAB_KERNELS(avx2, __attribute__((noinline, target("avx2"))))
+TAPLAB_KERNELS(avx512, __attribute__((noinline, target("avx512f"))))
+#endif
+#undef TAPLAB_KERNELS
 
 bool isa_available(KernelIsa isa) {
   switch (isa) {
@@ -172,10 +227,10 @@ bool isa_available(KernelIsa isa) {
 Kernels kernels_for(KernelIsa isa) {
   switch (isa) {
 #ifdef TAPLAB_KERNEL_ISAS
-    case KernelIsa::avx512: return {advance_avx512, fixed_avx512, frictionless_avx512};
-    case KernelIsa::avx2: return {advance_avx2, fixed_avx2, frictionless_avx2};
+    case KernelIsa::avx512: return kernels_avx512;
+    case KernelIsa::avx2: return kernels_avx2;
 #endif
-    default: return {advance_baseline, fixed_baseline, frictionless_baseline};
+    default: return kernels_baseline;
   }
 }
 
@@ -193,6 +248,17 @@ struct Active {
 Active& active() {
   static Active a;
   return a;
+}
+
+template <bool kFriction, bool kFrozen>
+void contact_blocks(LanesFn lanes, const ContactParams& p, const GrainArrays& g,
+                    const PairArrays& a, int k0, int k1) {
+  Lanes b;
+  for (int base = k0; base < k1; base += Lanes::kSize) {
+    const int n = std::min(Lanes::kSize, k1 - base);
+    gather<kFriction, kFrozen>(g, a, base, n, b);
+    lanes(p, b, a, base, n);
+  }
 }
 
 }  // namespace
@@ -217,16 +283,24 @@ void set_kernel_isa(KernelIsa isa) {
   active().fn = kernels_for(isa);
 }
 
-void contact_block_advance(const ContactParams& p, PairBlock& b, int lanes) {
-  active().fn.advance(p, b, lanes);
-}
-
-void contact_block_static(const ContactParams& p, PairBlock& b, int lanes) {
-  active().fn.fixed(p, b, lanes);
-}
-
-void contact_block_frictionless(const ContactParams& p, PairBlock& b, int lanes) {
-  active().fn.frictionless(p, b, lanes);
+double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const GrainArrays& g,
+                     const PairArrays& pairs, int k0, int k1) {
+  if (k1 <= k0) return 0.0;
+  const Kernels& fn = active().fn;
+  const bool damped = p.damp_t != 0;
+  LanesFn lanes = fn.frictionless;
+  if (law == ContactLaw::advance) lanes = damped ? fn.advance_damped : fn.advance;
+  if (law == ContactLaw::fixed) lanes = damped ? fn.fixed_damped : fn.fixed;
+  if (law != ContactLaw::frictionless) {
+    if (frozen) contact_blocks<true, true>(lanes, p, g, pairs, k0, k1);
+    else contact_blocks<true, false>(lanes, p, g, pairs, k0, k1);
+  } else {
+    if (frozen) contact_blocks<false, true>(lanes, p, g, pairs, k0, k1);
+    else contact_blocks<false, false>(lanes, p, g, pairs, k0, k1);
+  }
+  double largest = 0.0;
+  for (int k = k0; k < k1; ++k) largest = std::max(largest, pairs.overlap[k]);
+  return largest;
 }
 
 }  // namespace taplab::engine

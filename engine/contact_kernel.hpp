@@ -1,10 +1,9 @@
-// The pair contact law on blocks of pairs in structure-of-arrays form (PHYSICS.md §2): linear
-// spring-dashpot normal force, tangential spring with shear history kept in the tangent plane,
-// Coulomb cap. The caller gathers a block of pairs (separation, relative velocity, summed angular
-// velocity, spring), the kernel evaluates every lane with the same branch-free arithmetic, and
-// the caller scatters force, torque and spring back. Each lane is computed by the same IEEE
-// operations in the same order whatever the vector width the CPU offers (no FMA contraction, no
-// reassociation), so results are bit-identical across builds, CPUs and thread counts.
+// The pair contact law over a range of a pair list (PHYSICS.md §2): linear spring-dashpot normal
+// force, tangential spring with shear history kept in the tangent plane, Coulomb cap. The loop is
+// branch-free arithmetic, so the compiler runs it in vector registers, loading the grains of each
+// pair with gathers. Each pair is computed by the same IEEE operations in the same order whatever
+// the vector width the CPU offers (no FMA contraction, no reassociation), so the results are
+// bit-identical across CPUs and thread counts.
 #pragma once
 
 namespace taplab::engine {
@@ -19,32 +18,43 @@ struct ContactParams {
   double dt = 0;                    // [s]
 };
 
-// A block of pairs, one lane per pair. In: dx = x_i - x_j (image of j), v = v_i - v_j,
-// w = w_i + w_j, s = the tangential spring. Out: f = force on i (the force on j is -f),
-// t = torque on i (the torque on j is the same vector), s = the advanced spring (0 when the
-// grains do not touch), overlap = d - |dx| (0 when they do not touch).
-struct alignas(64) PairBlock {
-  static constexpr int kLanes = 64;
-  double dx[kLanes], dy[kLanes], dz[kLanes];
-  double vx[kLanes], vy[kLanes], vz[kLanes];
-  double wx[kLanes], wy[kLanes], wz[kLanes];
-  double sx[kLanes], sy[kLanes], sz[kLanes];
-  double fx[kLanes], fy[kLanes], fz[kLanes];
-  double tx[kLanes], ty[kLanes], tz[kLanes];
-  double overlap[kLanes];
+// The grains' state, as arrays of (x, y, z) triples: x [cm], v [cm/s], w [1/s] (w only with
+// friction). A frozen partner's velocities are zero and not read.
+struct GrainArrays {
+  const double* x = nullptr;
+  const double* v = nullptr;
+  const double* w = nullptr;
 };
 
-// With friction, advancing the springs by one step (the integrator's force evaluation).
-void contact_block_advance(const ContactParams& p, PairBlock& b, int lanes);
-// With friction, springs read but not advanced (re-evaluating the forces of a given state: at the
-// start of a tap). s is left as it was.
-void contact_block_static(const ContactParams& p, PairBlock& b, int lanes);
-// Without friction: normal force only; w, s and t are neither read nor written.
-void contact_block_frictionless(const ContactParams& p, PairBlock& b, int lanes);
+// One pair list, structure of arrays. Entry k is the pair (owner[k], j[k]) with j's image shifted
+// by (shift_x[k], shift_y[k]). In/out: the spring s (friction). Out: f = force on the owner (the
+// force on j is -f), t = torque on the owner (the torque on j is the same vector), overlap =
+// d - |dx|; all three 0, and the spring 0, for a pair that does not touch.
+struct PairArrays {
+  const int* owner = nullptr;
+  const int* j = nullptr;
+  const double* shift_x = nullptr;
+  const double* shift_y = nullptr;
+  double *sx = nullptr, *sy = nullptr, *sz = nullptr;
+  double *fx = nullptr, *fy = nullptr, *fz = nullptr;
+  double *tx = nullptr, *ty = nullptr, *tz = nullptr;
+  double* overlap = nullptr;
+};
 
-// The instruction set the block functions use: the widest the CPU has, unless set (tests compare
-// them; every one gives the same bits). set_kernel_isa throws std::invalid_argument when the CPU
-// lacks it. Process-wide; not to be changed while a simulation steps.
+enum class ContactLaw {
+  frictionless,  // normal force only: w, s and t are neither read nor written
+  advance,       // friction, the springs advanced by one step (the integrator's evaluation)
+  fixed,         // friction, the springs read but not advanced (re-evaluating a given state)
+};
+
+// Evaluates entries [k0, k1) of the list; `frozen`: every j is a frozen grain. Returns the largest
+// overlap in the range (0 if none touch).
+double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const GrainArrays& g,
+                     const PairArrays& pairs, int k0, int k1);
+
+// The instruction set the kernel uses: the widest the CPU has, unless set (tests compare them;
+// every one gives the same bits). set_kernel_isa throws std::invalid_argument when the CPU lacks
+// it. Process-wide; not to be changed while a simulation steps.
 enum class KernelIsa { baseline, avx2, avx512 };
 const char* kernel_isa_name(KernelIsa isa);
 bool kernel_isa_available(KernelIsa isa);

@@ -50,14 +50,16 @@ struct Entry {
 
 // Carries the shear of pairs present in `old` over to `fresh` (both sorted by j within each i).
 void carry_history(const PairList& old, PairList& fresh, int n_mobile) {
-  fresh.shear.assign(fresh.size(), Vec3{});
-  if (old.shear.empty() || old.start.size() != fresh.start.size()) return;
+  fresh.shear_x.assign(fresh.size(), 0.0);
+  fresh.shear_y.assign(fresh.size(), 0.0);
+  fresh.shear_z.assign(fresh.size(), 0.0);
+  if (!old.has_shear() || old.start.size() != fresh.start.size()) return;
   for (int i = 0; i < n_mobile; ++i) {
     int a = old.start[i];
     const int a_end = old.start[i + 1];
     for (int b = fresh.start[i]; b < fresh.start[i + 1] && a < a_end; ++b) {
       while (a < a_end && old.j[a] < fresh.j[b]) ++a;
-      if (a < a_end && old.j[a] == fresh.j[b]) fresh.shear[b] = old.shear[a];
+      if (a < a_end && old.j[a] == fresh.j[b]) fresh.set_shear(b, old.shear(a));
     }
   }
 }

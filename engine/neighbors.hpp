@@ -74,7 +74,12 @@ struct PairList {
   std::vector<int> start;          // CSR over i: entries start[i] .. start[i+1]
   std::vector<int> j;
   std::vector<std::int32_t> kx, ky;  // periodic image of j: x_j + (kx L, ky L)
-  std::vector<Vec3> shear;         // tangential spring per pair (only with shear history)
+  // Tangential spring per pair [cm] (only with shear history), one array per component: the
+  // contact kernel reads and writes them in vector registers.
+  std::vector<double> shear_x, shear_y, shear_z;
+  bool has_shear() const { return !shear_x.empty(); }
+  Vec3 shear(std::size_t k) const { return {shear_x[k], shear_y[k], shear_z[k]}; }
+  void set_shear(std::size_t k, const Vec3& s) { shear_x[k] = s.x; shear_y[k] = s.y; shear_z[k] = s.z; }
   // The same entries for the pair loop, which runs over k without the CSR: i of each entry and
   // the image offsets kx L, ky L [cm].
   std::vector<int> owner;

@@ -217,7 +217,7 @@ std::vector<Spring> Simulation::springs() const {
     for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
       for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) {
         if (k > pl->start[i] && pl->j[k] == pl->j[k - 1]) continue;  // another image of (i, j)
-        if (!zero_bits(pl->shear[k])) out.push_back({i, pl->j[k], pl->shear[k]});
+        if (!zero_bits(pl->shear(k))) out.push_back({i, pl->j[k], pl->shear(k)});
       }
   return out;
 }
@@ -269,11 +269,11 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
     slots.push_back({&pl, static_cast<int>(lo - row), static_cast<int>(hi - row)});
   }
   if (needs_.shear_history) {
-    std::fill(nlist_.mobile.shear.begin(), nlist_.mobile.shear.end(), Vec3{});
-    std::fill(nlist_.frozen.shear.begin(), nlist_.frozen.shear.end(), Vec3{});
+    for (PairList* pl : {&nlist_.mobile, &nlist_.frozen})
+      for (std::size_t k = 0; k < pl->size(); ++k) pl->set_shear(k, Vec3{});
   }
   for (std::size_t k = 0; k < springs.size(); ++k)
-    for (int e = slots[k].first; e < slots[k].last; ++e) slots[k].list->shear[e] = springs[k].shear;
+    for (int e = slots[k].first; e < slots[k].last; ++e) slots[k].list->set_shear(e, springs[k].shear);
   s_.wall_shear.assign(wall_shear.begin(), wall_shear.end());
   s_.time = time;
   steps_ = steps;
@@ -363,65 +363,40 @@ double Simulation::mean_drag_coefficient() const {
 // No sum depends on how the work is split: the same bits for any number of threads.
 
 template <Simulation::Kernel kMode, bool kFrozen>
-void Simulation::pair_pass(PairList& pl, const ContactParams& p, std::vector<Vec3>& force,
-                           std::vector<Vec3>& torque, int k0, int k1, double& max_overlap) {
+void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
+                           double& max_overlap) {
   constexpr bool kFriction = kMode != Kernel::frictionless;
-  constexpr bool kAdvance = kMode != Kernel::fixed;
-  const Vec3* const x = s_.x.data();
-  const Vec3* const v = s_.v.data();
-  const Vec3* const w = kFriction ? s_.w.data() : nullptr;
-  const int* const owner = pl.owner.data();
-  const int* const jj = pl.j.data();
-  const double* const shx = pl.shift_x.data();
-  const double* const shy = pl.shift_y.data();
-  Vec3* const shear = kFriction ? pl.shear.data() : nullptr;
-  PairBlock b;
-  for (int base = k0; base < k1; base += PairBlock::kLanes) {
-    const int lanes = std::min(PairBlock::kLanes, k1 - base);
-    for (int l = 0; l < lanes; ++l) {
-      const int k = base + l, i = owner[k], j = jj[k];
-      b.dx[l] = x[i].x - x[j].x - shx[k];
-      b.dy[l] = x[i].y - x[j].y - shy[k];
-      b.dz[l] = x[i].z - x[j].z;
-      // A frozen grain neither moves nor turns: its velocities are zero, not stored.
-      if constexpr (kFrozen) {
-        b.vx[l] = v[i].x; b.vy[l] = v[i].y; b.vz[l] = v[i].z;
-      } else {
-        b.vx[l] = v[i].x - v[j].x; b.vy[l] = v[i].y - v[j].y; b.vz[l] = v[i].z - v[j].z;
-      }
-      if constexpr (kFriction) {
-        if constexpr (kFrozen) {
-          b.wx[l] = w[i].x; b.wy[l] = w[i].y; b.wz[l] = w[i].z;
-        } else {
-          b.wx[l] = w[i].x + w[j].x; b.wy[l] = w[i].y + w[j].y; b.wz[l] = w[i].z + w[j].z;
-        }
-        b.sx[l] = shear[k].x; b.sy[l] = shear[k].y; b.sz[l] = shear[k].z;
-      }
-    }
-    if constexpr (kMode == Kernel::advance) contact_block_advance(p, b, lanes);
-    else if constexpr (kMode == Kernel::fixed) contact_block_static(p, b, lanes);
-    else contact_block_frictionless(p, b, lanes);
-    for (int l = 0; l < lanes; ++l) {
-      const int k = base + l;
-      force[k] = {b.fx[l], b.fy[l], b.fz[l]};
-      if constexpr (kFriction) torque[k] = {b.tx[l], b.ty[l], b.tz[l]};
-      if constexpr (kFriction && kAdvance) shear[k] = {b.sx[l], b.sy[l], b.sz[l]};
-      max_overlap = std::max(max_overlap, b.overlap[l]);
-    }
+  constexpr ContactLaw kLaw = kMode == Kernel::frictionless ? ContactLaw::frictionless
+                              : kMode == Kernel::advance    ? ContactLaw::advance
+                                                            : ContactLaw::fixed;
+  static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 arrays are read as double triples");
+  GrainArrays g;
+  g.x = &s_.x.data()->x;
+  g.v = &s_.v.data()->x;
+  g.w = kFriction ? &s_.w.data()->x : nullptr;
+  PairArrays a;
+  a.owner = pl.owner.data();
+  a.j = pl.j.data();
+  a.shift_x = pl.shift_x.data();
+  a.shift_y = pl.shift_y.data();
+  if constexpr (kFriction) {
+    a.sx = pl.shear_x.data(); a.sy = pl.shear_y.data(); a.sz = pl.shear_z.data();
+    a.tx = out.tx.data(); a.ty = out.ty.data(); a.tz = out.tz.data();
   }
+  a.fx = out.fx.data(); a.fy = out.fy.data(); a.fz = out.fz.data();
+  a.overlap = out.overlap.data();
+  max_overlap = std::max(max_overlap, contact_pairs(kLaw, kFrozen, p, g, a, k0, k1));
 }
 
 template <Simulation::Kernel kMode>
 void Simulation::pair_passes(int member, int members, double& max_overlap) {
   {
     const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.mobile.size()), member, members);
-    pair_pass<kMode, false>(nlist_.mobile, contact_mobile_, pair_force_m_, pair_torque_m_, k0, k1,
-                            max_overlap);
+    pair_pass<kMode, false>(nlist_.mobile, contact_mobile_, pair_m_, k0, k1, max_overlap);
   }
   {
     const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.frozen.size()), member, members);
-    pair_pass<kMode, true>(nlist_.frozen, contact_frozen_, pair_force_f_, pair_torque_f_, k0, k1,
-                           max_overlap);
+    pair_pass<kMode, true>(nlist_.frozen, contact_frozen_, pair_f_, k0, k1, max_overlap);
   }
 }
 
@@ -452,18 +427,20 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
     Vec3 f = gravity_ ? weight : Vec3{};
     Vec3 t{};
     if (pairs) {
+      const PairForces& om = pair_m_;
+      const PairForces& of = pair_f_;
       for (int k = pm.start[i]; k < pm.start[i + 1]; ++k) {
-        f += pair_force_m_[k];
-        if constexpr (kFriction) t += pair_torque_m_[k];
+        f += Vec3{om.fx[k], om.fy[k], om.fz[k]};
+        if constexpr (kFriction) t += Vec3{om.tx[k], om.ty[k], om.tz[k]};
       }
       for (int k = pf.start[i]; k < pf.start[i + 1]; ++k) {
-        f += pair_force_f_[k];
-        if constexpr (kFriction) t += pair_torque_f_[k];
+        f += Vec3{of.fx[k], of.fy[k], of.fz[k]};
+        if constexpr (kFriction) t += Vec3{of.tx[k], of.ty[k], of.tz[k]};
       }
       for (int e = pm.in_start[i]; e < pm.in_start[i + 1]; ++e) {
         const int k = pm.in_k[e];
-        f -= pair_force_m_[k];
-        if constexpr (kFriction) t += pair_torque_m_[k];
+        f -= Vec3{om.fx[k], om.fy[k], om.fz[k]};
+        if constexpr (kFriction) t += Vec3{om.tx[k], om.ty[k], om.tz[k]};
       }
     }
     if constexpr (kFlat) {
@@ -502,12 +479,8 @@ Simulation::Kernel Simulation::kernel(bool advance_springs) const {
 
 void Simulation::rebuild_neighbors() {
   nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
-  pair_force_m_.resize(nlist_.mobile.size());
-  pair_force_f_.resize(nlist_.frozen.size());
-  if (friction_) {
-    pair_torque_m_.resize(nlist_.mobile.size());
-    pair_torque_f_.resize(nlist_.frozen.size());
-  }
+  pair_m_.resize(nlist_.mobile.size(), friction_);
+  pair_f_.resize(nlist_.frozen.size(), friction_);
 }
 
 void Simulation::compute_forces(bool advance_springs) {
@@ -689,7 +662,7 @@ double Simulation::total_energy() const {
         const double r = norm(dx);
         if (r < d) {
           e += 0.5 * md.kn * (d - r) * (d - r);
-          if (!pl.shear.empty()) e += 0.5 * md.kt * norm2(pl.shear[k]);
+          if (pl.has_shear()) e += 0.5 * md.kt * norm2(pl.shear(k));
         }
       }
   };

@@ -144,9 +144,17 @@ class Simulation {
   Kernel kernel(bool advance_springs) const;
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
+  // The pair pass's results, per entry of a list: force and torque on i, overlap.
+  struct PairForces {
+    std::vector<double> fx, fy, fz, tx, ty, tz, overlap;
+    void resize(std::size_t n, bool torque) {
+      for (auto* a : {&fx, &fy, &fz, &overlap}) a->resize(n);
+      if (torque) for (auto* a : {&tx, &ty, &tz}) a->resize(n);
+    }
+  };
   template <Kernel kMode, bool kFrozen>
-  void pair_pass(PairList& pl, const ContactParams& p, std::vector<Vec3>& force,
-                 std::vector<Vec3>& torque, int k0, int k1, double& max_overlap);
+  void pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
+                 double& max_overlap);
   template <Kernel kMode> void pair_passes(int member, int members, double& max_overlap);
   void pair_passes(Kernel mode, int member, int members, double& max_overlap);
   template <Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
@@ -178,7 +186,7 @@ class Simulation {
   // The contact law's constants for mobile-mobile (m_eff = m/2) and mobile-frozen (m_eff = m)
   // pairs, and the pair pass's per-pair results (indexed like the lists' entries).
   ContactParams contact_mobile_, contact_frozen_;
-  std::vector<Vec3> pair_force_m_, pair_torque_m_, pair_force_f_, pair_torque_f_;
+  PairForces pair_m_, pair_f_;
   // Threads sharing each step (none: one thread), and their per-step exchanges.
   std::unique_ptr<ThreadTeam> team_;
   std::vector<char> stale_flags_;

@@ -15,7 +15,6 @@
 
 using namespace taplab;
 using engine::KernelIsa;
-using engine::PairBlock;
 
 namespace {
 
@@ -32,33 +31,69 @@ engine::ContactParams params(double damp_t) {
   return p;
 }
 
-// Lanes of every kind: apart, touching, touching with a spring far past the Coulomb cap (sliding),
-// a spring with a large normal part (a frame that turned a lot), a zero spring, -0.0 components.
-PairBlock random_block(std::uint64_t seed) {
-  engine::Random rng(seed);
-  PairBlock b{};
-  for (int l = 0; l < PairBlock::kLanes; ++l) {
-    const double r = l % 5 == 0 ? rng.uniform(0.2, 0.22) : rng.uniform(0.199, 0.19999);
-    const double ct = rng.uniform(-1, 1), ph = rng.uniform(0, 6.283185307179586);
-    const double st = std::sqrt(1 - ct * ct);
-    b.dx[l] = r * st * std::cos(ph); b.dy[l] = r * st * std::sin(ph); b.dz[l] = r * ct;
-    b.vx[l] = rng.uniform(-5, 5); b.vy[l] = rng.uniform(-5, 5); b.vz[l] = rng.uniform(-5, 5);
-    b.wx[l] = rng.uniform(-50, 50); b.wy[l] = rng.uniform(-50, 50); b.wz[l] = rng.uniform(-50, 50);
-    const double scale = l % 3 == 0 ? 1e-3 : 1e-7;  // 1e-3 cm: far past the cap
-    b.sx[l] = rng.uniform(-scale, scale); b.sy[l] = rng.uniform(-scale, scale);
-    b.sz[l] = rng.uniform(-scale, scale);
-    if (l % 7 == 0) b.sx[l] = b.sy[l] = b.sz[l] = 0.0;
-    if (l % 11 == 0) b.sy[l] = -0.0;
-  }
-  return b;
-}
+// Pairs of every kind, each between its own two grains (owner 2p, partner 2p + 1) with a periodic
+// image shift: apart, touching, touching with a spring far past the Coulomb cap (sliding), a
+// spring with a large normal part (a frame that turned a lot), a zero spring, -0.0 components.
+// 150 pairs: two full blocks of the kernel and a partial one.
+struct Pairs {
+  static constexpr int kCount = 150;
+  std::vector<double> x, v, w;                // 2 kCount grains, (x, y, z) triples
+  std::vector<int> owner, j;
+  std::vector<double> shift_x, shift_y;
+  std::vector<double> sx, sy, sz, fx, fy, fz, tx, ty, tz, overlap;
+  std::vector<double> dx, dy, dz;              // the separations as built, for the checks
 
-std::vector<std::uint64_t> bits(const PairBlock& b) {
-  std::vector<std::uint64_t> out;
-  for (const double* a : {b.fx, b.fy, b.fz, b.tx, b.ty, b.tz, b.sx, b.sy, b.sz, b.overlap})
-    for (int l = 0; l < PairBlock::kLanes; ++l) out.push_back(std::bit_cast<std::uint64_t>(a[l]));
-  return out;
-}
+  explicit Pairs(std::uint64_t seed) {
+    engine::Random rng(seed);
+    const double L = 3.0;
+    for (int q = 0; q < kCount; ++q) {
+      const double r = q % 5 == 0 ? rng.uniform(0.2, 0.22) : rng.uniform(0.199, 0.19999);
+      const double ct = rng.uniform(-1, 1), ph = rng.uniform(0, 6.283185307179586);
+      const double st = std::sqrt(1 - ct * ct);
+      const double d[3] = {r * st * std::cos(ph), r * st * std::sin(ph), r * ct};
+      const double shx = L * (q % 3 - 1), shy = L * ((q / 3) % 3 - 1);
+      const double xi[3] = {rng.uniform(0, L), rng.uniform(0, L), rng.uniform(0, 2)};
+      // x_i - x_j - shift = d, with floating-point rounding: keep the separation actually built.
+      const double xj[3] = {xi[0] - d[0] - shx, xi[1] - d[1] - shy, xi[2] - d[2]};
+      for (int c = 0; c < 3; ++c) x.push_back(xi[c]);
+      for (int c = 0; c < 3; ++c) x.push_back(xj[c]);
+      dx.push_back(xi[0] - xj[0] - shx);
+      dy.push_back(xi[1] - xj[1] - shy);
+      dz.push_back(xi[2] - xj[2]);
+      for (int c = 0; c < 6; ++c) v.push_back(rng.uniform(-5, 5));
+      for (int c = 0; c < 6; ++c) w.push_back(rng.uniform(-50, 50));
+      owner.push_back(2 * q);
+      j.push_back(2 * q + 1);
+      shift_x.push_back(shx);
+      shift_y.push_back(shy);
+      const double scale = q % 3 == 0 ? 1e-3 : 1e-7;  // 1e-3 cm: far past the cap
+      sx.push_back(rng.uniform(-scale, scale));
+      sy.push_back(rng.uniform(-scale, scale));
+      sz.push_back(rng.uniform(-scale, scale));
+      if (q % 7 == 0) sx.back() = sy.back() = sz.back() = 0.0;
+      if (q % 11 == 0) sy.back() = -0.0;
+    }
+    for (auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &overlap}) a->assign(kCount, 0.0);
+  }
+
+  double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p) {
+    engine::GrainArrays g{x.data(), v.data(), w.data()};
+    engine::PairArrays a;
+    a.owner = owner.data(); a.j = j.data(); a.shift_x = shift_x.data(); a.shift_y = shift_y.data();
+    a.sx = sx.data(); a.sy = sy.data(); a.sz = sz.data();
+    a.fx = fx.data(); a.fy = fy.data(); a.fz = fz.data();
+    a.tx = tx.data(); a.ty = ty.data(); a.tz = tz.data();
+    a.overlap = overlap.data();
+    return engine::contact_pairs(law, frozen, p, g, a, 0, kCount);
+  }
+
+  std::vector<std::uint64_t> bits() const {
+    std::vector<std::uint64_t> out;
+    for (const auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &sx, &sy, &sz, &overlap})
+      for (double c : *a) out.push_back(std::bit_cast<std::uint64_t>(c));
+    return out;
+  }
+};
 
 struct IsaGuard {
   KernelIsa saved = engine::kernel_isa();
@@ -70,28 +105,23 @@ struct IsaGuard {
 TEST(ContactKernel, EveryInstructionSetGivesTheSameBits) {
   IsaGuard guard;
   int compared = 0;
-  for (double damp_t : {0.0, 1.4}) {
-    const engine::ContactParams p = params(damp_t);
-    for (std::uint64_t seed = 1; seed <= 20; ++seed) {
-      for (int lanes : {PairBlock::kLanes, 13}) {
-        using Fn = void (*)(const engine::ContactParams&, PairBlock&, int);
-        for (Fn fn : {Fn{engine::contact_block_advance}, Fn{engine::contact_block_static},
-                      Fn{engine::contact_block_frictionless}}) {
+  for (double damp_t : {0.0, 1.4})
+    for (std::uint64_t seed = 1; seed <= 20; ++seed)
+      for (auto law : {engine::ContactLaw::advance, engine::ContactLaw::fixed,
+                       engine::ContactLaw::frictionless})
+        for (bool frozen : {false, true}) {
           engine::set_kernel_isa(KernelIsa::baseline);
-          PairBlock ref = random_block(seed);
-          fn(p, ref, lanes);
+          Pairs ref(seed);
+          const double ref_max = ref.run(law, frozen, params(damp_t));
           for (KernelIsa isa : {KernelIsa::avx2, KernelIsa::avx512}) {
             if (!engine::kernel_isa_available(isa)) continue;
             engine::set_kernel_isa(isa);
-            PairBlock b = random_block(seed);
-            fn(p, b, lanes);
-            ASSERT_EQ(bits(b), bits(ref)) << engine::kernel_isa_name(isa) << " seed " << seed;
+            Pairs b(seed);
+            EXPECT_EQ(b.run(law, frozen, params(damp_t)), ref_max);
+            ASSERT_EQ(b.bits(), ref.bits()) << engine::kernel_isa_name(isa) << " seed " << seed;
             ++compared;
           }
         }
-      }
-    }
-  }
   if (compared == 0) GTEST_SKIP() << "this CPU has only the baseline instruction set";
 }
 
@@ -107,51 +137,55 @@ TEST(ContactKernel, SetKernelIsaRejectsWhatTheCpuLacks) {
   }
 }
 
-// The law, lane by lane, against its definition (PHYSICS.md §2).
-TEST(ContactKernel, LanesObeyTheContactLaw) {
+// The law, pair by pair, against its definition (PHYSICS.md §2).
+TEST(ContactKernel, PairsObeyTheContactLaw) {
   for (double damp_t : {0.0, 1.4}) {
     const engine::ContactParams p = params(damp_t);
     for (std::uint64_t seed = 1; seed <= 10; ++seed) {
-      const PairBlock in = random_block(seed);
-      PairBlock b = in;
-      engine::contact_block_advance(p, b, PairBlock::kLanes);
+      const Pairs in(seed);
+      Pairs b = in;
+      double largest = 0;
+      const double reported = b.run(engine::ContactLaw::advance, false, p);
       int sliding = 0, sticking = 0, apart = 0;
-      for (int l = 0; l < PairBlock::kLanes; ++l) {
-        const double r = std::sqrt(in.dx[l] * in.dx[l] + in.dy[l] * in.dy[l] + in.dz[l] * in.dz[l]);
+      for (int q = 0; q < Pairs::kCount; ++q) {
+        const double r = std::sqrt(in.dx[q] * in.dx[q] + in.dy[q] * in.dy[q] + in.dz[q] * in.dz[q]);
         if (r >= p.diameter) {
           ++apart;
-          for (double v : {b.fx[l], b.fy[l], b.fz[l], b.tx[l], b.ty[l], b.tz[l], b.sx[l], b.sy[l],
-                           b.sz[l], b.overlap[l]})
+          for (double v : {b.fx[q], b.fy[q], b.fz[q], b.tx[q], b.ty[q], b.tz[q], b.sx[q], b.sy[q],
+                           b.sz[q], b.overlap[q]})
             EXPECT_EQ(v, 0.0);
           continue;
         }
-        const double n[3] = {in.dx[l] / r, in.dy[l] / r, in.dz[l] / r};
-        EXPECT_NEAR(b.overlap[l], p.diameter - r, 1e-15);
-        // Contact-point velocity and its normal part.
-        const double w[3] = {in.wx[l], in.wy[l], in.wz[l]};
+        largest = std::max(largest, p.diameter - r);
+        const double n[3] = {in.dx[q] / r, in.dy[q] / r, in.dz[q] / r};
+        EXPECT_NEAR(b.overlap[q], p.diameter - r, 1e-15);
+        const int i3 = 6 * q, j3 = 6 * q + 3;
+        const double w[3] = {in.w[i3] + in.w[j3], in.w[i3 + 1] + in.w[j3 + 1],
+                             in.w[i3 + 2] + in.w[j3 + 2]};
         const double wxn[3] = {w[1] * n[2] - w[2] * n[1], w[2] * n[0] - w[0] * n[2],
                                w[0] * n[1] - w[1] * n[0]};
-        const double vc[3] = {in.vx[l] - p.radius * wxn[0], in.vy[l] - p.radius * wxn[1],
-                              in.vz[l] - p.radius * wxn[2]};
+        const double vc[3] = {in.v[i3] - in.v[j3] - p.radius * wxn[0],
+                              in.v[i3 + 1] - in.v[j3 + 1] - p.radius * wxn[1],
+                              in.v[i3 + 2] - in.v[j3 + 2] - p.radius * wxn[2]};
         const double vn = vc[0] * n[0] + vc[1] * n[1] + vc[2] * n[2];
         const double fn = p.kn * (p.diameter - r) - p.damp_n * vn;
-        const double f[3] = {b.fx[l], b.fy[l], b.fz[l]};
+        const double f[3] = {b.fx[q], b.fy[q], b.fz[q]};
         const double f_n = f[0] * n[0] + f[1] * n[1] + f[2] * n[2];
         EXPECT_NEAR(f_n, fn, 1e-9 * std::abs(fn) + 1e-6);
         const double ft[3] = {f[0] - f_n * n[0], f[1] - f_n * n[1], f[2] - f_n * n[2]};
         const double ftm = std::sqrt(ft[0] * ft[0] + ft[1] * ft[1] + ft[2] * ft[2]);
         EXPECT_LE(ftm, p.mu * std::abs(fn) * (1 + 1e-9) + 1e-9);  // Coulomb
         // The spring lies in the tangent plane.
-        const double s[3] = {b.sx[l], b.sy[l], b.sz[l]};
+        const double s[3] = {b.sx[q], b.sy[q], b.sz[q]};
         const double sm = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
         EXPECT_LE(std::abs(s[0] * n[0] + s[1] * n[1] + s[2] * n[2]), 1e-12 * sm + 1e-300);
         // Torque on i: -R n x F_t.
         const double tq[3] = {-p.radius * (n[1] * ft[2] - n[2] * ft[1]),
                               -p.radius * (n[2] * ft[0] - n[0] * ft[2]),
                               -p.radius * (n[0] * ft[1] - n[1] * ft[0])};
-        EXPECT_NEAR(b.tx[l], tq[0], 1e-9 * (ftm * p.radius) + 1e-12);
-        EXPECT_NEAR(b.ty[l], tq[1], 1e-9 * (ftm * p.radius) + 1e-12);
-        EXPECT_NEAR(b.tz[l], tq[2], 1e-9 * (ftm * p.radius) + 1e-12);
+        EXPECT_NEAR(b.tx[q], tq[0], 1e-9 * (ftm * p.radius) + 1e-12);
+        EXPECT_NEAR(b.ty[q], tq[1], 1e-9 * (ftm * p.radius) + 1e-12);
+        EXPECT_NEAR(b.tz[q], tq[2], 1e-9 * (ftm * p.radius) + 1e-12);
         if (ftm >= p.mu * std::abs(fn) * (1 - 1e-12)) {
           ++sliding;
           // A sliding contact's spring gives exactly the capped force (with gamma_t = 0).
@@ -160,17 +194,29 @@ TEST(ContactKernel, LanesObeyTheContactLaw) {
           ++sticking;
           // A sticking spring: old spring + v_t dt, projected, length kept.
           const double vt[3] = {vc[0] - vn * n[0], vc[1] - vn * n[1], vc[2] - vn * n[2]};
-          const double s1[3] = {in.sx[l] + vt[0] * p.dt, in.sy[l] + vt[1] * p.dt,
-                                in.sz[l] + vt[2] * p.dt};
+          const double s1[3] = {in.sx[q] + vt[0] * p.dt, in.sy[q] + vt[1] * p.dt,
+                                in.sz[q] + vt[2] * p.dt};
           const double len1 = std::sqrt(s1[0] * s1[0] + s1[1] * s1[1] + s1[2] * s1[2]);
           EXPECT_NEAR(sm, len1, 1e-12 * len1);
         }
       }
+      EXPECT_NEAR(reported, largest, 1e-15);
       EXPECT_GT(sliding, 0);
       EXPECT_GT(sticking, 0);
       EXPECT_GT(apart, 0);
     }
   }
+}
+
+// With the frozen flag the partner's velocities are not read: the same forces as a partner at rest.
+TEST(ContactKernel, FrozenPartnerIsAtRest) {
+  const engine::ContactParams p = params(0.0);
+  Pairs frozen(3), resting(3);
+  for (int q = 0; q < Pairs::kCount; ++q)
+    for (int c = 0; c < 3; ++c) resting.v[6 * q + 3 + c] = resting.w[6 * q + 3 + c] = 0.0;
+  frozen.run(engine::ContactLaw::advance, true, p);
+  resting.run(engine::ContactLaw::advance, false, p);
+  EXPECT_EQ(frozen.bits(), resting.bits());
 }
 
 // A stirred, compressed lattice above the rough floor, dry, then in a fluid that flows up and stops (drag with Phi_l refreshes, neighbour-list rebuilds, contacts forming and sliding): the

@@ -57,11 +57,11 @@ TEST(Neighbors, ShearHistorySurvivesRebuildAndVanishesOnSeparation) {
   sim.run(5);
   const auto& pl = sim.neighbors().mobile;
   ASSERT_EQ(pl.size(), 1u);
-  const Vec3 shear = pl.shear[0];
+  const Vec3 shear = pl.shear(0);
   EXPECT_GT(norm(shear), 0);
   sim.restart_bookkeeping();  // a rebuild now must keep the spring
   ASSERT_EQ(sim.neighbors().mobile.size(), 1u);
-  EXPECT_EQ(sim.neighbors().mobile.shear[0], shear);
+  EXPECT_EQ(sim.neighbors().mobile.shear(0), shear);
   // Rebuilds triggered by motion keep it too, until the grains separate: then it is dropped.
   const auto builds = sim.neighbor_builds();
   sim.mutable_state().v[1] = {2.0, 0, 0.5};
@@ -73,10 +73,10 @@ TEST(Neighbors, ShearHistorySurvivesRebuildAndVanishesOnSeparation) {
     dx.x -= sc.box.side * std::round(dx.x / sc.box.side);
     if (norm(dx) > d && sim.neighbors().mobile.size() == 1) {
       separated = true;
-      EXPECT_EQ(sim.neighbors().mobile.shear[0], Vec3{});
+      EXPECT_EQ(sim.neighbors().mobile.shear(0), Vec3{});
     } else if (norm(dx) < d) {
       ASSERT_EQ(sim.neighbors().mobile.size(), 1u);
-      EXPECT_GT(norm(sim.neighbors().mobile.shear[0]), 0);
+      EXPECT_GT(norm(sim.neighbors().mobile.shear(0)), 0);
     }
   }
   EXPECT_TRUE(separated);
