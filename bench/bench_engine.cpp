@@ -6,12 +6,15 @@
 //         SCENE.state  the taplab state this program reads back (mobile x v w, floor x; %.17g)
 //         SCENE.data   the same configuration as a LAMMPS data file (atom_style sphere)
 //         SCENE.in     a LAMMPS input script doing the same physics (see write_lammps_input)
-//   taplab_bench run SCENE STEPS [--dir DIR] [--dump FILE] [--drag A]
+//   taplab_bench run SCENE STEPS [--dir DIR] [--dump FILE] [--drag A] [--threads N] [--isa ISA]
 //       Reads DIR/SCENE.state (DIR defaults to "."), runs STEPS steps of the engine on it (drag
 //       coefficient A [g/s], default 1000; 0 switches the drag off, for diagnosis), and
 //       prints the wall time of the stepping loop, particle-steps per second (STEPS x mobile
 //       grains / wall seconds) and the final translational and rotational kinetic energy and mean
 //       height of the mobile grains. --dump writes the final mobile state for `compare`.
+//       --threads N shares every step among N threads; --isa forces the contact kernel's
+//       instruction set. Neither changes a bit of the result: the printed state_hash (FNV-1a of
+//       every mobile grain's x, v, w) is the same for every choice.
 //   taplab_bench compare SCENE TAPLAB_DUMP LAMMPS_DUMP
 //       Reads the two final states (the one `run --dump` writes, and the LAMMPS `write_dump` the
 //       input script writes, -var dump FILE) and prints the energies, the mean heights and the
@@ -36,6 +39,7 @@
 #include <cstdio>
 #include <ctime>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -45,6 +49,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/contact_kernel.hpp"
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
 #include "engine/simulation.hpp"
@@ -346,14 +351,29 @@ Summary summarize(const std::vector<Vec3>& x, const std::vector<Vec3>& v,
   return s;
 }
 
+// FNV-1a over the bits of every mobile grain's position, velocity and spin: equal hashes from
+// runs with different thread counts or instruction sets mean the same bits.
+std::uint64_t state_hash(const eng::State& s) {
+  std::uint64_t h = 1469598103934665603ULL;
+  for (const auto* a : {&s.x, &s.v, &s.w})
+    for (int i = 0; i < s.n_mobile && i < static_cast<int>(a->size()); ++i)
+      for (double c : {(*a)[i].x, (*a)[i].y, (*a)[i].z}) {
+        std::uint64_t bits;
+        std::memcpy(&bits, &c, sizeof bits);
+        for (int k = 0; k < 8; ++k) { h ^= (bits >> (8 * k)) & 0xff; h *= 1099511628211ULL; }
+      }
+  return h;
+}
+
 int cmd_run(const std::string& name, long long steps, const std::filesystem::path& dir,
-            const std::string& dump, double drag) {
+            const std::string& dump, double drag, int threads) {
   const BenchScene& b = find_scene(name);
   const eng::Scene sc = engine_scene(b, drag);
   const eng::Model md0 = eng::derive_model(sc);
   Config c = read_state(dir / (name + ".state"), b, md0);
   eng::Simulation sim(sc, c.floor, c.x, c.v, c.w);
   sim.set_fluid_velocity(0.0);
+  sim.set_threads(threads);
   const std::int64_t builds0 = sim.neighbor_builds();
   const std::clock_t cpu0 = std::clock();
   const auto t0 = std::chrono::steady_clock::now();
@@ -368,10 +388,11 @@ int cmd_run(const std::string& name, long long steps, const std::filesystem::pat
   std::printf(
       "taplab-bench-run scene %s steps %lld mobile %d floor %d drag %g seconds %.6f "
       "cpu_seconds %.6f particle_steps_per_s %.6e neighbor_builds %lld max_overlap_d %.3e "
-      "ke_erg %.17g erot_erg %.17g mean_z %.17g\n",
+      "ke_erg %.17g erot_erg %.17g mean_z %.17g threads %d isa %s state_hash %016llx\n",
       name.c_str(), steps, s.n_mobile, s.n() - s.n_mobile, drag, wall, cpu, rate,
       static_cast<long long>(sim.neighbor_builds() - builds0), sim.max_overlap(), sum.ke,
-      sum.erot, sum.mean_z);
+      sum.erot, sum.mean_z, sim.threads(), eng::kernel_isa_name(eng::kernel_isa()),
+      static_cast<unsigned long long>(state_hash(s)));
   if (!dump.empty()) {
     std::ofstream out(dump);
     out << "# taplab-bench final state: id x y z vx vy vz wx wy wz (unwrapped)\n";
@@ -491,7 +512,7 @@ void usage() {
   std::cerr << "usage: taplab_bench scenes\n"
                "       taplab_bench restitution\n"
                "       taplab_bench prepare SCENE OUT_DIR\n"
-               "       taplab_bench run SCENE STEPS [--dir DIR] [--dump FILE] [--drag A]\n"
+               "       taplab_bench run SCENE STEPS [--dir DIR] [--dump FILE] [--drag A] [--threads N] [--isa baseline|avx2|avx512]\n"
                "       taplab_bench compare SCENE TAPLAB_DUMP LAMMPS_DUMP\n";
 }
 
@@ -509,14 +530,23 @@ int main(int argc, char** argv) {
       std::filesystem::path dir = ".";
       std::string dump;
       double drag = kDragA;
+      int threads = 1;
       for (std::size_t k = 3; k < args.size(); ++k) {
         if (args[k] == "--dir" && k + 1 < args.size()) dir = args[++k];
         else if (args[k] == "--dump" && k + 1 < args.size()) dump = args[++k];
         else if (args[k] == "--drag" && k + 1 < args.size()) drag = std::stod(args[++k]);
+        else if (args[k] == "--threads" && k + 1 < args.size()) threads = std::stoi(args[++k]);
+        else if (args[k] == "--isa" && k + 1 < args.size()) {
+          const std::string isa = args[++k];
+          bool known = false;
+          for (auto i : {eng::KernelIsa::baseline, eng::KernelIsa::avx2, eng::KernelIsa::avx512})
+            if (isa == eng::kernel_isa_name(i)) { eng::set_kernel_isa(i); known = true; }
+          if (!known) throw std::runtime_error("--isa must be baseline, avx2 or avx512");
+        }
         else { usage(); return 2; }
       }
       if (!(drag >= 0)) throw std::runtime_error("--drag must be >= 0");
-      return cmd_run(args[1], steps, dir, dump, drag);
+      return cmd_run(args[1], steps, dir, dump, drag, threads);
     }
     if (args.size() == 4 && args[0] == "compare") return cmd_compare(args[1], args[2], args[3]);
     usage();

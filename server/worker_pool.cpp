@@ -31,9 +31,6 @@ WorkerPool::WorkerPool(WorkerOptions options, Metrics& metrics)
 WorkerPool::~WorkerPool() { stop(); }
 
 void WorkerPool::start() {
-  if (opt_.threads_per_worker > 1)
-    log_line("note: --threads-per-worker " + std::to_string(opt_.threads_per_worker) +
-             " has no effect yet: each realization runs on one thread");
   for (int k = 0; k < opt_.workers; ++k) threads_.emplace_back([this, k] { work(k); });
 }
 
@@ -190,6 +187,8 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
       if (!db.floor(job, r)) db.put_floor(job, r, real->floor());
     }
     real->set_cancel_check(cancel_check);
+    // The realization's steps are shared by this many threads: the same bits for any count.
+    real->simulation().set_threads(opt_.threads_per_worker);
     steps_before = real->simulation().steps();
     if (!tap_protocol) {
       if (next_tap <= 1) record(*real, real->run_for_duration(), false);
