@@ -285,27 +285,45 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
 // ---------------------------------------------------------------------------------------------
 // Fluid drag: A_i = gamma (1 - Phi_l)^(-exponent), Phi_l in a cube of side local_cube d.
 
-void Simulation::refresh_drag() {
+void Simulation::refresh_drag() { refresh_drag(0, 1); }
+
+// Phi_l of every mobile grain, shared by the team's members (each call of a member reaches the
+// same barriers). The part of sphere j in the cube around i equals the part of sphere i in the
+// cube around j (the cube and the sphere are symmetric under c -> -c), so each pair is computed
+// once, in the row of its lower index, and counted for both:
+//  A. member m, for its rows i: the pairs (i, j >= i) in the grid's order, their volumes, and
+//     row[i] = the sum of the row in that order;
+//  B. member m, for its grains g: column[g] = the volumes of the pairs (i < g, g) summed in
+//     increasing i (the rows of all members, in order); Phi_l = (row + column) / cube.
+// Neither sum depends on how the rows are split: the same bits for any number of members.
+void Simulation::refresh_drag(int member, int members) {
   const int nm = s_.n_mobile;
-  phi_local_.assign(nm, 0.0);
-  drag_a_.assign(nm, scene_.fluid.gamma);
+  const auto [g0, g1] = ThreadTeam::share(nm, member, members);
+  if (member == 0) {
+    phi_local_.resize(nm);
+    drag_a_.resize(nm);
+    c_decay_.resize(nm); c_x_v_.resize(nm); c_x_f_.resize(nm); c_x_flow_.resize(nm);
+    c_v_f0_.resize(nm); c_v_f1_.resize(nm); c_v_flow_.resize(nm);
+    fluid_rows_.resize(static_cast<std::size_t>(members));
+    fluid_row_sum_.resize(nm);
+  }
+  const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
+  const double r = model_.radius;
+  const double reach = half + r;
+  if (member == 0 && needs_.local_fraction) fluid_grid_.build(s_.x, model_.side, reach);
+  barrier_if(members);  // the arrays are sized and the grid built
   if (needs_.local_fraction) {
-    const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
-    const double r = model_.radius;
-    const double reach = half + r;
     const double cube_volume = 8.0 * half * half * half;
     const double sphere_volume = 4.0 / 3.0 * pi * r * r * r;
     const double L = model_.side;
-    fluid_grid_.build(s_.x, L, reach);
     const bool exact = scene_.fluid.local_fraction == LocalFraction::exact;
-    // The part of sphere j in the cube around i equals the part of sphere i in the cube around j
-    // (the cube and the sphere are symmetric under c -> -c): each pair of mobile grains is
-    // computed once, from its lower index, and counted for both.
-    std::vector<double>& volume = phi_local_;
-    for (int i = 0; i < nm; ++i) {
+    std::vector<FluidPair>& pairs = fluid_rows_[member];
+    pairs.clear();
+    for (int i = g0; i < g1; ++i) {
       const Vec3 p = s_.x[i];
+      double row = 0;
       fluid_grid_.for_each_near(p, reach, [&](int j, std::int32_t kx, std::int32_t ky) {
-        if (j < i) return;  // counted from j
+        if (j < i) return;  // counted in the row of j
         const Vec3 c{s_.x[j].x + kx * L - p.x, s_.x[j].y + ky * L - p.y, s_.x[j].z - p.z};
         double v = 0;
         if (exact) {
@@ -315,26 +333,36 @@ void Simulation::refresh_drag() {
           v = sphere_volume;
         }
         if (v == 0) return;
-        volume[i] += v;
-        if (j != i && j < nm) volume[j] += v;  // frozen grains need no Phi_l of their own
+        row += v;
+        if (j != i && j < nm) pairs.push_back({j, v});  // frozen grains need no Phi_l
       });
+      fluid_row_sum_[i] = row;
     }
-    for (int i = 0; i < nm; ++i) volume[i] /= cube_volume;
+    barrier_if(members);
+    // Column sums for this member's grains, from every member's rows in order.
+    for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;
+    for (int q = 0; q < members; ++q)
+      for (const FluidPair& e : fluid_rows_[q])
+        if (e.j >= g0 && e.j < g1) phi_local_[e.j] += e.volume;
+    for (int g = g0; g < g1; ++g)
+      phi_local_[g] = (fluid_row_sum_[g] + phi_local_[g]) / cube_volume;
+  } else {
+    for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;
   }
-  update_drag_coefficients();
-  steps_since_refresh_ = 0;
+  update_drag_coefficients(g0, g1);
+  if (member == 0) steps_since_refresh_ = 0;
+  barrier_if(members);
 }
 
-void Simulation::update_drag_coefficients() {
-  const int nm = s_.n_mobile;
+void Simulation::update_drag_coefficients(int g0, int g1) {
   const double dt = model_.dt, m = model_.mass;
-  c_decay_.resize(nm); c_x_v_.resize(nm); c_x_f_.resize(nm); c_x_flow_.resize(nm);
-  c_v_f0_.resize(nm); c_v_f1_.resize(nm); c_v_flow_.resize(nm);
   const double cap = scene_.fluid.max_local_fraction;
-  for (int i = 0; i < nm; ++i) {
+  for (int i = g0; i < g1; ++i) {
     if (needs_.local_fraction) {
       const double phi = std::min(phi_local_[i], cap);
       drag_a_[i] = scene_.fluid.gamma * std::exp(-scene_.fluid.exponent * std::log1p(-phi));
+    } else {
+      drag_a_[i] = scene_.fluid.gamma;
     }
     const DragCoefficients c = exact_drag_coefficients(drag_a_[i] / m * dt);
     c_decay_[i] = c.decay;
@@ -554,14 +582,16 @@ void Simulation::run_steps(std::int64_t steps) {
       for (int q = 0; q < members; ++q) rebuild |= stale_flags_[q] != 0;
       const bool refresh = refreshes && ++since >= refresh_steps;
       if (rebuild || refresh) {
-        // Rare (a rebuild every few tens of steps while the pack moves, Phi_l every
-        // refresh_steps): done by member 0 alone.
-        if (m == 0) {
-          if (rebuild) rebuild_neighbors();
-          if (refresh) refresh_drag();
+        // Rare (a rebuild every few tens of steps while the pack moves): by member 0 alone.
+        // Phi_l (every refresh_steps, costly: exact sphere-cube volumes) is shared.
+        if (rebuild) {
+          if (m == 0) rebuild_neighbors();
+          barrier();
         }
-        if (refresh) since = 0;
-        barrier();
+        if (refresh) {
+          refresh_drag(m, members);  // shared; ends at a barrier
+          since = 0;
+        }
       }
       pair_passes(kMode, m, members, max_overlap);
       barrier();
@@ -581,6 +611,10 @@ void Simulation::run_steps(std::int64_t steps) {
 
 void Simulation::barrier() {
   if (team_) team_->barrier();
+}
+
+void Simulation::barrier_if(int members) {
+  if (members > 1) barrier();
 }
 
 void Simulation::run(std::int64_t steps) {
@@ -726,18 +760,20 @@ void Simulation::check_sane(const std::string& context) const {
                         std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z) &&
                         (s_.w.empty() || (std::isfinite(s_.w[i].x) && std::isfinite(s_.w[i].y) &&
                                           std::isfinite(s_.w[i].z)));
-    std::ostringstream why;
     if (!finite) {
+      std::ostringstream why;
       why << context << ": grain " << i << " has a non-finite position or velocity at t = "
           << s_.time << " s (the timestep is too large for the scene's stiffness or drag?)";
       throw SimulationError(why.str());
     }
     if (x.z < zlo) {
+      std::ostringstream why;
       why << context << ": grain " << i << " fell through the floor (z = " << x.z
           << " cm, below " << zlo << " cm) at t = " << s_.time << " s";
       throw SimulationError(why.str());
     }
     if (x.z > zhi) {
+      std::ostringstream why;
       why << context << ": grain " << i << " left the domain (z = " << x.z << " cm above "
           << "box.max_height = " << zhi << " cm) at t = " << s_.time << " s";
       throw SimulationError(why.str());

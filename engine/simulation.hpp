@@ -165,8 +165,10 @@ class Simulation {
   template <bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   template <Kernel kMode, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   void barrier();
+  void barrier_if(int members);  // a team barrier when `members` share the work
   void refresh_drag();
-  void update_drag_coefficients();
+  void refresh_drag(int member, int members);
+  void update_drag_coefficients(int g0, int g1);
 
   Scene scene_;
   Model model_;
@@ -183,6 +185,13 @@ class Simulation {
   // Drag: A_i and the exact-integration coefficients per grain, refreshed with Phi_l.
   std::vector<double> phi_local_, drag_a_;
   std::vector<double> c_decay_, c_x_v_, c_x_f_, c_x_flow_, c_v_f0_, c_v_f1_, c_v_flow_;
+  // Phi_l's work space: per member, the (j, volume) pairs of its rows; per grain, its row's sum.
+  struct FluidPair {
+    int j;
+    double volume;
+  };
+  std::vector<std::vector<FluidPair>> fluid_rows_;
+  std::vector<double> fluid_row_sum_;
   // The contact law's constants for mobile-mobile (m_eff = m/2) and mobile-frozen (m_eff = m)
   // pairs, and the pair pass's per-pair results (indexed like the lists' entries).
   ContactParams contact_mobile_, contact_frozen_;
