@@ -6,10 +6,11 @@
 #
 # Builds taplab_bench in Release, installs the Debian package lammps if `lmp` is missing,
 # prepares the scenes (cached in bench/work/), checks the frozen-grain convention, runs both codes
-# ALTERNATELY, single thread, RUNS times per bed, and checks that they do the same physics.
+# ALTERNATELY, single thread, RUNS times per bed, then taplab with 1 and THREADS_MAX (2) threads
+# alternately (speed-up and a bit-identity check), and checks that the codes do the same physics.
 # Output: bench/results/<date>-<machine>.txt (and the terminal).
 #
-# Knobs (environment): RUNS (5), STEPS_1600 (100000), STEPS_6400 (25000), CHECK_STEPS (1000),
+# Knobs (environment): RUNS (5), STEPS_1600 (100000), STEPS_6400 (25000), CHECK_STEPS (1000), THREADS_MAX (2),
 # TAPLAB_BENCH_BUILD (bench/build), TAPLAB_BENCH_WORK (bench/work), FORCE_PREPARE=1 to re-pour.
 set -euo pipefail
 
@@ -68,6 +69,7 @@ echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo; $(awk -F':
 echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
 echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
 echo "  compiler:  $(c++ --version | head -1)"
+echo "  kernel:    taplab's contact kernel runs with $("$BIN" run bed_1600 0 --dir "$WORK" | awk '{for (k = 1; k < NF; ++k) if ($k == "isa") print $(k + 1)}') instructions (the widest this CPU has)"
 echo "  LAMMPS:    $lammps_banner; Debian package lammps $(dpkg-query -W -f='${Version}' lammps 2>/dev/null || echo '?')"
 echo "  load:      $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at start"
 echo
@@ -178,6 +180,40 @@ for s in bed_1600 bed_6400; do
     "$WORK/$s.lammps-run1.log"
   echo "    $(grep -m1 '^Neighbor list builds' "$WORK/$s.lammps-run1.log");" \
     "$(grep -m1 '^Ave neighs/atom' "$WORK/$s.lammps-run1.log")"
+  echo
+done
+
+# --- Threads ----------------------------------------------------------------------------------
+# taplab only: each step shared by 1 or 2 threads (LAMMPS stays serial above). The engine splits
+# a step by index ranges with a fixed summation order, so the state hash must not change.
+THREADS_MAX=${THREADS_MAX:-2}
+for s in bed_6400 bed_1600; do
+  if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
+  mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
+  echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
+  printf '  %-3s | %-8s %-11s %-16s | %-8s %-11s %-16s\n' run 1thr_s wall_p-s/s state_hash \
+    "${THREADS_MAX}thr_s" wall_p-s/s state_hash
+  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; hashes=""
+  for i in $(seq 1 "$RUNS"); do
+    a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
+    b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+    ta=$(field seconds <<< "$a"); tb=$(field seconds <<< "$b")
+    ha=$(field state_hash <<< "$a"); hb=$(field state_hash <<< "$b")
+    hashes="$hashes $ha $hb"
+    rate "$steps" "$mobile" "$ta" >> "$WORK/$s.t1"; echo >> "$WORK/$s.t1"
+    rate "$steps" "$mobile" "$tb" >> "$WORK/$s.tn"; echo >> "$WORK/$s.tn"
+    printf '  %-3s | %-8.3f %-11s %-16s | %-8.3f %-11s %-16s\n' "$i" "$ta" \
+      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$(rate "$steps" "$mobile" "$tb")" "$hb"
+  done
+  m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn")
+  distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
+  printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
+    "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
+  if [ "$distinct" = 1 ]; then
+    echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
+  else
+    echo "  determinism: FAILED, $distinct different state hashes"
+  fi
   echo
 done
 
