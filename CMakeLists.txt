@@ -98,6 +98,8 @@ add_library(taplab_server
   server/results.cpp
   server/analyze.cpp
   server/observe.cpp
+  server/compare.cpp
+  server/cost.cpp
 )
 target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

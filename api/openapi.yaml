@@ -164,12 +164,28 @@ paths:
   /v1/jobs/{id}/plots/{name}.svg:
     parameters:
       - {$ref: "#/components/parameters/JobId"}
-      - {name: name, in: path, required: true, schema: {type: string, enum: [voronoi, forces, displacements, gr, msd]}}
+      - {name: name, in: path, required: true, schema: {type: string, enum: [voronoi, forces, displacements, gr, msd, heterogeneity, correlations, trajectories]}}
     get:
-      summary: An observable's figure, one curve per tap pooled over the realizations (voronoi P(v), view=collapse; gr; forces P(f/<f>) log-y; displacements P(dz) log-y, view=h or cos; msd log-log)
+      summary: An observable's figure, one curve per tap pooled over the realizations
+      description: |
+        voronoi P(v) (view=collapse: sigma_v P(v) against (v - <v>)/sigma_v); gr g(r); forces
+        P(f/<f>) log-y; displacements P(dz) log-y (view=h: P(dh), view=cos: P(cos alpha),
+        view=alpha2: single-tap alpha_2^h and alpha_2^z against the tap, view=kurtosis: alpha_2 of the
+        total displacement since tap n0 against n - n0, from the stored positions); msd <r^2>(t)
+        log-log; heterogeneity xi_p against p [%] with the random expectation xi_p = 0 (view=taps:
+        xi_p against the tap, one curve per p; view=fast: where the n_p fastest bulk grains of one
+        realization sit at one tap, x-z, one panel per p); correlations <|Delta|> against V_F (view=compression:
+        against C, view=volume: <C> against v), with the bins' standard errors; trajectories of the
+        chosen grains of one realization, x-z projection relative to the first tap in d (view=xy:
+        from above, view=z: z against the tap). Error bars of scalars are the standard errors over
+        the realizations.
       parameters:
-        - {name: taps, in: query, schema: {type: string}, description: "comma-separated taps (default: four spread over the run)"}
+        - {name: taps, in: query, schema: {type: string}, description: "comma-separated taps (default: four spread over the run; every stored tap for heterogeneity view=taps and displacements view=alpha2)"}
         - {name: view, in: query, schema: {type: string}}
+        - {name: realization, in: query, schema: {type: integer, default: 0}, description: trajectories and heterogeneity view=fast}
+        - {name: tap, in: query, schema: {type: integer}, description: "heterogeneity view=fast: the tap (default the last with displacements stored)"}
+        - {name: n0, in: query, schema: {type: integer, minimum: 0}, description: "displacements view=kurtosis: the tap the total displacement starts from (default: the scene's msd waiting_taps; required without msd); < protocol.taps"}
+        - {name: t_w, in: query, schema: {type: integer, minimum: 0}, description: "msd: another waiting time than the scene's; < protocol.taps"}
       responses:
         "200": {description: image/svg+xml}
         "400": {$ref: "#/components/responses/Error"}
@@ -195,6 +211,7 @@ paths:
       parameters:
         - {name: tap, in: query, schema: {type: integer}, description: required except for msd and trajectories}
         - {name: realization, in: query, schema: {type: integer}}
+        - {name: t_w, in: query, schema: {type: integer, minimum: 0}, description: "msd only: the waiting time (default the scene's; required when the scene has no msd); < protocol.taps"}
       responses:
         "200":
           description: See docs/OBSERVABLES.md for each observable's members.
@@ -218,9 +235,97 @@ paths:
         "200": {description: text/csv}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/compare:
+    get:
+      summary: Several finished tap jobs side by side (the paper's Figs. 2-5) - per job its fluid velocity V, pulse duration, the compaction fit and D; the power law tau = a V^-beta
+      description: Every job must be done, of the tap protocol, and its fit must converge; the error names the first job that is not. The fit takes the query parameters of /v1/jobs/{id}/fit for every job.
+      parameters:
+        - {$ref: "#/components/parameters/JobList"}
+        - {name: from, in: query, schema: {type: integer, minimum: 0, default: 0}}
+        - {name: to, in: query, schema: {type: integer}, description: default each job's last tap}
+        - {name: c, in: query, schema: {type: number, exclusiveMinimum: 0}, description: fixes the exponent}
+      responses:
+        "200":
+          description: The jobs in the order given, and one power law per pulse duration with two or more velocities.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  jobs:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        job: {type: integer}
+                        status: {type: string}
+                        fluid_velocity: {type: number, description: "V [cm/s], from the scene"}
+                        pulse_duration: {type: number, description: "tau_0 [s]"}
+                        grains: {type: integer}
+                        realizations: {type: integer}
+                        taps: {type: integer}
+                        fit: {type: object, description: "as GET /v1/jobs/{id}/fit, without job"}
+                        diffusion:
+                          type: [object, "null"]
+                          description: null when the scene has no msd (diffusion_note says why)
+                          properties:
+                            t_w: {type: integer}
+                            D: {type: number, description: "d^2/tap"}
+                            standard_error: {type: [number, "null"], description: from the grains' scatter}
+                            realization_standard_error: {type: [number, "null"]}
+                            realizations: {type: integer}
+                        diffusion_note: {type: string}
+                  fit_options: {type: object}
+                  units: {type: object}
+                  tau_power_laws:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        pulse_duration: {type: number}
+                        jobs: {type: array, items: {type: integer}}
+                        points: {type: integer}
+                        beta: {type: object, properties: {value: {type: number}, error: {type: [number, "null"]}}}
+                        a: {type: object, properties: {value: {type: number}, error: {type: [number, "null"]}}}
+                        weighted: {type: boolean}
+                        chi2: {type: number}
+                        chi2_per_dof: {type: [number, "null"]}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
+  /v1/compare/phi.svg:
+    get:
+      summary: Phi(n) of several finished jobs overlaid, each with its fit dashed where it converged (a note names the others), tap n on a log axis
+      parameters:
+        - {$ref: "#/components/parameters/JobList"}
+        - {name: from, in: query, schema: {type: integer}}
+        - {name: to, in: query, schema: {type: integer}}
+        - {name: c, in: query, schema: {type: number}}
+      responses:
+        "200": {description: image/svg+xml}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
+  /v1/compare/tau.svg:
+    get:
+      summary: tau (log-log, with the power law) and Phi_inf against V in two panels, one series per pulse duration
+      parameters:
+        - {$ref: "#/components/parameters/JobList"}
+        - {name: view, in: query, schema: {type: string, enum: [tau, phi_inf, diffusion, stokes_einstein]}, description: "one panel; diffusion: 1/D against V (every job needs msd); stokes_einstein: tau against 1/D"}
+        - {name: from, in: query, schema: {type: integer}}
+        - {name: to, in: query, schema: {type: integer}}
+        - {name: c, in: query, schema: {type: number}}
+      responses:
+        "200": {description: image/svg+xml}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
   /:
     get:
-      summary: A read-only HTML page listing the jobs with their status and progress, and each job's Phi(n) plot
+      summary: A read-only HTML page listing the jobs with their status and progress, each job's Phi(n) plot with links to its other figures, and the comparison of the finished jobs
       responses:
         "200": {description: text/html}
   /v1/health:
@@ -288,6 +393,7 @@ paths:
 components:
   parameters:
     JobId: {name: id, in: path, required: true, schema: {type: integer, minimum: 1}}
+    JobList: {name: jobs, in: query, required: true, schema: {type: string, example: "1,2,3"}, description: "distinct job ids, comma-separated, at most 50"}
   responses:
     Error:
       description: An error.
@@ -364,7 +470,79 @@ components:
             steps: {type: integer}
             particle_steps: {type: integer}
             wall_seconds: {type: number}
+            predicted: {$ref: "#/components/schemas/PredictedCost"}
+            measured: {$ref: "#/components/schemas/MeasuredCost"}
+        accuracy: {$ref: "#/components/schemas/Accuracy"}
         error: {type: [string, "null"]}
+    PredictedCost:
+      type: [object, "null"]
+      description: Made when the job was submitted, before any worker ran it (null for jobs of an older store). Every estimate names its basis. The job list's entries have it too.
+      properties:
+        made: {type: string, format: date-time}
+        dt: {type: number, description: "[s]"}
+        workers: {type: integer}
+        pulse_steps: {type: integer, description: "exact: round(pulse_duration / dt)"}
+        pulse_basis: {type: string}
+        settle_steps: {type: integer}
+        settle_basis: {$ref: "#/components/schemas/Basis"}
+        preparation_steps: {type: integer, description: tap 0, the dry pour}
+        preparation_basis: {$ref: "#/components/schemas/Basis"}
+        steps_per_tap: {type: integer, description: pulse_steps + settle_steps}
+        particle_steps_per_second: {type: [number, "null"], description: this machine's measured throughput}
+        throughput_basis:
+          type: object
+          properties:
+            kind: {type: string, enum: [store, calibration]}
+            detail: {type: string}
+        wall_seconds_per_tap: {type: [number, "null"]}
+        wall_seconds_preparation: {type: [number, "null"]}
+        particle_steps: {type: integer}
+        wall_seconds: {type: [number, "null"], description: all realizations, summed as cost.wall_seconds is}
+        elapsed_seconds: {type: [number, "null"], description: "with the daemon's workers free (queue waiting not included)"}
+    Basis:
+      type: object
+      properties:
+        kind: {type: string, enum: [history, rough, exact]}
+        detail: {type: string}
+        taps: {type: integer, description: history - taps the median is over}
+        jobs: {type: array, items: {type: integer}, description: history - the earlier jobs}
+        median_settle_time: {type: number, description: "history [s]"}
+        settle_time: {type: number, description: "rough [s]"}
+    MeasuredCost:
+      type: [object, "null"]
+      description: From the job's tap records; null before the first. Only in the single-job answers (not in the list).
+      properties:
+        records: {type: integer}
+        taps: {type: integer, description: records after the preparation}
+        pulse_steps_per_tap: {type: [number, "null"]}
+        settle_steps_per_tap: {type: [number, "null"]}
+        settle_steps_median: {type: [number, "null"]}
+        steps_per_tap: {type: [number, "null"]}
+        wall_seconds_per_tap: {type: [number, "null"]}
+        preparation_steps: {type: [number, "null"]}
+        wall_seconds_preparation: {type: [number, "null"]}
+        particle_steps_per_second: {type: [number, "null"]}
+        versus_prediction: {type: object, description: measured / predicted for steps_per_tap, wall_seconds_per_tap, preparation_steps, wall_seconds_preparation, particle_steps_per_second}
+    Accuracy:
+      type: object
+      description: Only in the single-job answers. There is no energy-balance error (docs/API.md says why).
+      properties:
+        dt: {type: number}
+        collision_time: {type: number, description: "t_c of two mobile grains [s]"}
+        dt_over_collision_time: {type: number}
+        restitution:
+          type: object
+          description: a head-on collision of two mobile grains integrated by the engine at this dt
+          properties:
+            scene: {type: number}
+            integrated: {type: [number, "null"]}
+            error: {type: [number, "null"]}
+            relative_error: {type: [number, "null"]}
+            impact_speed: {type: number, description: "[cm/s]"}
+            contact_steps: {type: integer}
+            against_frozen_analytic: {type: number}
+        max_overlap: {type: [number, "null"], description: largest overlap / d over all tap records}
+        max_overlap_at: {type: [object, "null"], properties: {realization: {type: integer}, tap: {type: integer}}}
     Tap:
       type: object
       properties:

@@ -11,11 +11,14 @@
 #include <sstream>
 #include <thread>
 
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 
 #include "api/scene_json.hpp"
 #include "engine/protocol.hpp"
 #include "engine/xyz.hpp"
+#include "server/cost.hpp"
 #include "server/observe.hpp"
 #include "store/store.hpp"
 
@@ -87,13 +90,30 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   const engine::Model md = engine::derive_model(scene);
 
   store::Store db(opt.db);
+  // The cost predicted before the run, as the daemon predicts it (server/cost.hpp).
+  char host[256] = "host";
+  gethostname(host, sizeof host - 1);
+  const int threads = std::clamp(opt.threads, 1, std::max(1, scene.realizations));
+  std::optional<Throughput> measured = measured_throughput(db, std::string(host) + "/", scene.grains.count);
+  const Throughput rate = measured ? *measured : calibrate_throughput();
+  const json prediction = predict_cost(scene, db, rate, threads,
+                                       std::chrono::duration<double>(
+                                           std::chrono::system_clock::now().time_since_epoch())
+                                           .count());
   const std::int64_t job = db.create_job({text, api::scene_to_json(scene).dump(), scene.seed,
-                                          scene.realizations, taps, scene.grains.count});
+                                          scene.realizations, taps, scene.grains.count,
+                                          prediction.dump()});
   db.mark_running(job);
   std::cerr << "job " << job << " in " << opt.db << ": " << scene.grains.count << " grains, "
             << scene.realizations << " realization(s), " << taps << " tap(s); dt = " << md.dt
             << " s (t_c / " << 1.0 / scene.integrator.dt_fraction << "), e against the floor "
             << md.restitution_frozen << '\n';
+  if (prediction["wall_seconds_per_tap"].is_number())
+    std::cerr << "job " << job << ": predicted " << prediction["steps_per_tap"].get<std::int64_t>()
+              << " steps and " << format_duration(prediction["wall_seconds_per_tap"].get<double>())
+              << " per tap, " << format_duration(prediction["elapsed_seconds"].get<double>())
+              << " in all (settling: " << prediction["settle_basis"]["kind"].get<std::string>()
+              << ", throughput: " << prediction["throughput_basis"]["kind"].get<std::string>() << ")\n";
 
   std::mutex mu;  // guards db, stderr and the shared tallies below
   std::atomic<int> next_realization{0};
@@ -191,7 +211,6 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
     }
   };
 
-  const int threads = std::clamp(opt.threads, 1, std::max(1, scene.realizations));
   std::vector<std::thread> pool;
   for (int k = 1; k < threads; ++k) pool.emplace_back(worker);
   worker();

@@ -20,6 +20,7 @@
 
 #include "api/scene_json.hpp"
 #include "engine/effects.hpp"
+#include "server/compare.hpp"
 #include "server/embedded.hpp"
 #include "server/log.hpp"
 #include "server/observe.hpp"
@@ -89,7 +90,10 @@ int records_per_realization(const store::JobRow& job) {
   return tap_protocol(job) ? job.taps + 1 : 1;
 }
 
-json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks) {
+// `taps` (the job's tap records), when given, adds the measured cost and the accuracy indicators
+// (the single-job views); the list leaves them out.
+json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks,
+              const std::vector<engine::TapRecord>* taps = nullptr) {
   const int per = records_per_realization(job);
   json reals = json::array();
   int done = 0;
@@ -128,6 +132,16 @@ json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks
            {"cost", {{"steps", job.steps}, {"particle_steps", job.particle_steps},
                      {"wall_seconds", job.wall_seconds}}},
            {"error", job.error ? json(*job.error) : json(nullptr)}};
+  const json predicted = job.prediction ? json::parse(*job.prediction, nullptr, false) : json(nullptr);
+  out["cost"]["predicted"] = predicted.is_discarded() ? json(nullptr) : predicted;
+  if (taps) {
+    out["cost"]["measured"] = measured_cost(job, *taps, out["cost"]["predicted"]);
+    try {
+      out["accuracy"] = accuracy_json(api::parse_scene(job.scene_resolved), *taps);
+    } catch (const std::exception& e) {
+      out["accuracy"] = {{"error", e.what()}};
+    }
+  }
   try {
     out["scene"] = json::parse(job.scene_resolved);
   } catch (...) {
@@ -188,31 +202,30 @@ std::string route_of(const std::string& path) {
   return std::regex_replace(path, digits, "/{id}");
 }
 
-// msd and trajectories of each realization (or of one), computed from the stored positions from
-// the waiting time (msd) or tap 0 (trajectories) to the last recorded tap. Throws
-// std::invalid_argument when not enough taps are recorded yet.
-std::vector<json> from_positions(store::Store& st, std::int64_t id, const engine::Scene& scene,
-                                 const std::string& name, std::optional<int> realization) {
-  std::vector<json> results;
-  const int first = name == "msd" && scene.observe.msd ? scene.observe.msd->waiting_taps : 0;
-  for (const auto& t : st.tasks(id)) {
-    if (realization && t.realization != *realization) continue;
-    std::vector<std::vector<engine::Vec3>> by_tap;
-    for (int n = first; n <= t.taps_done; ++n) {
-      auto p = st.positions(id, t.realization, n);
-      if (!p) break;
-      by_tap.push_back(std::move(*p));
-    }
-    if (name == "msd") {
-      const auto floor = st.floor(id, t.realization).value_or(std::vector<engine::Vec3>{});
-      results.push_back(msd_from_positions(scene, by_tap, first, floor));
-    } else {
-      json tr = trajectories_from_positions(scene, by_tap, first);
-      tr["realization"] = t.realization;
-      results.push_back(std::move(tr));
-    }
+// ?c=: the fixed exponent of the compaction fit, a positive number.
+std::optional<double> exponent_param(const httplib::Request& rq) {
+  if (!rq.has_param("c")) return std::nullopt;
+  const std::string v = rq.get_param_value("c");
+  std::size_t used = 0;
+  double x = 0;
+  try {
+    x = std::stod(v, &used);
+  } catch (const std::exception&) {
+    used = 0;
   }
-  return results;
+  if (used == 0 || used != v.size() || !(x > 0) || !std::isfinite(x))
+    throw std::invalid_argument("c must be a positive number, got '" + v + "'");
+  return x;
+}
+
+// A waiting time (t_w, n0) given as a query parameter: a tap in [0, protocol.taps).
+std::optional<int> waiting_param(const httplib::Request& rq, const char* name,
+                                 const store::JobRow& job) {
+  const auto v = int_param(rq, name);
+  if (v && (*v < 0 || *v >= job.taps))
+    throw std::invalid_argument(std::string(name) + " must be a tap in [0, " +
+                                std::to_string(job.taps) + "), got " + std::to_string(*v));
+  return v;
 }
 
 thread_local Clock::time_point request_started;
@@ -243,6 +256,7 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
   wo.checkpoint_every = opt_.checkpoint_every;
   wo.lease_seconds = opt_.lease_seconds;
   wo.id_prefix = std::string(host) + "/" + std::to_string(getpid()) + "/";
+  host_prefix_ = std::string(host) + "/";
   workers_ = std::make_unique<WorkerPool>(wo, metrics_);
   http_ = std::make_unique<httplib::Server>();
   routes();
@@ -272,6 +286,16 @@ int Service::start() {
   for (const pid_t pid : gone) released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
   if (released > 0)
     log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
+
+  // Predictions need this machine's throughput: its taps in the store, or a short engine run now.
+  if (db.recent_tap_costs(host_prefix_, std::nullopt, 1).empty()) {
+    std::lock_guard lock(calibration_mu_);
+    calibration_ = calibrate_throughput();
+    char rate[32];
+    std::snprintf(rate, sizeof rate, "%.3g", calibration_->particle_steps_per_second);
+    log_line(std::string("no taps of this host in the store yet: calibrated the engine at ") + rate +
+             " particle-steps/s for cost predictions");
+  }
 
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
@@ -308,6 +332,13 @@ void Service::stop() {
   }
   workers_->stop();
   log_line("stopped");
+}
+
+Throughput Service::throughput(store::Store& st, int grains) {
+  if (auto measured = measured_throughput(st, host_prefix_, grains)) return *measured;
+  std::lock_guard lock(calibration_mu_);
+  if (!calibration_) calibration_ = calibrate_throughput();
+  return *calibration_;
 }
 
 void Service::routes() {
@@ -386,14 +417,19 @@ void Service::routes() {
       return error_reply(rs, 503, "queue full",
                          std::to_string(opt_.max_queued_jobs) + " jobs are already queued");
     const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
+    // The cost is predicted now, before any worker runs the job, from what the store holds.
+    const json prediction =
+        predict_cost(scene, st, throughput(st, scene.grains.count), opt_.workers, now_unix());
     const std::int64_t id = st.create_job({rq.body, api::scene_to_json(scene).dump(), scene.seed,
-                                           scene.realizations, taps, scene.grains.count});
+                                           scene.realizations, taps, scene.grains.count,
+                                           prediction.dump()});
     log_line("job " + std::to_string(id) + ": queued (" + std::to_string(scene.grains.count) +
              " grains, " + std::to_string(scene.realizations) + " realization(s), " +
              std::to_string(taps) + " taps)");
     // The answer shows the job as created (queued): read it before waking the workers, which
     // could otherwise claim it first and make a 201 say "running".
-    const json created = job_view(*st.job(id), st.tasks(id));
+    const std::vector<engine::TapRecord> none;
+    const json created = job_view(*st.job(id), st.tasks(id), &none);
     workers_->notify();
     rs.set_header("Location", "/v1/jobs/" + std::to_string(id));
     reply(rs, 201, created);
@@ -429,7 +465,8 @@ void Service::routes() {
     store::Store& st = reader(db);
     const auto job = find_job(rq, rs, st);
     if (!job) return;
-    reply(rs, 200, job_view(*job, st.tasks(job->id)));
+    const auto taps = st.taps(job->id);
+    reply(rs, 200, job_view(*job, st.tasks(job->id), &taps));
   });
 
   svr.Delete(R"(/v1/jobs/(\d+))", [this, db](const httplib::Request& rq, httplib::Response& rs) {
@@ -441,7 +478,8 @@ void Service::routes() {
       return error_reply(rs, 409, "job already ended", "job " + std::to_string(id) + " is " + st.job(id)->status);
     workers_->cancel(id);
     log_line("job " + std::to_string(id) + ": cancellation requested");
-    reply(rs, 202, job_view(*st.job(id), st.tasks(id)));
+    const auto taps = st.taps(id);
+    reply(rs, 202, job_view(*st.job(id), st.tasks(id), &taps));
   });
 
   svr.Get(R"(/v1/jobs/(\d+)/phi)", [db](const httplib::Request& rq, httplib::Response& rs) {
@@ -456,23 +494,52 @@ void Service::routes() {
     const int last = m.tap.empty() ? 0 : m.tap.back();
     const int from = int_param(rq, "from").value_or(0);
     const int to = int_param(rq, "to").value_or(last);
-    std::optional<double> c;
-    if (rq.has_param("c")) {
-      const std::string v = rq.get_param_value("c");
-      std::size_t used = 0;
-      double x = 0;
-      try {
-        x = std::stod(v, &used);
-      } catch (const std::exception&) {
-        used = 0;
-      }
-      if (used == 0 || used != v.size() || !(x > 0) || !std::isfinite(x))
-        throw std::invalid_argument("c must be a positive number, got '" + v + "'");
-      c = x;
-    }
+    const std::optional<double> c = exponent_param(rq);
     if (from < 0 || to < from) throw std::invalid_argument("need 0 <= from <= to");
     return fit_phi(m, from, to, c);
   };
+
+  // Several finished jobs side by side (the paper's Figs. 2-5): ?jobs=1,2,3 and the fit's
+  // from, to and c for every job. Errors name the job (CompareError carries the status).
+  struct Comparison {
+    CompareFitOptions options;
+    std::vector<ComparedJob> jobs;
+  };
+  auto comparison = [db](const httplib::Request& rq) {
+    if (!rq.has_param("jobs"))
+      throw CompareError(400, "bad parameter",
+                         "jobs is required: a comma-separated list of job ids, e.g. jobs=1,2,3");
+    Comparison c;
+    c.options.from = int_param(rq, "from").value_or(0);
+    c.options.to = int_param(rq, "to");
+    c.options.c = exponent_param(rq);
+    c.jobs = load_comparison(reader(db), parse_job_list(rq.get_param_value("jobs")), c.options);
+    return c;
+  };
+  svr.Get("/v1/compare", [comparison](const httplib::Request& rq, httplib::Response& rs) {
+    try {
+      const Comparison c = comparison(rq);
+      require_converged(c.jobs);
+      reply(rs, 200, compare_json(c.jobs, c.options));
+    } catch (const CompareError& e) {
+      error_reply(rs, e.status(), e.error(), e.what());
+    }
+  });
+  svr.Get("/v1/compare/phi.svg", [comparison](const httplib::Request& rq, httplib::Response& rs) {
+    try {
+      rs.set_content(compare_phi_svg(comparison(rq).jobs), "image/svg+xml");
+    } catch (const CompareError& e) {
+      error_reply(rs, e.status(), e.error(), e.what());
+    }
+  });
+  svr.Get("/v1/compare/tau.svg", [comparison](const httplib::Request& rq, httplib::Response& rs) {
+    try {
+      const std::string view = rq.has_param("view") ? rq.get_param_value("view") : "";
+      rs.set_content(compare_tau_svg(comparison(rq).jobs, view), "image/svg+xml");
+    } catch (const CompareError& e) {
+      error_reply(rs, e.status(), e.error(), e.what());
+    }
+  });
 
   svr.Get(R"(/v1/jobs/(\d+)/fit)", [db, fit_of](const httplib::Request& rq, httplib::Response& rs) {
     store::Store& st = reader(db);
@@ -554,9 +621,15 @@ void Service::routes() {
     const engine::Scene scene = api::parse_scene(job->scene_resolved);
     const auto realization = int_param(rq, "realization");
     if (name == "msd" || name == "trajectories") {
+      const auto t_w = name == "msd" ? waiting_param(rq, "t_w", *job) : std::nullopt;
+      if (name == "msd" && !scene.observe.msd && !t_w)
+        return error_reply(rs, 404, "no results",
+                           "the scene has no msd: give t_w=N to compute it from the stored positions");
+      if (name == "trajectories" && !scene.observe.trajectories)
+        return error_reply(rs, 404, "no results", "the scene has no trajectories");
       std::vector<json> results;
       try {
-        results = from_positions(st, job->id, scene, name, realization);
+        results = from_stored_positions(st, job->id, scene, name, realization, t_w);
       } catch (const std::invalid_argument& e) {
         return error_reply(rs, 409, "not available yet", e.what());
       }
@@ -592,13 +665,66 @@ void Service::routes() {
     if (!job) return;
     const std::string name = rq.matches[2];
     const std::string view = rq.has_param("view") ? rq.get_param_value("view") : "";
+    const engine::Scene scene = api::parse_scene(job->scene_resolved);
     std::vector<std::pair<int, json>> by_tap;
-    if (name == "msd") {
-      const engine::Scene scene = api::parse_scene(job->scene_resolved);
-      if (!scene.observe.msd) return error_reply(rs, 404, "no results", "the scene has no msd");
+    if (name == "trajectories") {
+      // One realization's chosen grains, from the stored positions.
+      if (!scene.observe.trajectories)
+        return error_reply(rs, 404, "no results", "the scene has no trajectories");
+      const int realization = int_param(rq, "realization").value_or(0);
       std::vector<json> results;
       try {
-        results = from_positions(st, job->id, scene, name, std::nullopt);
+        results = from_stored_positions(st, job->id, scene, name, realization);
+      } catch (const std::invalid_argument& e) {
+        return error_reply(rs, 409, "not available yet", e.what());
+      }
+      if (results.empty())
+        return error_reply(rs, 404, "no results", "job " + std::to_string(job->id) +
+                                                      " has no realization " + std::to_string(realization));
+      try {
+        rs.set_content(trajectories_plot_svg(job->id, view, results.front(), scene.grains.diameter),
+                       "image/svg+xml");
+      } catch (const std::invalid_argument& e) {
+        error_reply(rs, 404, "no such plot", e.what());
+      }
+      return;
+    }
+    if (name == "heterogeneity" && view == "fast") {
+      try {
+        rs.set_content(stored_fast_grains_svg(st, *job, scene, int_param(rq, "realization").value_or(0),
+                                              int_param(rq, "tap")),
+                       "image/svg+xml");
+      } catch (const std::invalid_argument& e) {
+        error_reply(rs, 404, "no results", e.what());
+      }
+      return;
+    }
+    if (name == "displacements" && view == "kurtosis") {
+      // The total displacement since n0 (the paper's n0 = 100, its compaction time), from the
+      // stored positions as the msd; n0 defaults to the scene's msd waiting time.
+      std::optional<int> n0 = waiting_param(rq, "n0", *job);
+      if (!n0 && scene.observe.msd) n0 = scene.observe.msd->waiting_taps;
+      if (!n0)
+        return error_reply(rs, 400, "bad parameter",
+                           "n0 is required: the scene has no msd waiting time to default to");
+      std::vector<json> results;
+      try {
+        results = from_stored_positions(st, job->id, scene, "msd", std::nullopt, n0);
+      } catch (const std::invalid_argument& e) {
+        return error_reply(rs, 409, "not available yet", e.what());
+      }
+      if (results.empty()) return error_reply(rs, 404, "no results", "the job has no realizations");
+      rs.set_content(kurtosis_plot_svg(job->id, pool_realizations("msd", results)), "image/svg+xml");
+      return;
+    }
+    if (name == "msd") {
+      const auto t_w = waiting_param(rq, "t_w", *job);
+      if (!scene.observe.msd && !t_w)
+        return error_reply(rs, 404, "no results",
+                           "the scene has no msd: give t_w=N to compute it from the stored positions");
+      std::vector<json> results;
+      try {
+        results = from_stored_positions(st, job->id, scene, name, std::nullopt, t_w);
       } catch (const std::invalid_argument& e) {
         return error_reply(rs, 409, "not available yet", e.what());
       }
@@ -622,8 +748,11 @@ void Service::routes() {
       } else {
         for (const auto& k : st.observable_index(job->id))
           if (k.name == name) taps.insert(k.tap);
-        // Four taps spread over the run, as the paper overlays them.
-        if (taps.size() > 4) {
+        // Four taps spread over the run, as the paper overlays them; a figure against the tap
+        // takes them all.
+        const bool against_tap = (name == "heterogeneity" && view == "taps") ||
+                                 (name == "displacements" && view == "alpha2");
+        if (taps.size() > 4 && !against_tap) {
           const std::vector<int> all(taps.begin(), taps.end());
           taps = {all.front(), all[all.size() / 3], all[2 * all.size() / 3], all.back()};
         }

@@ -5,8 +5,11 @@
 #include <atomic>
 #include <cstddef>
 #include <memory>
+#include <mutex>
+#include <optional>
 #include <string>
 
+#include "server/cost.hpp"
 #include "server/metrics.hpp"
 #include "server/worker_pool.hpp"
 
@@ -42,8 +45,14 @@ class Service {
 
  private:
   void routes();
+  // This machine's throughput for a prediction: its recent taps in the store, else the engine
+  // calibration made at start (or now, if start found taps that have since gone).
+  Throughput throughput(store::Store& st, int grains);
 
   ServeOptions opt_;
+  std::string host_prefix_;  // "host/": the workers of every daemon on this machine
+  std::mutex calibration_mu_;
+  std::optional<Throughput> calibration_;
   Metrics metrics_;
   std::unique_ptr<WorkerPool> workers_;
   std::unique_ptr<httplib::Server> http_;

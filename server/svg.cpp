@@ -19,7 +19,7 @@ constexpr std::array<const char*, 7> kPalette = {"#0072B2", "#D55E00", "#009E73"
 constexpr std::array<const char*, 3> kDashes = {"", "7 3", "2 2"};
 constexpr const char* kMinus = "\xE2\x88\x92";  // U+2212
 constexpr const char* kTimes = "\xC3\x97";      // U+00D7
-constexpr double kFontSize = 12, kLegendFontSize = 11, kTitleFontSize = 14;
+constexpr double kFontSize = 12, kLegendFontSize = 11, kTitleFontSize = 14, kNoteFontSize = 10;
 constexpr double kTolerance = 1e-9;  // in steps (linear) or decades (log) when matching ticks
 
 // --- numbers ---------------------------------------------------------------------------------
@@ -197,6 +197,7 @@ std::string plot_id(const Plot& p) {
     h = fnv1a(h, "|", 1);
   };
   text(p.title);
+  for (const auto& n : p.notes) text(n);
   for (const Axis* a : {&p.x, &p.y}) {
     text(a->label);
     text(a->unit);
@@ -210,8 +211,10 @@ std::string plot_id(const Plot& p) {
     nums(s.x);
     nums(s.y);
     nums(s.y_err);
-    const int style = s.style;
+    const int style = s.style, dashed = s.dashed;
     h = fnv1a(h, &style, sizeof style);
+    h = fnv1a(h, &s.colour, sizeof s.colour);
+    h = fnv1a(h, &dashed, sizeof dashed);
   }
   char buf[17];
   const auto r = std::to_chars(buf, buf + 16, h, 16);
@@ -343,12 +346,17 @@ std::string marker(int shape, Pt p) {
   }
 }
 
-std::string stroke_attrs(std::size_t index, double width) {
+std::string stroke_attrs(std::size_t index, double width, bool dashed = false) {
   std::string a = "fill=\"none\" stroke=\"" + std::string(kPalette[index % kPalette.size()]) +
                   "\" stroke-width=\"" + fixed(width, 1) + "\" stroke-linejoin=\"round\"";
-  const char* dash = kDashes[(index / kPalette.size()) % kDashes.size()];
+  const char* dash = dashed ? "6 4" : kDashes[(index / kPalette.size()) % kDashes.size()];
   if (*dash) a += " stroke-dasharray=\"" + std::string(dash) + "\"";
   return a;
+}
+
+// The palette entry of a series: its own, or its position.
+std::size_t style_index(const Series& s, std::size_t position) {
+  return s.colour >= 0 ? static_cast<std::size_t>(s.colour) : position;
 }
 
 std::string text_element(double x, double y, const char* anchor, std::string_view content,
@@ -543,6 +551,31 @@ std::string render(const Plot& plot) {
   };
   note(hidden_x, "x");
   note(hidden_y, "y");
+  notes.insert(notes.end(), plot.notes.begin(), plot.notes.end());
+  // Notes are wrapped at spaces to the width under the plot area (its left margin is at most
+  // about 90 px), so a long one does not run off the document.
+  {
+    std::vector<std::string> lines;
+    const double room = std::max(100.0, plot.width - 90.0);
+    for (const auto& n : notes) {
+      std::string line;
+      std::size_t at = 0;
+      while (at <= n.size()) {
+        const std::size_t space = std::min(n.find(' ', at), n.size());
+        const std::string word = n.substr(at, space - at);
+        const std::string longer = line.empty() ? word : line + ' ' + word;
+        if (!line.empty() && text_width(longer, kNoteFontSize) > room) {
+          lines.push_back(line);
+          line = "  " + word;
+        } else {
+          line = longer;
+        }
+        at = space + 1;
+      }
+      if (!line.empty()) lines.push_back(line);
+    }
+    notes = std::move(lines);
+  }
 
   // Layout: vertical margins first (they fix the y ticks), then the y labels fix the left margin.
   const double W = plot.width, H = plot.height;
@@ -596,7 +629,8 @@ std::string render(const Plot& plot) {
   o += "<g clip-path=\"url(#" + id + ")\">\n";
   for (std::size_t si = 0; si < plot.series.size(); ++si) {
     const Series& s = plot.series[si];
-    const char* colour = kPalette[si % kPalette.size()];
+    const std::size_t look = style_index(s, si);
+    const char* colour = kPalette[look % kPalette.size()];
     const std::vector<double> cx = centre_pixels(s, sx);
     std::vector<Pt> pts(s.y.size());
     for (std::size_t i = 0; i < s.y.size(); ++i)
@@ -625,10 +659,10 @@ std::string render(const Plot& plot) {
     }
     if (s.style == Series::line) {
       const std::string d = line_path(pts, occupied);
-      if (!d.empty()) o += "<path d=\"" + d + "\" " + stroke_attrs(si, 1.8) + "/>\n";
+      if (!d.empty()) o += "<path d=\"" + d + "\" " + stroke_attrs(look, 1.8, s.dashed) + "/>\n";
     } else if (s.style == Series::steps) {
       const std::string d = step_path(step_bins(s, sx, sy), occupied);
-      if (!d.empty()) o += "<path d=\"" + d + "\" " + stroke_attrs(si, 1.5) + "/>\n";
+      if (!d.empty()) o += "<path d=\"" + d + "\" " + stroke_attrs(look, 1.5, s.dashed) + "/>\n";
     } else {
       std::string g;
       for (const Pt& p : pts) {
@@ -636,7 +670,7 @@ std::string render(const Plot& plot) {
         if (!std::isfinite(p.x) || !std::isfinite(p.y) ||
             !Box{left - 0.01, top - 0.01, left + pw + 0.01, top + ph + 0.01}.contains(p))
           continue;
-        g += marker(static_cast<int>(si), p) + "\n";
+        g += marker(static_cast<int>(look), p) + "\n";
         occupied.push_back(p);
       }
       if (!g.empty())
@@ -715,22 +749,69 @@ std::string render(const Plot& plot) {
          px(bh) + "\" fill=\"#ffffff\" fill-opacity=\"0.85\" stroke=\"#999999\" stroke-width=\"0.8\"/>\n";
     for (std::size_t i = 0; i < labels.size(); ++i) {
       const Series& s = plot.series[i];
+      const std::size_t look = style_index(s, i);
       const double yc = at.y + pad + row * i + row / 2 - 1;
       const double x0 = at.x + pad, x1 = x0 + sample;
       if (s.style == Series::points) {
-        o += "<g fill=\"" + std::string(kPalette[i % kPalette.size()]) + "\">" +
-             marker(static_cast<int>(i), {0.5 * (x0 + x1), yc}) + "</g>\n";
+        o += "<g fill=\"" + std::string(kPalette[look % kPalette.size()]) + "\">" +
+             marker(static_cast<int>(look), {0.5 * (x0 + x1), yc}) + "</g>\n";
       } else {
         if (!s.y_err.empty())
           o += "<path d=\"M" + px(0.5 * (x0 + x1)) + ' ' + px(yc - 5) + " L" +
                px(0.5 * (x0 + x1)) + ' ' + px(yc + 5) + "\" fill=\"none\" stroke=\"" +
-               kPalette[i % kPalette.size()] + "\" stroke-width=\"1\"/>\n";
+               kPalette[look % kPalette.size()] + "\" stroke-width=\"1\"/>\n";
         o += "<path d=\"M" + px(x0) + ' ' + px(yc) + " L" + px(x1) + ' ' + px(yc) + "\" " +
-             stroke_attrs(i, s.style == Series::steps ? 1.5 : 1.8) + "/>\n";
+             stroke_attrs(look, s.style == Series::steps ? 1.5 : 1.8, s.dashed) + "/>\n";
       }
       o += text_element(x1 + 6, yc + 4, "start", labels[i]);
     }
     o += "</g>\n";
+  }
+  o += "</svg>\n";
+  return o;
+}
+
+std::string render_panels(const std::vector<Plot>& panels, int columns, const std::string& title) {
+  if (panels.empty()) throw std::invalid_argument("svg: render_panels needs at least one panel");
+  if (columns < 1) throw std::invalid_argument("svg: render_panels needs columns >= 1");
+  const int n = static_cast<int>(panels.size());
+  const int cols = std::min(columns, n), rows = (n + cols - 1) / cols;
+  // Every panel of a row is as wide as the widest, every row as high as its highest panel.
+  int cell_w = 0;
+  std::vector<int> row_h(rows, 0);
+  for (int k = 0; k < n; ++k) {
+    cell_w = std::max(cell_w, panels[k].width);
+    row_h[k / cols] = std::max(row_h[k / cols], panels[k].height);
+  }
+  const int head = title.empty() ? 0 : 28;
+  int height = head;
+  for (int h : row_h) height += h;
+  const int width = cell_w * cols;
+  std::string o = "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
+  o += "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"" +
+       std::to_string(width) + "\" height=\"" + std::to_string(height) + "\" viewBox=\"0 0 " +
+       std::to_string(width) + ' ' + std::to_string(height) +
+       "\" font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" font-size=\"" +
+       fixed(kFontSize, 0) + "\">\n";
+  std::string heading = title;
+  if (heading.empty())
+    for (const auto& p : panels) heading += (heading.empty() ? "" : "; ") + p.title;
+  o += "<title>" + escape(heading.empty() ? "plots" : heading) + "</title>\n";
+  o += "<rect x=\"0\" y=\"0\" width=\"" + std::to_string(width) + "\" height=\"" +
+       std::to_string(height) + "\" fill=\"#ffffff\"/>\n";
+  if (!title.empty())
+    o += text_element(width / 2.0, 20, "middle", title,
+                      "font-size=\"" + fixed(kTitleFontSize + 1, 0) + "\" font-weight=\"bold\"");
+  int y = head;
+  for (int k = 0; k < n; ++k) {
+    if (k > 0 && k % cols == 0) y += row_h[k / cols - 1];
+    std::string panel = render(panels[k]);
+    panel.erase(0, panel.find('\n') + 1);  // the XML declaration: one per document
+    // The panel's root <svg> becomes a nested viewport at its place in the grid.
+    const std::string at = "<svg x=\"" + std::to_string((k % cols) * cell_w) + "\" y=\"" +
+                           std::to_string(y) + "\" ";
+    panel.replace(0, 5, at);
+    o += panel;
   }
   o += "</svg>\n";
   return o;

@@ -22,6 +22,8 @@ struct Series {
   // axis); points: a marker per point; steps: a histogram outline, flat over each bin (x as bin
   // centres: the steps change half way between them, in the axis's own scale).
   enum Style { line, points, steps } style = line;
+  int colour = -1;      // palette entry (colour, marker shape); -1: the series' position
+  bool dashed = false;  // a fit or a reference: a dashed line (and a dash in the legend)
 };
 
 struct Axis {
@@ -37,6 +39,9 @@ struct Plot {
   std::string title;
   Axis x, y;
   std::vector<Series> series;
+  // Lines of text under the plot (what a reference curve means, where the data come from),
+  // after the renderer's own notes on points a log axis cannot show.
+  std::vector<std::string> notes;
   int width = 640, height = 420;  // [px], at least 200 x 150
 };
 
@@ -44,6 +49,13 @@ struct Plot {
 // below 200 x 150 px or above 20000 px, or a given range that is empty, non-finite, or not
 // positive on a log axis.
 std::string render(const Plot& plot);
+
+// Several plots side by side in one SVG document, `columns` per row (the paper's multi-panel
+// figures): each panel is rendered as by render() and nested at its place; the document is as
+// wide as a row of panels and as high as the rows. Throws std::invalid_argument for no panels,
+// columns < 1, or what render() refuses.
+std::string render_panels(const std::vector<Plot>& panels, int columns = 2,
+                          const std::string& title = "");
 
 // --- the pieces, exposed for the tests ---------------------------------------------------------
 

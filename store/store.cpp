@@ -440,6 +440,11 @@ CREATE TABLE observable_grains (
     REFERENCES observables (job_id, realization, tap, name) ON DELETE CASCADE
 );
 )sql",
+
+    // 4: the cost a job was predicted to take when it was submitted (server/cost.hpp), JSON.
+    R"sql(
+ALTER TABLE jobs ADD COLUMN prediction TEXT CHECK (prediction IS NULL OR json_valid(prediction));
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -573,7 +578,7 @@ void require_worker(std::string_view worker, std::string_view doing) {
 // Column lists shared by the SELECTs and the row readers below: keep them in step.
 constexpr std::string_view kJobColumns =
     "id, created_at, started_at, finished_at, status, scene_given, scene_resolved, seed, "
-    "realizations, taps, grains, error, steps, particle_steps, wall_seconds";
+    "realizations, taps, grains, error, steps, particle_steps, wall_seconds, prediction";
 
 JobRow read_job(const Statement& s) {
   JobRow row;
@@ -592,6 +597,7 @@ JobRow read_job(const Statement& s) {
   row.steps = s.column_int64(12);
   row.particle_steps = s.column_int64(13);
   row.wall_seconds = s.column_double(14);
+  row.prediction = s.column_optional_text(15);
   return row;
 }
 
@@ -674,7 +680,7 @@ Store::Store(const std::string& path) : db_(path) {
 
   insert_job_ = db_.prepare(
       "INSERT INTO jobs (created_at, status, scene_given, scene_resolved, seed, realizations, "
-      "taps, grains) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7)");
+      "taps, grains, prediction) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
   mark_running_ = db_.prepare(
       "UPDATE jobs SET status = 'running', started_at = ?2 WHERE id = ?1 AND status = 'queued'");
   finish_job_ = db_.prepare(
@@ -706,6 +712,13 @@ Store::Store(const std::string& path) : db_(path) {
   select_positions_ = db_.prepare(
       "SELECT data FROM positions WHERE job_id = ?1 AND realization = ?2 AND tap = ?3");
   select_floor_ = db_.prepare("SELECT data FROM floors WHERE job_id = ?1 AND realization = ?2");
+  select_recent_tap_costs_ = db_.prepare(
+      "SELECT t.job_id, j.grains, t.realization, t.tap, t.pulse_steps, t.settle_steps, "
+      "t.settle_time, t.wall_seconds FROM taps t "
+      "JOIN tasks k ON k.job_id = t.job_id AND k.realization = t.realization "
+      "JOIN jobs j ON j.id = t.job_id "
+      "WHERE substr(k.worker, 1, length(?1)) = ?1 AND (?2 IS NULL OR j.grains = ?2) "
+      "ORDER BY t.job_id DESC, t.tap DESC, t.realization LIMIT ?3");
   insert_observable_ = db_.prepare(
       "INSERT INTO observables (job_id, realization, tap, name, data) VALUES (?1, ?2, ?3, ?4, ?5)");
   insert_observable_grains_ = db_.prepare(
@@ -936,6 +949,7 @@ std::int64_t Store::create_job(const NewJob& job) {
       .bind(5, job.realizations)
       .bind(6, job.taps)
       .bind(7, job.grains)
+      .bind(8, job.prediction)
       .run();
   const std::int64_t id = db_.last_insert_rowid();
   for (int r = 0; r < job.realizations; ++r) insert_task_.bind(1, id).bind(2, r).run();
@@ -1171,6 +1185,29 @@ std::optional<std::vector<engine::Vec3>> Store::floor(std::int64_t job, int real
   select_floor_.bind(1, job).bind(2, realization);
   if (!select_floor_.step()) return std::nullopt;
   return decode_points(select_floor_.column_blob(0));
+}
+
+std::vector<TapCost> Store::recent_tap_costs(std::string_view worker_prefix,
+                                             std::optional<int> grains, int limit) const {
+  if (worker_prefix.empty()) throw StoreError("recent_tap_costs: the worker prefix must not be empty");
+  if (limit < 0) throw StoreError("recent_tap_costs: limit must be >= 0");
+  StatementReset reset(select_recent_tap_costs_);
+  select_recent_tap_costs_.bind(1, worker_prefix).bind(2, grains).bind(3, limit);
+  std::vector<TapCost> out;
+  while (select_recent_tap_costs_.step()) {
+    const Statement& q = select_recent_tap_costs_;
+    TapCost c;
+    c.job = q.column_int64(0);
+    c.grains = to_int(q.column_int64(1), "grains");
+    c.realization = to_int(q.column_int64(2), "realization");
+    c.tap = to_int(q.column_int64(3), "tap");
+    c.pulse_steps = q.column_int64(4);
+    c.settle_steps = q.column_int64(5);
+    c.settle_time = q.column_double(6);
+    c.wall_seconds = q.column_double(7);
+    out.push_back(c);
+  }
+  return out;
 }
 
 // ---- The queue

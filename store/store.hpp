@@ -169,7 +169,7 @@ std::vector<double> decode_doubles(std::span<const std::byte> bytes);
 
 // ---- The store.
 
-inline constexpr int kSchemaVersion = 3;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 4;  // the newest schema this build knows
 
 // Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
 struct JobRow {
@@ -188,6 +188,9 @@ struct JobRow {
   std::int64_t steps = 0;                 // integration steps so far, all realizations
   std::int64_t particle_steps = 0;        // sum over steps of mobile grains
   double wall_seconds = 0;                // [s] wall time spent simulating
+  // Schema 4: the cost predicted when the job was submitted (JSON text, server/cost.hpp); none
+  // for jobs submitted before, or by a build that made no prediction.
+  std::optional<std::string> prediction;
 };
 
 struct NewJob {
@@ -197,6 +200,19 @@ struct NewJob {
   int realizations = 0;
   int taps = 0;
   int grains = 0;
+  std::optional<std::string> prediction;  // valid JSON text, stored as given
+};
+
+// One tap record's cost, with its job's grain count (recent_tap_costs).
+struct TapCost {
+  std::int64_t job = 0;
+  int grains = 0;
+  int realization = 0;
+  int tap = 0;
+  std::int64_t pulse_steps = 0;
+  std::int64_t settle_steps = 0;
+  double settle_time = 0;   // [s] simulated
+  double wall_seconds = 0;  // [s]
 };
 
 // A task: one realization of one job, the unit a worker claims.
@@ -276,7 +292,7 @@ class Store {
   // Every write is one transaction.
 
   // A new job, status 'queued', created_at = now, with one 'queued' task per realization.
-  // Returns its id.
+  // Returns its id. Throws, writing nothing, for a prediction that is not valid JSON.
   std::int64_t create_job(const NewJob& job);
 
   // ---- The single-process path (`taplab run`): create_job, mark_running, append_tap,
@@ -407,6 +423,11 @@ class Store {
   std::optional<std::vector<engine::Vec3>> positions(std::int64_t job, int realization,
                                                      int tap) const;
   std::optional<std::vector<engine::Vec3>> floor(std::int64_t job, int realization) const;
+  // The most recent tap records -- highest job id first, then the highest taps -- of the tasks
+  // whose worker string starts with worker_prefix (non-empty; e.g. "host/" for the daemons of one
+  // machine), at most `limit` (>= 0). `grains`, when given, keeps only jobs of that grain count.
+  std::vector<TapCost> recent_tap_costs(std::string_view worker_prefix, std::optional<int> grains,
+                                        int limit) const;
 
   int schema_version() const;        // PRAGMA user_version
   std::string journal_mode() const;  // "wal" for files, "memory" for ":memory:"
@@ -454,6 +475,7 @@ class Store {
   mutable Statement select_taps_of_realization_;
   mutable Statement select_positions_;
   mutable Statement select_floor_;
+  mutable Statement select_recent_tap_costs_;
   Statement insert_task_;
   Statement start_job_tasks_;
   Statement end_job_tasks_;

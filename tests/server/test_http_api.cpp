@@ -477,7 +477,8 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
       "/v1/openapi.yaml", "/v1/scene.schema.json", "/v1/jobs/{id}/fit",
       "/v1/jobs/{id}/plots/phi.svg", "/v1/jobs/{id}/observables",
       "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv",
-      "/v1/jobs/{id}/plots/{name}.svg", "/"};
+      "/v1/jobs/{id}/plots/{name}.svg", "/", "/v1/compare", "/v1/compare/phi.svg",
+      "/v1/compare/tau.svg"};
   EXPECT_EQ(documented, expected);
   // Every documented path is routed (a finished job stands in for {id}).
   const std::int64_t id = submit(port, tiny_scene(1));
@@ -485,6 +486,13 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
   for (const auto& p : paths) {
     // Observables of a named kind are tested where a job computes them (test_observables_api).
     if (p.find("{name}") != std::string::npos) continue;
+    // The comparison needs fits, which one tap cannot give: its routes answer, with 200 or 422.
+    if (p.rfind("/v1/compare", 0) == 0) {
+      const Reply r = http_get(port, p + "?jobs=" + std::to_string(id));
+      EXPECT_TRUE(r.status == 200 || (r.status == 422 && r.doc["error"] == "fit did not converge"))
+          << p << ": " << r.status << " " << r.body;
+      continue;
+    }
     const std::string path = std::regex_replace(p, std::regex(R"(\{id\})"), std::to_string(id));
     EXPECT_EQ(http_get(port, path).status, 200) << path;
   }

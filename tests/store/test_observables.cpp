@@ -306,7 +306,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
   }
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 3);
+    EXPECT_EQ(store.schema_version(), kSchemaVersion);
     // The old job, task and tap read as before; no observables.
     EXPECT_EQ(store.job(1)->seed, 7u);
     EXPECT_EQ(store.tasks(1).at(0).worker, "w");
@@ -322,7 +322,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
   Database raw(path);
   Statement v = raw.prepare("PRAGMA user_version");
   ASSERT_TRUE(v.step());
-  EXPECT_EQ(v.column_int64(0), 3);
+  EXPECT_EQ(v.column_int64(0), kSchemaVersion);
   v.reset();
   Statement fk = raw.prepare("SELECT \"table\", on_delete FROM pragma_foreign_key_list('observables')");
   ASSERT_TRUE(fk.step());
@@ -335,7 +335,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
   EXPECT_EQ(fk2.column_text(1), "CASCADE");
   fk2.reset();
   Store again(path);
-  EXPECT_EQ(again.schema_version(), 3);
+  EXPECT_EQ(again.schema_version(), kSchemaVersion);
   EXPECT_EQ(again.observable_index(1).size(), 2u);
 }
 

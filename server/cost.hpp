@@ -1,0 +1,72 @@
+// What a job costs and what its accuracy is (docs/API.md, "Cost and accuracy"): the cost predicted
+// when the job is submitted (steps per tap, wall time per tap and for the whole job, from this
+// machine's measured throughput), the cost measured from its tap records, and the accuracy
+// indicators of the integration (largest overlap, dt/t_c, the restitution the integrator really
+// gives at this dt).
+#pragma once
+
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "engine/records.hpp"
+#include "engine/scene.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server {
+
+// Particle-steps per second of this machine on one core, and where the number comes from.
+struct Throughput {
+  double particle_steps_per_second = 0;
+  std::string basis;   // "store": recent taps of this machine; "calibration": a timed engine run
+  std::string detail;  // what was measured, for people
+  nlohmann::json to_json() const;
+};
+
+// Times the engine on a small pack with the paper's effects and contact law (gravity, contact,
+// friction, fluid drag with the exact local fraction): `grains_per_side`^2 x `layers` grains on a
+// simple cubic lattice compressed by 0.2 % above a rough floor, `steps` steps per run, the median
+// of `runs` runs (after a warm-up run). A lattice is not a settled bed: the number is indicative,
+// and the store's own taps replace it as soon as there are any. About 0.1 s at the defaults.
+Throughput calibrate_throughput(int grains_per_side = 8, int layers = 4, int steps = 1000, int runs = 3);
+
+// The throughput of this machine's most recent taps in the store: tasks whose worker starts with
+// `host_prefix` ("host/"), up to 50 taps of jobs with `grains` grains, or, when there are none, of
+// any grain count: sum of grains x steps over sum of wall seconds. nullopt when there are none.
+std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains);
+
+// The cost of a scene about to be submitted (JSON, docs/API.md): dt, pulse steps (exact:
+// round(pulse_duration / dt), as the engine does), settle steps (the median settle time of the
+// finished taps of earlier jobs in the store with the same grain count and rest criterion,
+// divided by dt; without any, a rough estimate) and preparation steps (likewise from their tap 0),
+// the throughput used, wall seconds per tap, for the preparation, for all realizations (as
+// cost.wall_seconds counts them) and elapsed with `workers` workers free; each estimate names its
+// basis.
+nlohmann::json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput& throughput,
+                            int workers, double now_unix);
+
+// The cost measured from a job's tap records (steps, wall seconds and throughput per tap, the
+// preparation apart) and its ratio to the prediction; null before the first record.
+nlohmann::json measured_cost(const store::JobRow& job, const std::vector<engine::TapRecord>& taps,
+                             const nlohmann::json& prediction);
+
+// A head-on collision of two mobile grains of the scene, integrated by the engine at the scene's
+// dt with only the contact effect: the restitution the discrete integrator gives (relative
+// separation speed over approach speed) against the scene's e. The impact speed sets an overlap
+// of about 1e-3 d; the linear model's restitution does not depend on it.
+struct RestitutionCheck {
+  double scene = 0;       // e asked for
+  double integrated = 0;  // e measured (NaN if the grains never separated)
+  double impact_speed = 0;  // [cm/s]
+  int contact_steps = 0;    // steps in contact
+};
+RestitutionCheck integrated_restitution(const engine::Scene& scene);
+
+// dt, t_c, dt/t_c, the restitution check, the largest overlap / d over all tap records (null
+// before the first) and where it happened.
+nlohmann::json accuracy_json(const engine::Scene& scene, const std::vector<engine::TapRecord>& taps);
+
+}  // namespace taplab::server

@@ -1,0 +1,109 @@
+// Schema 4: the cost predicted for a job when it was submitted, and the tap costs of one machine's
+// workers that the next prediction reads (recent_tap_costs).
+#include "store/store.hpp"
+
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "tests/store/helpers.hpp"
+
+namespace taplab::store {
+namespace {
+
+using engine::TapRecord;
+using namespace taplab::store::test;
+
+NewJob one_realization(int grains) {
+  NewJob j = new_job();
+  j.realizations = 1;
+  j.grains = grains;
+  return j;
+}
+
+TEST(StoreCosts, PredictionRoundTripsAndMustBeJson) {
+  Store st(":memory:");
+  NewJob j = new_job();
+  j.prediction = R"({"steps_per_tap": 22014, "settle_basis": {"kind": "rough"}})";
+  const std::int64_t id = st.create_job(j);
+  ASSERT_TRUE(st.job(id)->prediction.has_value());
+  EXPECT_EQ(*st.job(id)->prediction, *j.prediction);
+  EXPECT_EQ(st.jobs(std::nullopt, 10, 0).front().prediction, j.prediction);
+  // None given: none stored.
+  EXPECT_FALSE(st.job(st.create_job(new_job()))->prediction.has_value());
+  // Not JSON: refused, and no job (nor task) is left behind.
+  const auto before = st.count_jobs(std::nullopt);
+  j.prediction = "{steps: 3";
+  EXPECT_THROW(st.create_job(j), StoreError);
+  EXPECT_EQ(st.count_jobs(std::nullopt), before);
+}
+
+TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
+  TempDir dir;
+  const std::string path = dir.file("v3.db");
+  { Store st(path); }
+  {
+    // Back to schema 3: without the column, as a build of schema 3 left the file.
+    Database raw(path);
+    raw.exec("ALTER TABLE jobs DROP COLUMN prediction");
+    raw.exec("PRAGMA user_version = 3");
+    raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
+             "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
+  }
+  Store st(path);
+  EXPECT_EQ(st.schema_version(), 4);
+  ASSERT_TRUE(st.job(1).has_value());
+  EXPECT_FALSE(st.job(1)->prediction.has_value());
+  EXPECT_EQ(st.job(1)->seed, 7u);
+  NewJob j = new_job();
+  j.prediction = "{\"wall_seconds\": 1.5}";
+  EXPECT_EQ(st.job(st.create_job(j))->prediction, j.prediction);
+}
+
+TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
+  Store st(":memory:");
+  const std::int64_t a = st.create_job(one_realization(100));
+  const std::int64_t b = st.create_job(one_realization(100));
+  const std::int64_t c = st.create_job(one_realization(50));
+  // Jobs a and c run on host A, job b on host B.
+  auto run = [&](std::int64_t job, const std::string& worker, int taps, int grains) {
+    const auto claim = st.claim_task(worker, 60);
+    ASSERT_TRUE(claim.has_value());
+    ASSERT_EQ(claim->job, job);
+    for (int n = 0; n < taps; ++n) st.append_task_tap(job, record(0, n), test::grains(grains, 0), worker, 60);
+  };
+  run(a, "hostA/11/0", 3, 100);
+  run(b, "hostB/12/0", 2, 100);
+  run(c, "hostA/13/1", 2, 50);
+
+  const auto all = st.recent_tap_costs("hostA/", std::nullopt, 100);
+  ASSERT_EQ(all.size(), 5u);
+  const std::vector<std::pair<std::int64_t, int>> order = {{c, 1}, {c, 0}, {a, 2}, {a, 1}, {a, 0}};
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    EXPECT_EQ(all[k].job, order[k].first) << k;
+    EXPECT_EQ(all[k].tap, order[k].second) << k;
+  }
+  // The record's cost fields, bit for bit, and the job's grain count.
+  const TapRecord r = record(0, 2);
+  EXPECT_EQ(all[2].grains, 100);
+  EXPECT_EQ(all[0].grains, 50);
+  EXPECT_EQ(all[2].pulse_steps, r.pulse_steps);
+  EXPECT_EQ(all[2].settle_steps, r.settle_steps);
+  EXPECT_TRUE(same_bits(all[2].settle_time, r.settle_time));
+  EXPECT_TRUE(same_bits(all[2].wall_seconds, r.wall_seconds));
+
+  const auto hundred = st.recent_tap_costs("hostA/", 100, 100);
+  ASSERT_EQ(hundred.size(), 3u);
+  for (const auto& t : hundred) EXPECT_EQ(t.job, a);
+  EXPECT_EQ(st.recent_tap_costs("hostA/", std::nullopt, 2).size(), 2u);
+  EXPECT_EQ(st.recent_tap_costs("hostB/", std::nullopt, 100).size(), 2u);
+  EXPECT_TRUE(st.recent_tap_costs("hostC/", std::nullopt, 100).empty());
+  // The prefix is a prefix, not a pattern: "host" + "_" would match anything in LIKE.
+  EXPECT_TRUE(st.recent_tap_costs("host_/", std::nullopt, 100).empty());
+  EXPECT_THROW(st.recent_tap_costs("", std::nullopt, 10), StoreError);
+  EXPECT_THROW(st.recent_tap_costs("hostA/", std::nullopt, -1), StoreError);
+}
+
+}  // namespace
+}  // namespace taplab::store
