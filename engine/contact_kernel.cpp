@@ -1,6 +1,8 @@
 #include "engine/contact_kernel.hpp"
 
 #include <algorithm>
+#include <bit>
+#include <cstdint>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -51,7 +53,7 @@ template <bool kFriction, bool kFrozen>
 // for every pair and the cases are selects. Divisions and square roots whose result a pair does
 // not use get a harmless operand (1) instead of 0.
 template <ContactLaw kLaw, bool kDampT>
-[[gnu::always_inline]] inline void contact_lanes(
+[[gnu::always_inline]] inline std::int64_t contact_lanes(
     const ContactParams& p, int n, const double* __restrict dxa, const double* __restrict dya,
     const double* __restrict dza, const double* __restrict vxa, const double* __restrict vya,
     const double* __restrict vza, const double* __restrict wxa, const double* __restrict wya,
@@ -65,6 +67,9 @@ template <ContactLaw kLaw, bool kDampT>
   const double kn = p.kn, kt = p.kt, damp_n = p.damp_n, damp_t = p.damp_t, dt = p.dt;
   const double mu2 = p.mu * p.mu;
   const double neg_inv_kt = kt > 0 ? -1.0 / kt : 0.0;
+  // The largest overlap, as the bit pattern of a non-negative double (ordered like its value):
+  // an integer maximum, which vectorises where a floating-point one would not.
+  std::int64_t largest = 0;
   for (int k = 0; k < n; ++k) {
     const double dx = dxa[k], dy = dya[k], dz = dza[k];
     const double r2 = dx * dx + dy * dy + dz * dz;
@@ -83,7 +88,10 @@ template <ContactLaw kLaw, bool kDampT>
     }
     const double vn = vcx * nx + vcy * ny + vcz * nz;
     const double fn = kn * overlap - damp_n * vn;  // along n
-    ov[k] = touch ? overlap : 0.0;
+    const double ov_k = touch ? overlap : 0.0;
+    ov[k] = ov_k;
+    const std::int64_t ov_bits = std::bit_cast<std::int64_t>(ov_k);
+    largest = ov_bits > largest ? ov_bits : largest;
     if constexpr (!kFriction) {
       fx[k] = touch ? fn * nx : 0.0;
       fy[k] = touch ? fn * ny : 0.0;
@@ -151,14 +159,15 @@ template <ContactLaw kLaw, bool kDampT>
       tz[k] = touch ? -R * (nx * fty - ny * ftx) : 0.0;
     }
   }
+  return largest;
 }
 
 // The lanes of block b are the pairs base .. base + n - 1 of the list (restrict: the lane
 // arrays, the springs and the outputs never overlap, which lets the loop run in vector registers).
 template <ContactLaw kLaw, bool kDampT>
-[[gnu::always_inline]] inline void contact_lanes(const ContactParams& p, const Lanes& b,
-                                                 const PairArrays& a, int base, int n) {
-  contact_lanes<kLaw, kDampT>(p, n, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy, b.wz,
+[[gnu::always_inline]] inline std::int64_t contact_lanes(const ContactParams& p, const Lanes& b,
+                                                         const PairArrays& a, int base, int n) {
+  return contact_lanes<kLaw, kDampT>(p, n, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy, b.wz,
                               a.sx + base, a.sy + base, a.sz + base, a.fx + base, a.fy + base,
                               a.fz + base, a.tx + base, a.ty + base, a.tz + base,
                               a.overlap + base);
@@ -172,32 +181,32 @@ template <ContactLaw kLaw, bool kDampT>
 #define TAPLAB_KERNEL_ISAS 1
 #endif
 
-using LanesFn = void (*)(const ContactParams&, const Lanes&, const PairArrays&, int, int);
+using LanesFn = std::int64_t (*)(const ContactParams&, const Lanes&, const PairArrays&, int, int);
 
 struct Kernels {
   LanesFn advance, advance_damped, fixed, fixed_damped, frictionless;
 };
 
 #define TAPLAB_KERNELS(suffix, attributes)                                                       \
-  attributes void advance_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a, \
+  attributes std::int64_t advance_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a, \
                                    int base, int n) {                                           \
-    contact_lanes<ContactLaw::advance, false>(p, b, a, base, n);                                \
+    return contact_lanes<ContactLaw::advance, false>(p, b, a, base, n);                                \
   }                                                                                             \
-  attributes void advance_damped_##suffix(const ContactParams& p, const Lanes& b,               \
+  attributes std::int64_t advance_damped_##suffix(const ContactParams& p, const Lanes& b,               \
                                           const PairArrays& a, int base, int n) {               \
-    contact_lanes<ContactLaw::advance, true>(p, b, a, base, n);                                 \
+    return contact_lanes<ContactLaw::advance, true>(p, b, a, base, n);                                 \
   }                                                                                             \
-  attributes void fixed_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a,   \
+  attributes std::int64_t fixed_##suffix(const ContactParams& p, const Lanes& b, const PairArrays& a,   \
                                  int base, int n) {                                             \
-    contact_lanes<ContactLaw::fixed, false>(p, b, a, base, n);                                  \
+    return contact_lanes<ContactLaw::fixed, false>(p, b, a, base, n);                                  \
   }                                                                                             \
-  attributes void fixed_damped_##suffix(const ContactParams& p, const Lanes& b,                 \
+  attributes std::int64_t fixed_damped_##suffix(const ContactParams& p, const Lanes& b,                 \
                                         const PairArrays& a, int base, int n) {                 \
-    contact_lanes<ContactLaw::fixed, true>(p, b, a, base, n);                                   \
+    return contact_lanes<ContactLaw::fixed, true>(p, b, a, base, n);                                   \
   }                                                                                             \
-  attributes void frictionless_##suffix(const ContactParams& p, const Lanes& b,                 \
+  attributes std::int64_t frictionless_##suffix(const ContactParams& p, const Lanes& b,                 \
                                         const PairArrays& a, int base, int n) {                 \
-    contact_lanes<ContactLaw::frictionless, false>(p, b, a, base, n);                           \
+    return contact_lanes<ContactLaw::frictionless, false>(p, b, a, base, n);                           \
   }                                                                                             \
   constexpr Kernels kernels_##suffix = {advance_##suffix, advance_damped_##suffix,              \
                                         fixed_##suffix, fixed_damped_##suffix,                  \
@@ -251,14 +260,16 @@ Active& active() {
 }
 
 template <bool kFriction, bool kFrozen>
-void contact_blocks(LanesFn lanes, const ContactParams& p, const GrainArrays& g,
-                    const PairArrays& a, int k0, int k1) {
+std::int64_t contact_blocks(LanesFn lanes, const ContactParams& p, const GrainArrays& g,
+                            const PairArrays& a, int k0, int k1) {
   Lanes b;
+  std::int64_t largest = 0;
   for (int base = k0; base < k1; base += Lanes::kSize) {
     const int n = std::min(Lanes::kSize, k1 - base);
     gather<kFriction, kFrozen>(g, a, base, n, b);
-    lanes(p, b, a, base, n);
+    largest = std::max(largest, lanes(p, b, a, base, n));
   }
+  return largest;
 }
 
 }  // namespace
@@ -291,16 +302,17 @@ double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const 
   LanesFn lanes = fn.frictionless;
   if (law == ContactLaw::advance) lanes = damped ? fn.advance_damped : fn.advance;
   if (law == ContactLaw::fixed) lanes = damped ? fn.fixed_damped : fn.fixed;
+  std::int64_t largest = 0;
   if (law != ContactLaw::frictionless) {
-    if (frozen) contact_blocks<true, true>(lanes, p, g, pairs, k0, k1);
-    else contact_blocks<true, false>(lanes, p, g, pairs, k0, k1);
+    if (frozen) largest = contact_blocks<true, true>(lanes, p, g, pairs, k0, k1);
+    else largest = contact_blocks<true, false>(lanes, p, g, pairs, k0, k1);
   } else {
-    if (frozen) contact_blocks<false, true>(lanes, p, g, pairs, k0, k1);
-    else contact_blocks<false, false>(lanes, p, g, pairs, k0, k1);
+    if (frozen) largest = contact_blocks<false, true>(lanes, p, g, pairs, k0, k1);
+    else largest = contact_blocks<false, false>(lanes, p, g, pairs, k0, k1);
   }
-  double largest = 0.0;
-  for (int k = k0; k < k1; ++k) largest = std::max(largest, pairs.overlap[k]);
-  return largest;
+  // The overlaps are >= 0 (non-finite states are check_sane's to report): their bit patterns
+  // order like their values.
+  return std::bit_cast<double>(largest);
 }
 
 }  // namespace taplab::engine

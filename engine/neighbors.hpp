@@ -101,6 +101,10 @@ class NeighborList {
   bool stale(std::span<const Vec3> pos) const;
   // The same test for the mobile grains [begin, end) only (a thread's share).
   bool stale(std::span<const Vec3> pos, int begin, int end) const;
+  // The test for one grain, for loops that move the grains anyway; a list never built is stale.
+  bool moved_too_far(std::size_t i, const Vec3& p) const {
+    return i >= at_build_.size() || norm2(p - at_build_[i]) > half_skin2_;
+  }
 
   PairList mobile;  // mobile-mobile
   PairList frozen;  // mobile-frozen

@@ -528,7 +528,9 @@ void Simulation::compute_forces(bool advance_springs) {
 // Integration: velocity Verlet, with the drag integrated exactly over the step.
 
 template <bool kDrag, bool kRotation>
-void Simulation::integrate_first_half(int g0, int g1) {
+bool Simulation::integrate_first_half(int g0, int g1) {
+  bool stale = false;  // some grain moved more than half the skin since the list was built
+  const bool listed = needs_.neighbors;
   const double dt = model_.dt;
   const double half_dt_m = 0.5 * dt / model_.mass;
   const double half_dt_i = 0.5 * dt / model_.inertia;
@@ -547,7 +549,9 @@ void Simulation::integrate_first_half(int g0, int g1) {
       x += v * dt;
     }
     if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
+    stale |= listed && nlist_.moved_too_far(static_cast<std::size_t>(i), x);
   }
+  return stale;
 }
 
 template <bool kDrag, bool kRotation>
@@ -575,8 +579,7 @@ void Simulation::run_steps(std::int64_t steps) {
     std::int64_t since = since_at_start;  // every member keeps the same count
     double max_overlap = max_overlap_;
     for (std::int64_t s = 0; s < steps; ++s) {
-      integrate_first_half<kDrag, kRotation>(g0, g1);
-      stale_flags_[m] = needs_.neighbors && nlist_.stale(s_.x, g0, g1);
+      stale_flags_[m] = integrate_first_half<kDrag, kRotation>(g0, g1);
       barrier();
       bool rebuild = false;
       for (int q = 0; q < members; ++q) rebuild |= stale_flags_[q] != 0;

@@ -161,7 +161,8 @@ class Simulation {
   void grain_pass(int g0, int g1, double& max_overlap);
   template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
   void grain_pass(int g0, int g1, double& max_overlap);
-  template <bool kDrag, bool kRotation> void integrate_first_half(int g0, int g1);
+  // Returns whether one of the grains moved more than half the skin since the list was built.
+  template <bool kDrag, bool kRotation> bool integrate_first_half(int g0, int g1);
   template <bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   template <Kernel kMode, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   void barrier();
