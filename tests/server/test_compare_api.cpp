@@ -10,12 +10,7 @@
 namespace taplab::server::test {
 namespace {
 
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
-    ++n;
-  return n;
-}
+using taplab::test::count;
 
 std::string id_text(std::int64_t id) { return std::to_string(id); }
 

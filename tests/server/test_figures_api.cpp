@@ -11,12 +11,7 @@
 namespace taplab::server::test {
 namespace {
 
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
-    ++n;
-  return n;
-}
+using taplab::test::count;
 
 // A plot that must render: 200, an SVG document, well-formed.
 std::string svg_ok(int port, const std::string& path) {

@@ -17,12 +17,7 @@ using server::ComparedJob;
 
 namespace {
 
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
-    ++n;
-  return n;
-}
+using taplab::test::count;
 
 int status_of(const std::function<void()>& f) {
   try {

@@ -25,12 +25,7 @@ using taplab::test::check_xml;
 
 namespace {
 
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
-    ++n;
-  return n;
-}
+using taplab::test::count;
 
 std::string group(const std::string& svg, const std::string& cls, int index) {
   const std::string tag = "<g class=\"" + cls + "\" data-index=\"" + std::to_string(index) + "\"";

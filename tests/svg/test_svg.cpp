@@ -21,12 +21,7 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
-    ++n;
-  return n;
-}
+using taplab::test::count;
 
 // The `d` of the first path inside the group of series `index`.
 std::string series_path(const std::string& svg, int index) {

@@ -15,6 +15,14 @@
 
 namespace taplab::test {
 
+// How many times `what` occurs in `s`, not overlapping (counting elements, labels, markers).
+inline std::size_t count(const std::string& s, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + what.size()))
+    ++n;
+  return n;
+}
+
 struct XmlElement {
   std::string name;
   std::vector<std::pair<std::string, std::string>> attributes;  // values as written (escaped)
