@@ -41,17 +41,6 @@ constexpr double kPourQuietStrict = 0.4;   // [s] after a pour's fall, strict cr
 
 json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
 
-std::string iso_time(double unix_seconds) {
-  const std::time_t t = static_cast<std::time_t>(std::floor(unix_seconds));
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[40];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
-  char out[48];
-  std::snprintf(out, sizeof out, "%s.%03dZ", buf,
-                static_cast<int>((unix_seconds - std::floor(unix_seconds)) * 1000));
-  return out;
-}
 
 std::string number(double v) {
   char buf[32];
@@ -129,6 +118,18 @@ History history_of(const engine::Scene& scene, store::Store& st) {
 }
 
 }  // namespace
+
+std::string iso_time(double unix_seconds) {
+  const std::time_t t = static_cast<std::time_t>(std::floor(unix_seconds));
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[40];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  char out[48];
+  std::snprintf(out, sizeof out, "%s.%03dZ", buf,
+                static_cast<int>((unix_seconds - std::floor(unix_seconds)) * 1000));
+  return out;
+}
 
 json Throughput::to_json() const {
   return {{"particle_steps_per_second", particle_steps_per_second}, {"basis", basis}, {"detail", detail}};

@@ -69,4 +69,7 @@ RestitutionCheck integrated_restitution(const engine::Scene& scene);
 // before the first) and where it happened.
 nlohmann::json accuracy_json(const engine::Scene& scene, const std::vector<engine::TapRecord>& taps);
 
+// Seconds since the epoch as UTC ISO 8601 with milliseconds: "2026-12-13T07:30:45.123Z".
+std::string iso_time(double unix_seconds);
+
 }  // namespace taplab::server

@@ -21,6 +21,7 @@
 #include "api/scene_json.hpp"
 #include "engine/effects.hpp"
 #include "server/compare.hpp"
+#include "server/cost.hpp"
 #include "server/embedded.hpp"
 #include "server/log.hpp"
 #include "server/observe.hpp"
@@ -58,16 +59,7 @@ void error_reply(httplib::Response& rs, int code, const std::string& error,
 }
 
 std::string iso_time(std::optional<double> unix_seconds) {
-  if (!unix_seconds) return "";
-  const std::time_t t = static_cast<std::time_t>(std::floor(*unix_seconds));
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[40];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
-  char out[48];
-  std::snprintf(out, sizeof out, "%s.%03dZ", buf,
-                static_cast<int>((*unix_seconds - std::floor(*unix_seconds)) * 1000));
-  return out;
+  return unix_seconds ? server::iso_time(*unix_seconds) : std::string();
 }
 
 json nullable_time(std::optional<double> t) { return t ? json(iso_time(t)) : json(nullptr); }
