@@ -181,8 +181,13 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           steps_before = real->simulation().steps();
           return s;
         };
+        // The record first, then its steps: function arguments have no evaluation order, and
+        // steps_now() before the tap would count the previous tap's steps.
         if (tap_protocol) {
-          emit(real->prepare(), steps_now());
+          {
+            const engine::TapRecord rec = real->prepare();
+            emit(rec, steps_now());
+          }
           if (r == 0) {
             const double a = real->simulation().mean_drag_coefficient();
             if (a > 0) {
@@ -192,9 +197,13 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                         << scene.protocol.fluid_velocity << " cm/s)\n";
             }
           }
-          for (int n = 1; n <= taps; ++n) emit(real->tap(n), steps_now());
+          for (int n = 1; n <= taps; ++n) {
+            const engine::TapRecord rec = real->tap(n);
+            emit(rec, steps_now());
+          }
         } else {
-          emit(real->run_for_duration(), steps_now());
+          const engine::TapRecord rec = real->run_for_duration();
+          emit(rec, steps_now());
         }
         if (r == 0) {
           std::lock_guard lock(mu);

@@ -179,5 +179,23 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   EXPECT_EQ(a.job(id)->status, "done");
 }
 
+// `taplab run` counts each tap's own steps in the job's cost (the record and its steps used to be
+// two arguments of one call, evaluated in no set order: each tap was charged the previous one's).
+TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
+  TempDir dir;
+  const std::string scene_path = dir.file("scene.json");
+  write_text(scene_path, tiny_scene(3, 1, 5).dump());
+  const std::string db_path = dir.file("run.db");
+  Child run({taplab_binary(), "run", scene_path, "--db", db_path}, dir.file("run.log"));
+  ASSERT_TRUE(exited_with(run.wait_exit(120), 0)) << run.log();
+  taplab::store::Store db(db_path);
+  const auto job = db.job(1);
+  ASSERT_TRUE(job);
+  std::int64_t steps = 0;
+  for (const auto& rec : db.taps(1)) steps += rec.pulse_steps + rec.settle_steps;
+  EXPECT_GT(steps, 0);
+  EXPECT_EQ(job->steps, steps);
+}
+
 }  // namespace
 }  // namespace taplab::server::test
