@@ -3,7 +3,8 @@
 # Two ways in:
 #  - from the top-level build, once its CMakeLists.txt has `add_subdirectory(bench)`;
 #  - on its own, `cmake -S bench -B BUILD_DIR`: the repository is then pulled in as a
-#    subproject (tests off) and only the engine library and this program are built.
+#    subproject (tests off, EXCLUDE_FROM_ALL) and only the libraries the bench programs link are
+#    built (the scripts build one program each: `--target taplab_bench` needs only the engine).
 cmake_minimum_required(VERSION 3.25)
 
 if(NOT TARGET taplab_engine)
@@ -26,3 +27,39 @@ add_executable(taplab_bench bench_engine.cpp)
 target_compile_features(taplab_bench PRIVATE cxx_std_20)
 target_compile_options(taplab_bench PRIVATE -Wall -Wextra)
 target_link_libraries(taplab_bench PRIVATE taplab_engine)
+
+# taplab_bench_voronoi: taplab's CGAL Voronoi volumes against voro++ (README.md). voro++ (Debian
+# voro++-dev) is a dependency of this benchmark only: without it the target is skipped and
+# nothing else changes.
+find_path(VOROPP_INCLUDE_DIR voro++/voro++.hh)
+find_library(VOROPP_LIBRARY NAMES voro++)
+if(VOROPP_INCLUDE_DIR AND VOROPP_LIBRARY)
+  add_executable(taplab_bench_voronoi bench_voronoi.cpp)
+  target_compile_features(taplab_bench_voronoi PRIVATE cxx_std_20)
+  target_compile_options(taplab_bench_voronoi PRIVATE -Wall -Wextra)
+  target_include_directories(taplab_bench_voronoi SYSTEM PRIVATE ${VOROPP_INCLUDE_DIR})
+  target_link_libraries(taplab_bench_voronoi PRIVATE taplab_observables ${VOROPP_LIBRARY})
+else()
+  message(STATUS "bench: voro++ not found (Debian: voro++-dev), taplab_bench_voronoi is skipped")
+endif()
+
+# taplab_bench_store: the cost of storing a tap against the tap (README.md); the real store and
+# the service's observables.
+add_executable(taplab_bench_store bench_store.cpp)
+target_compile_features(taplab_bench_store PRIVATE cxx_std_20)
+target_compile_options(taplab_bench_store PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_bench_store PRIVATE taplab_server)
+
+# taplab_bench_memory: the engine's memory per grain (README.md). Its own program: it replaces
+# the global operator new and delete to count the bytes allocated.
+add_executable(taplab_bench_memory bench_memory.cpp)
+target_compile_features(taplab_bench_memory PRIVATE cxx_std_20)
+target_compile_options(taplab_bench_memory PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_bench_memory PRIVATE taplab_engine)
+
+# taplab_accuracy: what each numerical knob costs and buys (docs/ACCURACY.md); the engine, and the
+# service's SVG renderer for the error-against-cost plot.
+add_executable(taplab_accuracy bench_accuracy.cpp)
+target_compile_features(taplab_accuracy PRIVATE cxx_std_20)
+target_compile_options(taplab_accuracy PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_accuracy PRIVATE taplab_server)

@@ -15,27 +15,31 @@ namespace taplab::observables {
 
 using Vec3 = engine::Vec3;
 
-// The starting image margin when the caller gives none: 2.5 mean spacings
-// (side^2 (z_hi - z_lo) / n)^(1/3), and never less than `at_least` (in the caller's length unit;
-// the default 2.0 is 2 d for the paper's d = 1 cm: DEPENDENCIES.md measured 1.5 d to give 5 %
-// errors in a pack). It is only a start: voronoi_cells() verifies it and grows it when needed.
+// The image margin when the caller gives none: 1.5 mean spacings (side^2 (z_hi - z_lo) / n)^(1/3),
+// and never less than `at_least` (in the caller's length unit; the default 1.0 is d for the
+// paper's d = 1 cm). It only sets the cost: voronoi_cells() verifies every cell and adds the
+// images a thin margin left out. Of the starts tried on a settled bed and a 50 000-grain pack
+// (1.0-2.5 spacings, bench/run_voronoi.sh), 1.5 was as fast as any.
 double default_voronoi_margin(std::size_t n, double side, double z_lo, double z_hi,
-                              double at_least = 2.0);
+                              double at_least = 1.0);
 
 struct VoronoiOptions {
-  // Width of the layer of periodic and mirror images around the box [length]; absent:
+  // Width of the layer of periodic and mirror images inserted around the box from the start
+  // [length] (images beyond it are added where a cell needs them); absent:
   // default_voronoi_margin(n, side, z_lo, z_hi, margin_at_least).
   std::optional<double> margin;
-  double margin_at_least = 2.0;
+  double margin_at_least = 1.0;
   // z periodic with period z_hi - z_lo instead of flat walls (bulk lattices, tests).
   bool periodic_z = false;
 };
 
 struct VoronoiCells {
   std::vector<double> volumes;   // one per generator, in the generators' order [length^3]
-  double margin_xy = 0;          // the margins that passed the exactness check [length]
+  double margin_xy = 0;          // the margins of the images inserted from the start [length]
   double margin_z = 0;
   int attempts = 0;              // tessellations built (1 unless the margin had to grow)
+  int rounds = 0;                // exactness checks in the last one (1 unless images were added)
+  std::size_t images_added = 0;  // images beyond the margins that the check found and inserted
   std::size_t points = 0;        // generators + images in the last tessellation
 };
 
@@ -49,15 +53,18 @@ struct VoronoiCells {
 // generators, their periodic images with x or y within `margin` outside the box and the mirror
 // images within `margin` beyond each wall. The cell of a generator is the dual of its Delaunay
 // star: for each Delaunay edge (p, q) the Voronoi face is the polygon of the circumcentres of the
-// tetrahedra around the edge; the cell volume is the sum of the tetrahedra from p to a fan
-// triangulation of every face.
-// Exactness check: when the circumsphere of every tetrahedron incident to a generator lies inside
-// the region where all images are present, those tetrahedra are Delaunay for the infinite
-// periodic-mirrored point set, so the cell is exact. If any fails (or a cell is unbounded), the
-// margin it crossed (x-y or z, separately) is multiplied by 1.5 and the tessellation rebuilt, so
-// the result never depends on the margin, only the cost. Cost: a 1600-grain bed with its floor,
-// walls at z = 0 and the pack top, takes ~65 ms (two attempts: the large empty circumspheres
-// under the top wall need a 3.7 d margin in x-y), ~6400 points.
+// tetrahedra around the edge; the cell volume is the sum of the pyramids from p on its faces.
+// Exactness check: a cell is exact when the circumsphere of every tetrahedron incident to its
+// generator holds no point of the infinite periodic-mirrored set. A sphere inside the region
+// where all images are present holds none; one reaching beyond it is searched for the images left
+// out (a grid of the generators), the one nearest its centre is inserted, and the generators next
+// to it are checked again, until every cell passes. So the result never depends on the margin,
+// only the cost. A margin so thin that a generator lies on the hull of the triangulation (or a
+// circumsphere is larger than the box) is multiplied by 1.5 and the tessellation rebuilt.
+// Cost (bench/README.md, run_voronoi.sh; 2-core EPYC VM): the settled 1600-grain bed with its
+// floor, walls at z = 0 and d above the top, takes ~15 ms (3173 points, one tessellation, 3
+// rounds, 44 images added), 1.00-1.13x voro++; 52 195 grains 0.5-0.7 s, 1.18-1.34x voro++. The
+// first call of a thread takes ~20-30 % more: later calls reuse CGAL's memory (voronoi.cpp).
 //
 // A generator exactly on a wall is its own mirror image: its cell is symmetric about the wall and
 // the half inside the box is reported. The cells of all generators add up to side^2 (z_hi - z_lo).

@@ -631,7 +631,7 @@ Result analyze(const Packing& packing, const Options& options) {
 
   if (wants("voronoi")) guarded("voronoi", [&] {
     observables::VoronoiOptions vo;
-    vo.margin_at_least = 2.0 * d;  // 2 d: the library's start, in this packing's length unit
+    vo.margin_at_least = 1.0 * d;  // the library's floor (1 d), in this packing's length unit
     const auto cells = observables::voronoi_cells(all, side, z_lo, z_hi, vo);
     std::vector<double> bulk_v;
     for (int k : bulk) bulk_v.push_back(cells.volumes[k]);

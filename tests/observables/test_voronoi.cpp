@@ -125,9 +125,44 @@ TEST(Voronoi, AThinMarginIsGrownUntilTheCellsAreExact) {
   EXPECT_EQ(wide.attempts, 1);
   for (std::size_t i = 0; i < x.size(); ++i)
     ASSERT_NEAR(thin.volumes[i], wide.volumes[i], 1e-12 * wide.volumes[i]);
-  // The default margin: 2.5 spacings, at least 2.
-  EXPECT_DOUBLE_EQ(default_voronoi_margin(125, 5.0, 0.0, 5.0), 2.5);
-  EXPECT_DOUBLE_EQ(default_voronoi_margin(125000, 5.0, 0.0, 5.0), 2.0);
+  // The default margin: 1.5 spacings, at least 1.
+  EXPECT_DOUBLE_EQ(default_voronoi_margin(125, 5.0, 0.0, 5.0), 1.5);
+  EXPECT_DOUBLE_EQ(default_voronoi_margin(125000, 5.0, 0.0, 5.0), 1.0);
+}
+
+TEST(Voronoi, ImagesAThinMarginLeftOutAreAddedWhereACellNeedsThem) {
+  // A pack with a rough top and the service's top wall, d above the highest centre: the cells of
+  // the grains in the dips of the surface reach the wall, and need mirror images from deeper than
+  // a thin margin. The check finds them inside circumspheres and inserts them, without a rebuild;
+  // the cells are those of a margin wide enough to hold every image from the start.
+  engine::Random rng(13);
+  const double side = 6.0;
+  std::vector<Vec3> x;
+  for (const auto& p : test::uniform_points(400, side, 0.5, 6.0, rng))
+    if (p.z < 4.0 + 1.5 * std::sin(p.x) * std::cos(p.y)) x.push_back(p);
+  double top = 0;
+  for (const auto& p : x) top = std::max(top, p.z);
+  const double z_hi = top + 1.0;
+  const auto thin = voronoi_cells(x, side, 0.0, z_hi, margin(1.0));
+  const auto wide = voronoi_cells(x, side, 0.0, z_hi, margin(8.0));
+  EXPECT_EQ(thin.attempts, 1);
+  EXPECT_GT(thin.images_added, 0u);
+  EXPECT_GT(thin.rounds, 1);
+  EXPECT_LT(thin.points, wide.points);
+  EXPECT_EQ(wide.images_added, 0u);
+  for (std::size_t i = 0; i < x.size(); ++i)
+    ASSERT_NEAR(thin.volumes[i], wide.volumes[i], 1e-12 * wide.volumes[i]) << "cell " << i;
+  EXPECT_NEAR(total(thin.volumes) / (side * side * z_hi), 1.0, 1e-12);
+}
+
+TEST(Voronoi, TheSameInputsGiveTheSameBits) {
+  // A resumed task recomputes a tap's observables and must store the same bits: the second call
+  // runs on the memory the first one left to the thread (voronoi.cpp keeps CGAL's blocks).
+  engine::Random rng(17);
+  const auto x = test::uniform_points(500, 6.0, 0.0, 6.0, rng);
+  const auto first = voronoi_volumes(x, 6.0, 0.0, 6.5);
+  const auto again = voronoi_volumes(x, 6.0, 0.0, 6.5);
+  EXPECT_EQ(first, again);
 }
 
 TEST(Voronoi, UnwrappedPositionsGiveTheSameCells) {
