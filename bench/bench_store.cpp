@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "api/scene_json.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
@@ -46,18 +47,9 @@ using eng::Vec3;
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
+using taplab::bench::Clock;
+using taplab::bench::median;
+using taplab::bench::seconds_since;
 
 constexpr int kCheckpointEvery = 5;     // WorkerOptions::checkpoint_every
 constexpr double kLeaseSeconds = 30.0;  // WorkerOptions::lease_seconds

@@ -46,6 +46,7 @@
 
 #include <voro++/voro++.hh>
 
+#include "bench/bench_util.hpp"
 #include "engine/protocol.hpp"
 #include "engine/random.hpp"
 #include "engine/scene.hpp"
@@ -58,17 +59,9 @@ using eng::Vec3;
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
+using taplab::bench::Clock;
+using taplab::bench::median;
+using taplab::bench::seconds_since;
 
 struct Packing {
   std::string name, description;

@@ -13,33 +13,20 @@ set -euo pipefail
 
 BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
+. "$BENCH_DIR/common.sh"
 WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 TAPS=${TAPS:-1}
 export LC_ALL=C
 
 mkdir -p "$WORK" "$BENCH_DIR/results"
 
-echo "building taplab_bench_memory (Release) ..." >&2
-cmake -S "$BENCH_DIR" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release > "$WORK/memory-build.log" 2>&1 ||
-  { cat "$WORK/memory-build.log" >&2; exit 1; }
-cmake --build "$BUILD" -j1 --target taplab_bench_memory >> "$WORK/memory-build.log" 2>&1 ||
-  { cat "$WORK/memory-build.log" >&2; exit 1; }
-BIN=$BUILD/taplab_bench_memory
+bench_build taplab_bench_memory "$WORK/memory-build.log"
 
-cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
-cores=$(grep -c '^processor' /proc/cpuinfo)
-slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
-       -e 's/^-//' -e 's/-$//')
-OUT="$BENCH_DIR/results/$(date +%F)-memory-${slug}-${cores}cores.txt"
-exec > >(tee "$OUT")
+bench_results "memory-"
 
 echo "taplab: the engine's memory per grain, $(date -u '+%F %H:%M UTC')"
 echo
-echo "Machine"
-echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo)"
-echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
-echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
-echo "  compiler:  $(c++ --version | head -1)"
+bench_machine
 echo "  glibc:     $(ldd --version | head -1)"
 echo
 echo "Heap bytes counted by replacing operator new/delete (malloc_usable_size of every block):"

@@ -17,6 +17,7 @@ set -euo pipefail
 
 BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
+. "$BENCH_DIR/common.sh"
 WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 TAPS=${TAPS:-200}
 MEASURED_TAPS=${MEASURED_TAPS:-3}
@@ -25,27 +26,13 @@ export LC_ALL=C
 
 mkdir -p "$WORK/store" "$BENCH_DIR/results"
 
-echo "building taplab_bench_store (Release) ..." >&2
-cmake -S "$BENCH_DIR" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release > "$WORK/store/build.log" 2>&1 ||
-  { cat "$WORK/store/build.log" >&2; exit 1; }
-cmake --build "$BUILD" -j1 --target taplab_bench_store >> "$WORK/store/build.log" 2>&1 ||
-  { cat "$WORK/store/build.log" >&2; exit 1; }
-BIN=$BUILD/taplab_bench_store
+bench_build taplab_bench_store "$WORK/store/build.log"
 
-cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
-cores=$(grep -c '^processor' /proc/cpuinfo)
-slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
-       -e 's/^-//' -e 's/-$//')
-OUT="$BENCH_DIR/results/$(date +%F)-store-${slug}-${cores}cores.txt"
-exec > >(tee "$OUT")
+bench_results "store-"
 
 echo "taplab: the cost of storing a tap against the tap, $(date -u '+%F %H:%M UTC')"
 echo
-echo "Machine"
-echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo; $(awk -F': *' '/^cpu MHz/ {print $2 " MHz"; exit}' /proc/cpuinfo))"
-echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
-echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
-echo "  compiler:  $(c++ --version | head -1)"
+bench_machine
 echo "  SQLite:    $(sqlite3 --version 2>/dev/null | cut -d' ' -f1 || echo '?') (Debian libsqlite3-dev $(dpkg-query -W -f='${Version}' libsqlite3-dev 2>/dev/null || echo '?'))"
 echo "  store on:  $(df -T "$WORK/store" | awk 'NR == 2 {print $2 " (" $1 ")"}')"
 echo "  load:      $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at start"

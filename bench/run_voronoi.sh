@@ -15,6 +15,7 @@ set -euo pipefail
 
 BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
+. "$BENCH_DIR/common.sh"
 WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 RUNS=${RUNS:-5}
 export LC_ALL=C
@@ -32,12 +33,7 @@ if ! dpkg-query -W -f='${Status}' voro++-dev 2>/dev/null | grep -q "install ok i
 fi
 
 # --- 2. Build (Release) -----------------------------------------------------------------------
-echo "building taplab_bench_voronoi (Release) ..." >&2
-cmake -S "$BENCH_DIR" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release > "$WORK/voronoi/build.log" 2>&1 ||
-  { cat "$WORK/voronoi/build.log" >&2; exit 1; }
-cmake --build "$BUILD" -j1 --target taplab_bench_voronoi >> "$WORK/voronoi/build.log" 2>&1 ||
-  { cat "$WORK/voronoi/build.log" >&2; exit 1; }
-BIN=$BUILD/taplab_bench_voronoi
+bench_build taplab_bench_voronoi "$WORK/voronoi/build.log"
 
 for s in bed_1600 dense_50000; do
   f="$WORK/voronoi/$s.pack"
@@ -45,20 +41,11 @@ for s in bed_1600 dense_50000; do
 done
 
 # --- Output file ------------------------------------------------------------------------------
-cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
-cores=$(grep -c '^processor' /proc/cpuinfo)
-slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
-       -e 's/^-//' -e 's/-$//')
-OUT="$BENCH_DIR/results/$(date +%F)-voronoi-${slug}-${cores}cores.txt"
-exec > >(tee "$OUT")
+bench_results "voronoi-"
 
 echo "taplab (CGAL) vs voro++ Voronoi volumes, $(date -u '+%F %H:%M UTC')"
 echo
-echo "Machine"
-echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo; $(awk -F': *' '/^cpu MHz/ {print $2 " MHz"; exit}' /proc/cpuinfo))"
-echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
-echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
-echo "  compiler:  $(c++ --version | head -1)"
+bench_machine
 echo "  CGAL:      Debian package libcgal-dev $(dpkg-query -W -f='${Version}' libcgal-dev 2>/dev/null || echo '?')"
 echo "  voro++:    Debian package voro++-dev $(dpkg-query -W -f='${Version}' voro++-dev 2>/dev/null || echo '?')"
 echo "  load:      $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at start"

@@ -16,6 +16,7 @@ set -euo pipefail
 
 BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
+. "$BENCH_DIR/common.sh"
 WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 RUNS=${RUNS:-5}
 STEPS_1600=${STEPS_1600:-100000}
@@ -27,12 +28,7 @@ export LC_ALL=C
 mkdir -p "$WORK" "$BENCH_DIR/results"
 
 # --- 1. Build (Release) -----------------------------------------------------------------------
-echo "building taplab_bench (Release) ..." >&2
-cmake -S "$BENCH_DIR" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release > "$WORK/build.log" 2>&1 ||
-  { cat "$WORK/build.log" >&2; exit 1; }
-cmake --build "$BUILD" -j1 --target taplab_bench >> "$WORK/build.log" 2>&1 ||
-  { cat "$WORK/build.log" >&2; exit 1; }
-BIN=$BUILD/taplab_bench
+bench_build taplab_bench "$WORK/build.log"
 
 # --- 2. LAMMPS --------------------------------------------------------------------------------
 if ! command -v lmp > /dev/null; then
@@ -54,21 +50,12 @@ for s in bed_1600 bed_6400 pour_1600; do
 done
 
 # --- Output file ------------------------------------------------------------------------------
-cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
-cores=$(grep -c '^processor' /proc/cpuinfo)  # not nproc: it follows OMP_NUM_THREADS
-slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
-       -e 's/^-//' -e 's/-$//')
-OUT="$BENCH_DIR/results/$(date +%F)-${slug}-${cores}cores.txt"
-exec > >(tee "$OUT")
+bench_results ""
 
 lammps_banner=$(lmp -h 2>/dev/null | grep -m1 "Simulator" | sed "s/^ *//" || true)
 echo "taplab vs LAMMPS gran/hooke/history, $(date -u '+%F %H:%M UTC')"
 echo
-echo "Machine"
-echo "  CPU:       $cpu_model ($cores logical cores in /proc/cpuinfo; $(awk -F': *' '/^cpu MHz/ {print $2 " MHz"; exit}' /proc/cpuinfo))"
-echo "  memory:    $(awk '/^MemTotal/ {printf "%.1f GiB", $2 / 1048576}' /proc/meminfo)"
-echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
-echo "  compiler:  $(c++ --version | head -1)"
+bench_machine
 echo "  kernel:    taplab's contact kernel runs with $("$BIN" run bed_1600 0 --dir "$WORK" | awk '{for (k = 1; k < NF; ++k) if ($k == "isa") print $(k + 1)}') instructions (the widest this CPU has)"
 echo "  LAMMPS:    $lammps_banner; Debian package lammps $(dpkg-query -W -f='${Version}' lammps 2>/dev/null || echo '?')"
 echo "  load:      $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at start"
