@@ -129,16 +129,4 @@ void NeighborList::build(std::span<const Vec3> pos, int n_mobile, double L, doub
   ++builds;
 }
 
-bool NeighborList::stale(std::span<const Vec3> pos) const {
-  if (at_build_.empty() && !pos.empty()) return true;
-  return stale(pos, 0, static_cast<int>(at_build_.size()));
-}
-
-bool NeighborList::stale(std::span<const Vec3> pos, int begin, int end) const {
-  if (at_build_.empty()) return begin < end;
-  for (int i = begin; i < end; ++i)
-    if (norm2(pos[i] - at_build_[i]) > half_skin2_) return true;
-  return false;
-}
-
 }  // namespace taplab::engine

@@ -97,11 +97,8 @@ class NeighborList {
   void build(std::span<const Vec3> pos, int n_mobile, double L, double cutoff, double skin,
              bool history);
 
-  // True once some mobile grain has moved more than half the skin since the last build.
-  bool stale(std::span<const Vec3> pos) const;
-  // The same test for the mobile grains [begin, end) only (a thread's share).
-  bool stale(std::span<const Vec3> pos, int begin, int end) const;
-  // The test for one grain, for loops that move the grains anyway; a list never built is stale.
+  // True once mobile grain i, now at p, has moved more than half the skin since the last build
+  // (the integrator asks as it moves each grain); a list never built is stale.
   bool moved_too_far(std::size_t i, const Vec3& p) const {
     return i >= at_build_.size() || norm2(p - at_build_[i]) > half_skin2_;
   }

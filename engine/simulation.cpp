@@ -384,8 +384,8 @@ double Simulation::mean_drag_coefficient() const {
 
 // ---------------------------------------------------------------------------------------------
 // Forces, in two passes that a team of threads shares (PHYSICS.md §2; ARCHITECTURE.md):
-//  1. the pair pass: every listed pair's force, torque and spring, in blocks of PairBlock::kLanes
-//     pairs (contact_kernel.hpp), written to per-pair arrays; each member takes a range of pairs;
+//  1. the pair pass: every listed pair's force, torque and spring, in blocks of 64 pairs
+//     (contact_kernel.hpp), written to per-pair arrays; each member takes a range of pairs;
 //  2. the grain pass: each grain sums gravity, its pairs as i (mobile then frozen list, in list
 //     order), its pairs as j (the transpose, in list order) and the flat floor, and integrates.
 // No sum depends on how the work is split: the same bits for any number of threads.
