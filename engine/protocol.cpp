@@ -336,7 +336,7 @@ Realization::SettleResult Realization::settle(const std::string& context, double
                                               double max_time, bool sinking_from_start) {
   Simulation& sim = *sim_;
   const int interval = scene_.protocol.rest_check_interval;
-  const double t0 = sim.state().time;
+  const double t0 = sim.time();
   const double unlifted_after = std::max(min_time, scene_.protocol.pulse_duration);
   bool sinking = sinking_from_start;
   SettleResult r;
@@ -344,7 +344,7 @@ Realization::SettleResult Realization::settle(const std::string& context, double
     sim.run(interval);
     r.steps += interval;
     poll(context);
-    const double elapsed = sim.state().time - t0;
+    const double elapsed = sim.time() - t0;
     if (sim.mean_vertical_velocity() < 0) sinking = true;
     if (elapsed >= min_time && (sinking || elapsed >= unlifted_after) && at_rest()) break;
     if (elapsed > max_time) {
@@ -356,7 +356,7 @@ Realization::SettleResult Realization::settle(const std::string& context, double
       throw SimulationError(why.str());
     }
   }
-  r.time = sim.state().time - t0;
+  r.time = sim.time() - t0;
   return r;
 }
 

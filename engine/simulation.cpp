@@ -157,6 +157,9 @@ Simulation::Simulation(const Scene& scene, std::vector<Vec3> floor, std::vector<
   s_.f.assign(n_mobile, Vec3{});
   if (needs_.rotation) s_.t.assign(n_mobile, Vec3{});
   if (friction_ && scene.floor.type == FloorType::flat) s_.wall_shear.assign(n_mobile, Vec3{});
+  order_.resize(n_mobile);
+  for (int k = 0; k < n_mobile; ++k) order_[k] = k;
+  rank_ = order_;
 
   for (ContactParams* p : {&contact_mobile_, &contact_frozen_}) {
     const double m_eff = p == &contact_mobile_ ? 0.5 * model_.mass : model_.mass;
@@ -189,12 +192,216 @@ void Simulation::set_drag_enabled(bool on) {
   if (next == drag_on_) return;
   drag_on_ = next;
   if (drag_on_) refresh_drag();
+  invalidate_views();
 }
 
 void Simulation::restart_bookkeeping() {
-  if (needs_.neighbors) rebuild_neighbors();
+  if (needs_.neighbors) {
+    const std::vector<Spring> carried = springs();
+    reorder_and_rebuild(carried, carried);
+  }
   if (drag_on_) refresh_drag();
   compute_forces(/*advance_springs=*/false);
+  invalidate_views();
+}
+
+// ---------------------------------------------------------------------------------------------
+// The engine's numbering of the grains. The pair pass gathers both grains of every listed pair
+// and the grain pass reads every pair of a grain: with the grains in an order along space, the
+// partners of a grain lie within a few layers of it in memory (cache lines reused, the hardware's
+// prefetch streams), and a thread's range of grains is a slab of the pack. The order depends on
+// the positions and the caller's numbers alone, never on the order before: a pack resumed from a
+// checkpoint is renumbered exactly as the uninterrupted run was.
+
+namespace {
+
+// Cell index of u in [0, n) for cells of width w; a non-finite u goes to the last cell (the
+// state is check_sane's to report).
+std::uint64_t cell_of(double u, double w, std::uint64_t n) {
+  const double c = std::floor(u / w);
+  if (!(c >= 0)) return 0;
+  if (!(c < static_cast<double>(n))) return n - 1;
+  return static_cast<std::uint64_t>(c);
+}
+
+}  // namespace
+
+void Simulation::reorder_and_rebuild(std::span<const Spring> user_springs,
+                                     std::span<const Spring> fallback) {
+  const int nm = s_.n_mobile;
+  const double d = model_.diameter, L = model_.side;
+  const std::uint64_t cells = static_cast<std::uint64_t>(std::max(1.0, std::floor(L / d)));
+  const double cell = L / static_cast<double>(cells);
+  double zmin = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < nm; ++k) zmin = std::min(zmin, s_.x[k].z);
+  constexpr std::uint64_t kLayers = std::uint64_t{1} << 24;
+  // Within a cell by position, and only grains at the very same place by the caller's number:
+  // the order (hence every bit of what follows) does not depend on how the caller numbered them.
+  struct Key {
+    std::uint64_t cell;
+    double x, y, z;
+    int caller;
+  };
+  std::vector<Key> keyed(static_cast<std::size_t>(nm));
+  for (int k = 0; k < nm; ++k) {
+    const Vec3& p = s_.x[k];
+    const double xw = p.x - L * std::floor(p.x / L), yw = p.y - L * std::floor(p.y / L);
+    const std::uint64_t cz = cell_of(p.z - zmin, d, kLayers);
+    // A non-finite coordinate (check_sane's to report) sorts last: the order stays strict.
+    auto sortable = [](double u) { return std::isnan(u) ? std::numeric_limits<double>::infinity() : u; };
+    keyed[k] = {(cz * cells + cell_of(yw, cell, cells)) * cells + cell_of(xw, cell, cells),
+                sortable(xw), sortable(yw), sortable(p.z), order_[k]};
+  }
+  std::sort(keyed.begin(), keyed.end(), [](const Key& a, const Key& b) {
+    if (a.cell != b.cell) return a.cell < b.cell;
+    if (a.x != b.x) return a.x < b.x;
+    if (a.y != b.y) return a.y < b.y;
+    if (a.z != b.z) return a.z < b.z;
+    return a.caller < b.caller;
+  });
+  bool same = true;
+  for (int k = 0; k < nm && same; ++k) same = keyed[k].caller == order_[k];
+  if (!same) {
+    // src[k]: the engine index before of the grain that becomes engine index k.
+    std::vector<int> src(static_cast<std::size_t>(nm));
+    for (int k = 0; k < nm; ++k) src[k] = rank_[keyed[k].caller];
+    auto permute = [&](auto& a) {
+      if (a.size() < static_cast<std::size_t>(nm)) return;  // not kept by this scene
+      std::vector<typename std::decay_t<decltype(a)>::value_type> old(a.begin(), a.begin() + nm);
+      for (int k = 0; k < nm; ++k) a[k] = old[src[k]];
+    };
+    for (auto* a : {&s_.x, &s_.v, &s_.w, &s_.f, &s_.t, &s_.wall_shear}) permute(*a);
+    for (auto* a : {&phi_local_, &drag_a_, &c_decay_, &c_x_v_, &c_x_f_, &c_x_flow_, &c_v_f0_,
+                    &c_v_f1_, &c_v_flow_, &fluid_row_sum_})
+      permute(*a);
+    for (int k = 0; k < nm; ++k) {
+      order_[k] = keyed[k].caller;
+      rank_[order_[k]] = k;
+    }
+  }
+  // A list built fresh (the old one speaks of the old numbers), then the springs placed by pair.
+  for (PairList* pl : {&nlist_.mobile, &nlist_.frozen}) {
+    pl->shear_x.clear(); pl->shear_y.clear(); pl->shear_z.clear();
+  }
+  rebuild_neighbors();
+  invalidate_views();
+  try {
+    place_springs(user_springs);
+  } catch (const std::runtime_error&) {
+    place_springs(fallback);
+    throw;
+  }
+}
+
+// Places springs given in the caller's numbering, each on every listed image of its pair; all
+// other springs are zero. A mobile pair (i, j), i < j, is (rank i, rank j) in the engine: if
+// that puts j first, the pair is held the other way round and its spring is the negated vector
+// (the spring is the displacement of i's contact point relative to j's, exactly odd under the
+// exchange of i and j, PHYSICS.md §2). Every spring is located before any is written.
+void Simulation::place_springs(std::span<const Spring> springs) {
+  auto fail = [](const std::string& why) { throw std::runtime_error("restore: " + why); };
+  const int nm = s_.n_mobile, n = s_.n();
+  struct Slot {
+    PairList* list;
+    int first, last;  // the entries of the pair in the list: one per periodic image
+    Vec3 shear;
+  };
+  std::vector<Slot> slots;
+  slots.reserve(springs.size());
+  for (std::size_t k = 0; k < springs.size(); ++k) {
+    const Spring& sp = springs[k];
+    auto which = [&] {
+      return "spring " + std::to_string(k) + " (i = " + std::to_string(sp.i) +
+             ", j = " + std::to_string(sp.j) + ")";
+    };
+    if (sp.i < 0 || sp.i >= nm)
+      fail(which() + ": i is not a mobile grain (there are " + std::to_string(nm) + ")");
+    if (sp.j < 0 || sp.j >= n || sp.j == sp.i || (sp.j < nm && sp.j < sp.i))
+      fail(which() + ": j must be a mobile grain above i or a floor grain (grains 0.." +
+           std::to_string(n - 1) + ", mobile 0.." + std::to_string(nm - 1) + ")");
+    const Spring* prev = k > 0 ? &springs[k - 1] : nullptr;
+    if (prev && (prev->i > sp.i || (prev->i == sp.i && prev->j >= sp.j)))
+      fail(which() + ": the springs are not strictly ordered by (i, j)");
+    int a = rank_[sp.i], b = sp.j;
+    Vec3 shear = sp.shear;
+    if (sp.j < nm) {
+      b = rank_[sp.j];
+      if (b < a) {
+        std::swap(a, b);
+        shear = -shear;
+      }
+    }
+    PairList& pl = sp.j < nm ? nlist_.mobile : nlist_.frozen;
+    const auto row = pl.j.begin();
+    const auto lo = std::lower_bound(row + pl.start[a], row + pl.start[a + 1], b);
+    const auto hi = std::upper_bound(lo, row + pl.start[a + 1], b);
+    if (lo == hi)
+      fail(which() + ": the pair is not in the neighbour list built from these positions (the "
+           "grains are farther apart than the cutoff): the checkpoint does not match its state");
+    slots.push_back({&pl, static_cast<int>(lo - row), static_cast<int>(hi - row), shear});
+  }
+  if (needs_.shear_history) {
+    for (PairList* pl : {&nlist_.mobile, &nlist_.frozen})
+      for (std::size_t k = 0; k < pl->size(); ++k) pl->set_shear(k, Vec3{});
+  }
+  for (const Slot& s : slots)
+    for (int e = s.first; e < s.last; ++e) s.list->set_shear(e, s.shear);
+}
+
+void Simulation::invalidate_views() const {
+  std::lock_guard lock(view_mu_);
+  view_fresh_ = view_drag_fresh_ = false;
+}
+
+const State& Simulation::state() const {
+  std::lock_guard lock(view_mu_);
+  if (!view_fresh_) {
+    const int nm = s_.n_mobile;
+    auto unpermute = [&](const std::vector<Vec3>& in, std::vector<Vec3>& out) {
+      out.resize(in.size());
+      if (in.size() < static_cast<std::size_t>(nm)) return;
+      for (int k = 0; k < nm; ++k) out[order_[k]] = in[k];
+      std::copy(in.begin() + nm, in.end(), out.begin() + nm);  // floor grains
+    };
+    view_.n_mobile = nm;
+    view_.time = s_.time;
+    unpermute(s_.x, view_.x);
+    unpermute(s_.v, view_.v);
+    unpermute(s_.w, view_.w);
+    unpermute(s_.f, view_.f);
+    unpermute(s_.t, view_.t);
+    unpermute(s_.wall_shear, view_.wall_shear);
+    view_fresh_ = true;
+  }
+  return view_;
+}
+
+std::span<const double> Simulation::local_fractions() const {
+  (void)drag_coefficients();
+  return view_phi_;
+}
+
+std::span<const double> Simulation::drag_coefficients() const {
+  std::lock_guard lock(view_mu_);
+  if (!view_drag_fresh_) {
+    const int nm = s_.n_mobile;
+    auto unpermute = [&](const std::vector<double>& in, std::vector<double>& out) {
+      out.resize(in.size());
+      if (in.size() == static_cast<std::size_t>(nm))
+        for (int k = 0; k < nm; ++k) out[order_[k]] = in[k];
+    };
+    unpermute(phi_local_, view_phi_);
+    unpermute(drag_a_, view_drag_);
+    view_drag_fresh_ = true;
+  }
+  return view_drag_;
+}
+
+void Simulation::set_velocity(int i, const Vec3& v) {
+  if (i < 0 || i >= s_.n_mobile)
+    throw std::out_of_range("set_velocity: grain " + std::to_string(i) + " is not a mobile grain");
+  s_.v[rank_[i]] = v;
+  invalidate_views();
 }
 
 namespace {
@@ -210,22 +417,30 @@ bool zero_bits(const Vec3& a) {
 
 std::vector<Spring> Simulation::springs() const {
   std::vector<Spring> out;
-  if (!needs_.shear_history) return out;
-  // Row i of the mobile list holds j < n_mobile, of the frozen list j >= n_mobile, each sorted
-  // by j: together they are in (i, j) order.
-  for (int i = 0; i < s_.n_mobile; ++i)
+  if (!needs_.shear_history || nlist_.mobile.start.empty()) return out;  // no list built yet
+  // In the engine's numbering; then each pair in the caller's, the lower number first (a pair
+  // held the other way round has the negated spring, see place_springs), ordered by (i, j).
+  // Whether a spring is kept is decided on the engine's bits, so that placing the result back
+  // reproduces every bit, the sign of zero included.
+  for (int a = 0; a < s_.n_mobile; ++a)
     for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
-      for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) {
-        if (k > pl->start[i] && pl->j[k] == pl->j[k - 1]) continue;  // another image of (i, j)
-        if (!zero_bits(pl->shear(k))) out.push_back({i, pl->j[k], pl->shear(k)});
+      for (int k = pl->start[a]; k < pl->start[a + 1]; ++k) {
+        if (k > pl->start[a] && pl->j[k] == pl->j[k - 1]) continue;  // another image of (a, b)
+        const Vec3 shear = pl->shear(k);
+        if (zero_bits(shear)) continue;
+        const int i = order_[a];
+        const int j = pl == &nlist_.mobile ? order_[pl->j[k]] : pl->j[k];
+        if (j < i) out.push_back({j, i, -shear});
+        else out.push_back({i, j, shear});
       }
+  std::sort(out.begin(), out.end(),
+            [](const Spring& p, const Spring& q) { return p.i != q.i ? p.i < q.i : p.j < q.j; });
   return out;
 }
 
 void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> wall_shear,
                          std::span<const Spring> springs) {
   auto fail = [](const std::string& why) { throw std::runtime_error("restore: " + why); };
-  const int nm = s_.n_mobile, n = s_.n();
   if (!std::isfinite(time) || time < 0)
     fail("the simulated time must be finite and >= 0, got " + std::to_string(time));
   if (steps < 0) fail("the step counter must be >= 0, got " + std::to_string(steps));
@@ -238,48 +453,20 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
     fail(std::to_string(springs.size()) +
          " pair springs given, but the scene keeps no shear history (no friction effect)");
 
-  // A list built fresh from the positions (it carries the current springs, so a failure below
-  // loses nothing); then every spring is located by (i, j) before any is written.
-  if (needs_.neighbors) rebuild_neighbors();
-  struct Slot {
-    PairList* list;
-    int first, last;  // the entries of the pair in the list: one per periodic image
-  };
-  std::vector<Slot> slots;
-  slots.reserve(springs.size());
-  for (std::size_t k = 0; k < springs.size(); ++k) {
-    const Spring& sp = springs[k];
-    const std::string which = "spring " + std::to_string(k) + " (i = " + std::to_string(sp.i) +
-                              ", j = " + std::to_string(sp.j) + ")";
-    if (sp.i < 0 || sp.i >= nm)
-      fail(which + ": i is not a mobile grain (there are " + std::to_string(nm) + ")");
-    if (sp.j < 0 || sp.j >= n || sp.j == sp.i || (sp.j < nm && sp.j < sp.i))
-      fail(which + ": j must be a mobile grain above i or a floor grain (grains 0.." +
-           std::to_string(n - 1) + ", mobile 0.." + std::to_string(nm - 1) + ")");
-    const Spring* prev = k > 0 ? &springs[k - 1] : nullptr;
-    if (prev && (prev->i > sp.i || (prev->i == sp.i && prev->j >= sp.j)))
-      fail(which + ": the springs are not strictly ordered by (i, j)");
-    PairList& pl = sp.j < nm ? nlist_.mobile : nlist_.frozen;
-    const auto row = pl.j.begin();
-    const auto lo = std::lower_bound(row + pl.start[sp.i], row + pl.start[sp.i + 1], sp.j);
-    const auto hi = std::upper_bound(lo, row + pl.start[sp.i + 1], sp.j);
-    if (lo == hi)
-      fail(which + ": the pair is not in the neighbour list built from these positions (the "
-           "grains are farther apart than the cutoff): the checkpoint does not match its state");
-    slots.push_back({&pl, static_cast<int>(lo - row), static_cast<int>(hi - row)});
+  // The pack renumbered and its list built fresh from the positions, the springs placed by pair
+  // (on a failure the current springs are placed back: nothing is lost).
+  if (needs_.neighbors) {
+    const std::vector<Spring> current = this->springs();
+    reorder_and_rebuild(springs, current);
   }
-  if (needs_.shear_history) {
-    for (PairList* pl : {&nlist_.mobile, &nlist_.frozen})
-      for (std::size_t k = 0; k < pl->size(); ++k) pl->set_shear(k, Vec3{});
-  }
-  for (std::size_t k = 0; k < springs.size(); ++k)
-    for (int e = slots[k].first; e < slots[k].last; ++e) slots[k].list->set_shear(e, springs[k].shear);
-  s_.wall_shear.assign(wall_shear.begin(), wall_shear.end());
+  for (int k = 0; k < static_cast<int>(s_.wall_shear.size()); ++k)
+    s_.wall_shear[k] = wall_shear[order_[k]];
   s_.time = time;
   steps_ = steps;
-  // As at the start of a tap: the rebuild carries the springs just placed (same positions, same
-  // pairs), then Phi_l and the forces are refreshed without advancing the springs.
-  restart_bookkeeping();
+  // As at the start of a tap: Phi_l and the forces refreshed without advancing the springs.
+  if (drag_on_) refresh_drag();
+  compute_forces(/*advance_springs=*/false);
+  invalidate_views();
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -622,6 +809,7 @@ void Simulation::barrier_if(int members) {
 
 void Simulation::run(std::int64_t steps) {
   if (steps <= 0) return;
+  invalidate_views();
   const bool rot = needs_.rotation;
   if (drag_on_) {
     if (rot) run_steps<true, true>(steps); else run_steps<true, false>(steps);
@@ -765,19 +953,19 @@ void Simulation::check_sane(const std::string& context) const {
                                           std::isfinite(s_.w[i].z)));
     if (!finite) {
       std::ostringstream why;
-      why << context << ": grain " << i << " has a non-finite position or velocity at t = "
+      why << context << ": grain " << order_[i] << " has a non-finite position or velocity at t = "
           << s_.time << " s (the timestep is too large for the scene's stiffness or drag?)";
       throw SimulationError(why.str());
     }
     if (x.z < zlo) {
       std::ostringstream why;
-      why << context << ": grain " << i << " fell through the floor (z = " << x.z
+      why << context << ": grain " << order_[i] << " fell through the floor (z = " << x.z
           << " cm, below " << zlo << " cm) at t = " << s_.time << " s";
       throw SimulationError(why.str());
     }
     if (x.z > zhi) {
       std::ostringstream why;
-      why << context << ": grain " << i << " left the domain (z = " << x.z << " cm above "
+      why << context << ": grain " << order_[i] << " left the domain (z = " << x.z << " cm above "
           << "box.max_height = " << zhi << " cm) at t = " << s_.time << " s";
       throw SimulationError(why.str());
     }

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -106,11 +107,19 @@ class Simulation {
 
   const Model& model() const { return model_; }
   const Needs& needs() const { return needs_; }
-  const State& state() const { return s_; }
-  State& mutable_state() { return s_; }
+  // The state in the caller's numbering of the grains (the order the constructor was given). A
+  // copy made when asked for after the state changed; a reference to it stays valid but is only
+  // brought up to date by the next call.
+  const State& state() const;
+  double time() const { return s_.time; }  // [s], without copying the state
+  // Sets the velocity of mobile grain i (the caller's numbering) [cm/s].
+  void set_velocity(int i, const Vec3& v);
   std::int64_t steps() const { return steps_; }
   std::int64_t neighbor_builds() const { return nlist_.builds; }
+  // The neighbour lists in the engine's own numbering: engine index k is the caller's grain
+  // grain_order()[k] (mobile grains; floor grains keep their numbers).
   const NeighborList& neighbors() const { return nlist_; }
+  std::span<const int> grain_order() const { return order_; }
 
   // Per grain, in units of m g d; translational and rotational.
   double kinetic_energy_per_grain() const;
@@ -125,9 +134,10 @@ class Simulation {
   double max_overlap() const { return max_overlap_ / model_.diameter; }
   void reset_max_overlap() { max_overlap_ = 0; }
 
-  // Drag coefficients A_i [g/s] and local fractions Phi_l as last refreshed (empty without drag).
-  std::span<const double> drag_coefficients() const { return drag_a_; }
-  std::span<const double> local_fractions() const { return phi_local_; }
+  // Drag coefficients A_i [g/s] and local fractions Phi_l as last refreshed (empty without drag),
+  // in the caller's numbering.
+  std::span<const double> drag_coefficients() const;
+  std::span<const double> local_fractions() const;
   double mean_drag_coefficient() const;
 
   double floor_top() const;  // [cm] height of the top of the floor
@@ -144,6 +154,14 @@ class Simulation {
   Kernel kernel(bool advance_springs) const;
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
+  // Renumbers the mobile grains along space from their positions alone (z layers of one
+  // diameter, then rows, then cells; ties by the caller's number), so that the neighbours of a
+  // grain sit near it in memory, and rebuilds the lists with the springs `user_springs` (the
+  // caller's numbering, as springs() gives them). Throws std::runtime_error ("restore: ...") if a
+  // spring's pair is not listed; the lists then carry `fallback` instead.
+  void reorder_and_rebuild(std::span<const Spring> user_springs, std::span<const Spring> fallback);
+  void place_springs(std::span<const Spring> user_springs);
+  void invalidate_views() const;
   // The pair pass's results, per entry of a list: force and torque on i, overlap.
   struct PairForces {
     std::vector<double> fx, fy, fz, tx, ty, tz, overlap;
@@ -201,6 +219,14 @@ class Simulation {
   std::unique_ptr<ThreadTeam> team_;
   std::vector<char> stale_flags_;
   std::vector<double> member_max_overlap_;
+  // The engine's numbering of the mobile grains: engine index k is the caller's grain order_[k],
+  // and the caller's grain u is engine index rank_[u]. The state in the caller's numbering is
+  // copied out on demand (state(), local_fractions(), drag_coefficients()).
+  std::vector<int> order_, rank_;
+  mutable std::mutex view_mu_;
+  mutable State view_;
+  mutable std::vector<double> view_phi_, view_drag_;
+  mutable bool view_fresh_ = false, view_drag_fresh_ = false;
 };
 
 }  // namespace taplab::engine

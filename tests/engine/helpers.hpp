@@ -5,6 +5,8 @@
 #include <cstring>
 #include <vector>
 
+#include "engine/protocol.hpp"
+#include "engine/random.hpp"
 #include "engine/scene.hpp"
 #include "engine/simulation.hpp"
 
@@ -31,6 +33,36 @@ inline engine::Scene small_pack(int count, double side, double pulse_duration,
   s.protocol.pulse_duration = pulse_duration;
   s.protocol.fluid_velocity = fluid_velocity;
   return s;
+}
+
+// A stirred, compressed lattice above a rough floor: layers 0.995 d apart of square lattices of
+// spacing d, jittered by 0.002 d, so every grain starts pressed against the layers above and
+// below and touching some in-layer neighbours; random velocities and spins make the grains
+// collide at once. 300 grains on a 3 cm base, drag gamma = 100 g/s, Phi_l every 20 steps.
+struct StirredPack {
+  engine::Scene scene;
+  std::vector<engine::Vec3> floor, x, v, w;
+};
+
+inline StirredPack stirred_pack(int count = 300, std::uint64_t seed = 7) {
+  StirredPack p;
+  p.scene = small_pack(count, 3.0, 0.01, 2.0);
+  p.scene.fluid.gamma = 100.0;
+  p.scene.fluid.refresh_steps = 20;
+  engine::Random rng(seed);
+  const double d = p.scene.grains.diameter;
+  p.floor = engine::make_rough_floor(p.scene.box.side, d, rng);
+  const int row = static_cast<int>(p.scene.box.side / d);
+  const double a = p.scene.box.side / row;
+  for (int i = 0; p.x.size() < static_cast<std::size_t>(count); ++i)
+    p.x.push_back({(i % row + 0.5) * a + rng.uniform(-0.002, 0.002) * d,
+                   ((i / row) % row + 0.5) * a + rng.uniform(-0.002, 0.002) * d,
+                   1.6 * d + (i / (row * row)) * 0.995 * d});
+  for (int i = 0; i < count; ++i) {
+    p.v.push_back({rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-3, 3)});
+    p.w.push_back({rng.uniform(-100, 100), rng.uniform(-100, 100), rng.uniform(-100, 100)});
+  }
+  return p;
 }
 
 // FNV-1a over the bits of every position, velocity and angular velocity.

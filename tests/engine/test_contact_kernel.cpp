@@ -219,31 +219,13 @@ TEST(ContactKernel, FrozenPartnerIsAtRest) {
   EXPECT_EQ(frozen.bits(), resting.bits());
 }
 
-// A stirred, compressed lattice above the rough floor, dry, then in a fluid that flows up and stops (drag with Phi_l refreshes, neighbour-list rebuilds, contacts forming and sliding): the
-// same bits with 1, 2 and 3 threads for positions, velocities, spins and springs.
+// A stirred, compressed lattice above the rough floor (test::stirred_pack), dry, then in a fluid
+// that flows up and stops (drag with Phi_l refreshes, neighbour-list rebuilds, contacts forming
+// and sliding): the same bits with 1, 2 and 3 threads for positions, velocities, spins and springs.
 TEST(Threads, ResultsAreTheSameBitsForAnyThreadCount) {
-  engine::Scene sc = test::small_pack(300, 3.0, 0.01, 2.0);
-  sc.fluid.gamma = 100.0;
-  sc.fluid.refresh_steps = 20;
-  engine::Random rng(7);
-  const double d = sc.grains.diameter;
-  const auto floor = engine::make_rough_floor(sc.box.side, d, rng);
-  // Layers 0.995 d apart of square lattices of spacing d, jittered by 0.002 d: every grain
-  // starts pressed against the layers above and below and touching some in-layer neighbours.
-  std::vector<engine::Vec3> column;
-  const int row = static_cast<int>(sc.box.side / d);
-  const double a = sc.box.side / row;
-  for (int i = 0; column.size() < static_cast<std::size_t>(sc.grains.count); ++i)
-    column.push_back({(i % row + 0.5) * a + rng.uniform(-0.002, 0.002) * d,
-                      ((i / row) % row + 0.5) * a + rng.uniform(-0.002, 0.002) * d,
-                      1.6 * d + (i / (row * row)) * 0.995 * d});
-  std::vector<engine::Vec3> v, w;  // stirred: grains collide at once
-  for (int i = 0; i < sc.grains.count; ++i) {
-    v.push_back({rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-3, 3)});
-    w.push_back({rng.uniform(-100, 100), rng.uniform(-100, 100), rng.uniform(-100, 100)});
-  }
+  const test::StirredPack pack = test::stirred_pack();
   auto run = [&](int threads) {
-    engine::Simulation sim(sc, floor, column, v, w);
+    engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
     sim.set_threads(threads);
     EXPECT_EQ(sim.threads(), threads);
     sim.set_drag_enabled(false);  // stirred grains collide before any drag slows them

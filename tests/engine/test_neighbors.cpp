@@ -64,7 +64,7 @@ TEST(Neighbors, ShearHistorySurvivesRebuildAndVanishesOnSeparation) {
   EXPECT_EQ(sim.neighbors().mobile.shear(0), shear);
   // Rebuilds triggered by motion keep it too, until the grains separate: then it is dropped.
   const auto builds = sim.neighbor_builds();
-  sim.mutable_state().v[1] = {2.0, 0, 0.5};
+  sim.set_velocity(1, {2.0, 0, 0.5});
   bool separated = false;
   for (int k = 0; k < 200000 && !separated; ++k) {
     sim.step();
