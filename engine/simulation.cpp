@@ -603,24 +603,40 @@ void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out
   max_overlap = std::max(max_overlap, contact_pairs(kLaw, kFrozen, p, g, a, k0, k1));
 }
 
-template <Simulation::Kernel kMode>
-void Simulation::pair_passes(int member, int members, double& max_overlap) {
-  {
-    const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.mobile.size()), member, members);
-    pair_pass<kMode, false>(nlist_.mobile, contact_mobile_, pair_m_, k0, k1, max_overlap);
-  }
-  {
-    const auto [k0, k1] = ThreadTeam::share(static_cast<int>(nlist_.frozen.size()), member, members);
-    pair_pass<kMode, true>(nlist_.frozen, contact_frozen_, pair_f_, k0, k1, max_overlap);
-  }
+int Simulation::pair_chunks() const {
+  auto chunks = [](std::size_t n) { return static_cast<int>((n + kPairChunk - 1) / kPairChunk); };
+  return contact_ ? chunks(nlist_.mobile.size()) + chunks(nlist_.frozen.size()) : 0;
 }
 
-void Simulation::pair_passes(Kernel mode, int member, int members, double& max_overlap) {
-  if (!contact_) return;
-  switch (mode) {
-    case Kernel::frictionless: pair_passes<Kernel::frictionless>(member, members, max_overlap); break;
-    case Kernel::advance: pair_passes<Kernel::advance>(member, members, max_overlap); break;
-    case Kernel::fixed: pair_passes<Kernel::fixed>(member, members, max_overlap); break;
+// Chunk c of the pair pass: the mobile list's chunks first, then the frozen list's.
+template <Simulation::Kernel kMode>
+void Simulation::pair_chunk(int c, double& max_overlap) {
+  const int mobile_chunks = static_cast<int>((nlist_.mobile.size() + kPairChunk - 1) / kPairChunk);
+  const bool frozen = c >= mobile_chunks;
+  PairList& pl = frozen ? nlist_.frozen : nlist_.mobile;
+  const int k0 = (frozen ? c - mobile_chunks : c) * kPairChunk;
+  const int k1 = std::min(k0 + kPairChunk, static_cast<int>(pl.size()));
+  if (frozen) pair_pass<kMode, true>(pl, contact_frozen_, pair_f_, k0, k1, max_overlap);
+  else pair_pass<kMode, false>(pl, contact_mobile_, pair_m_, k0, k1, max_overlap);
+}
+
+void Simulation::reset_cursors(Cursor* cursors, int chunks, int member, int members) {
+  const auto [c0, c1] = ThreadTeam::share(chunks, member, members);
+  cursors[member].next.store(c0, std::memory_order_relaxed);
+  cursors[member].end = c1;
+}
+
+// Runs f(chunk) on chunks claimed from the cursors: member's own first, then the others' in turn.
+// Claims are atomic, so every chunk runs once; the barrier after the phase publishes the results.
+template <class F>
+void Simulation::for_chunks(Cursor* cursors, int member, int members, F&& f) {
+  for (int q = 0; q < members; ++q) {
+    Cursor& cur = cursors[(member + q) % members];
+    for (;;) {
+      const int c = cur.next.fetch_add(1, std::memory_order_relaxed);
+      if (c >= cur.end) break;
+      f(c);
+    }
   }
 }
 
@@ -701,7 +717,14 @@ void Simulation::rebuild_neighbors() {
 void Simulation::compute_forces(bool advance_springs) {
   const Kernel mode = kernel(advance_springs);
   double max_overlap = max_overlap_;
-  pair_passes(mode, 0, 1, max_overlap);
+  const int chunks = pair_chunks();
+  for (int c = 0; c < chunks; ++c) {
+    switch (mode) {
+      case Kernel::frictionless: pair_chunk<Kernel::frictionless>(c, max_overlap); break;
+      case Kernel::advance: pair_chunk<Kernel::advance>(c, max_overlap); break;
+      case Kernel::fixed: pair_chunk<Kernel::fixed>(c, max_overlap); break;
+    }
+  }
   const int nm = s_.n_mobile;
   switch (mode) {
     case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap); break;
@@ -761,21 +784,46 @@ void Simulation::run_steps(std::int64_t steps) {
   const std::int64_t refresh_steps = scene_.fluid.refresh_steps;
   const std::int64_t since_at_start = steps_since_refresh_;
   const double dt = model_.dt;
+  const int grain_chunks = (nm + kGrainChunk - 1) / kGrainChunk;
+  auto grains_of = [&](int c) { return std::pair{c * kGrainChunk, std::min(nm, (c + 1) * kGrainChunk)}; };
+  if (!pair_cursors_ || !grain_cursors_) {
+    pair_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads()));
+    grain_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads()));
+  }
+  Cursor* pairs = pair_cursors_.get();
+  Cursor* grains = grain_cursors_.get();
+  for (int q = 0; q < members; ++q) {
+    reset_cursors(pairs, pair_chunks(), q, members);
+    reset_cursors(grains, grain_chunks, q, members);
+  }
+  // A step is: the first half-step (moving the grains, noting whether one went past half the
+  // skin) | rebuild, Phi_l | the pair pass | the grain pass. The grain pass of a chunk runs the
+  // next step's first half at once (the grains are in cache), so a step has two barriers. A
+  // member resets its cursor of a phase while the team is in the other phase.
   auto body = [&](int m) {
-    const auto [g0, g1] = ThreadTeam::share(nm, m, members);
     std::int64_t since = since_at_start;  // every member keeps the same count
     double max_overlap = max_overlap_;
+    bool stale = false;
+    for_chunks(grains, m, members, [&](int c) {
+      const auto [g0, g1] = grains_of(c);
+      stale |= integrate_first_half<kDrag, kRotation>(g0, g1);
+    });
+    stale_flags_[m] = stale;
+    barrier();
     for (std::int64_t s = 0; s < steps; ++s) {
-      stale_flags_[m] = integrate_first_half<kDrag, kRotation>(g0, g1);
-      barrier();
+      reset_cursors(grains, grain_chunks, m, members);
       bool rebuild = false;
       for (int q = 0; q < members; ++q) rebuild |= stale_flags_[q] != 0;
       const bool refresh = refreshes && ++since >= refresh_steps;
       if (rebuild || refresh) {
-        // Rare (a rebuild every few tens of steps while the pack moves): by member 0 alone.
-        // Phi_l (every refresh_steps, costly: exact sphere-cube volumes) is shared.
+        // Rare (a rebuild every few tens of steps while the pack moves): by member 0 alone, who
+        // also lays out the pair chunks of the new list. Phi_l (every refresh_steps, costly:
+        // exact sphere-cube volumes) is shared.
         if (rebuild) {
-          if (m == 0) rebuild_neighbors();
+          if (m == 0) {
+            rebuild_neighbors();
+            for (int q = 0; q < members; ++q) reset_cursors(pairs, pair_chunks(), q, members);
+          }
           barrier();
         }
         if (refresh) {
@@ -783,13 +831,22 @@ void Simulation::run_steps(std::int64_t steps) {
           since = 0;
         }
       }
-      pair_passes(kMode, m, members, max_overlap);
+      for_chunks(pairs, m, members, [&](int c) { pair_chunk<kMode>(c, max_overlap); });
       barrier();
-      grain_pass<kMode, true, kDrag, kRotation>(g0, g1, max_overlap);
+      reset_cursors(pairs, pair_chunks(), m, members);
+      const bool last = s + 1 == steps;
+      stale = false;
+      for_chunks(grains, m, members, [&](int c) {
+        const auto [g0, g1] = grains_of(c);
+        grain_pass<kMode, true, kDrag, kRotation>(g0, g1, max_overlap);
+        if (!last) stale |= integrate_first_half<kDrag, kRotation>(g0, g1);
+      });
+      stale_flags_[m] = stale;
       if (m == 0) {
         s_.time += dt;
         ++steps_;
       }
+      barrier();
     }
     member_max_overlap_[m] = max_overlap;
     if (m == 0) steps_since_refresh_ = since;
@@ -822,6 +879,8 @@ void Simulation::set_threads(int threads) {
   if (threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(threads));
   if (threads == this->threads()) return;
   team_ = threads > 1 ? std::make_unique<ThreadTeam>(threads) : nullptr;
+  pair_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads));
+  grain_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads));
 }
 
 int Simulation::threads() const { return team_ ? team_->size() : 1; }

@@ -2,6 +2,7 @@
 // grains on a frozen floor; protocols (protocol.hpp) drive it through pulses and settling.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -154,6 +155,20 @@ class Simulation {
   Kernel kernel(bool advance_springs) const;
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
+  // The team's work comes in chunks: of pairs for the pair pass (the mobile list's, then the
+  // frozen list's), of grains for the grain pass and the half-step after it. Member m first takes
+  // the chunks of its own contiguous share in order, then helps the others with what is left of
+  // theirs (a member on a busier core no longer holds the rest up at the barrier). Which member
+  // computes a chunk changes no bit: every chunk's results depend on the state alone.
+  struct alignas(64) Cursor {
+    std::atomic<int> next{0};
+    int end = 0;
+  };
+  static constexpr int kPairChunk = 1024, kGrainChunk = 128;
+  int pair_chunks() const;
+  void reset_cursors(Cursor* cursors, int chunks, int member, int members);
+  template <class F> void for_chunks(Cursor* cursors, int member, int members, F&& f);
+  template <Kernel kMode> void pair_chunk(int c, double& max_overlap);
   // Renumbers the mobile grains along space from their positions alone (z layers of one
   // diameter, then rows, then cells; ties by the caller's number), so that the neighbours of a
   // grain sit near it in memory, and rebuilds the lists with the springs `user_springs` (the
@@ -173,8 +188,6 @@ class Simulation {
   template <Kernel kMode, bool kFrozen>
   void pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
                  double& max_overlap);
-  template <Kernel kMode> void pair_passes(int member, int members, double& max_overlap);
-  void pair_passes(Kernel mode, int member, int members, double& max_overlap);
   template <Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
   void grain_pass(int g0, int g1, double& max_overlap);
   template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
@@ -217,6 +230,7 @@ class Simulation {
   PairForces pair_m_, pair_f_;
   // Threads sharing each step (none: one thread), and their per-step exchanges.
   std::unique_ptr<ThreadTeam> team_;
+  std::unique_ptr<Cursor[]> pair_cursors_, grain_cursors_;  // one per member
   std::vector<char> stale_flags_;
   std::vector<double> member_max_overlap_;
   // The engine's numbering of the mobile grains: engine index k is the caller's grain order_[k],
