@@ -32,3 +32,44 @@ bench_machine() {
   echo "  OS:        $(. /etc/os-release && echo "$PRETTY_NAME"), kernel $(uname -r)"
   echo "  compiler:  $(c++ --version | head -1)"
 }
+
+# median < numbers; field KEY < "key value ..." line; rate STEPS MOBILE SECONDS (particle-steps/s).
+median() { sort -g | awk '{a[NR] = $1} END {if (NR % 2) print a[(NR + 1) / 2]; else print (a[NR / 2] + a[NR / 2 + 1]) / 2}'; }
+field() { awk -v key="$1" '{for (k = 1; k < NF; ++k) if ($k == key) print $(k + 1)}'; }
+rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
+
+# bench_threads SCENE STEPS: taplab_bench ($BIN) on $WORK/SCENE.state with 1 and $THREADS_MAX
+# threads, alternately, $RUNS times; prints each run, the medians, the speed-up and whether every
+# run ended with the same state hash (the engine's results do not depend on the thread count).
+# The CPU seconds of the 2-thread runs show the time spent waiting: 2 x wall when both threads
+# are busy all along, less when one waits at a barrier or is descheduled.
+bench_threads() {
+  local s=$1 steps=$2 mobile i a b ta tb ca cb ha hb hashes="" m1 mn distinct
+  mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
+  echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
+  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s\n' run 1thr_s cpu_s \
+    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash
+  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"
+  for i in $(seq 1 "$RUNS"); do
+    a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
+    b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+    ta=$(field seconds <<< "$a"); tb=$(field seconds <<< "$b")
+    ca=$(field cpu_seconds <<< "$a"); cb=$(field cpu_seconds <<< "$b")
+    ha=$(field state_hash <<< "$a"); hb=$(field state_hash <<< "$b")
+    hashes="$hashes $ha $hb"
+    rate "$steps" "$mobile" "$ta" >> "$WORK/$s.t1"; echo >> "$WORK/$s.t1"
+    rate "$steps" "$mobile" "$tb" >> "$WORK/$s.tn"; echo >> "$WORK/$s.tn"
+    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s\n' "$i" "$ta" "$ca" \
+      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb"
+  done
+  m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn")
+  distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
+  printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
+    "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
+  if [ "$distinct" = 1 ]; then
+    echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
+  else
+    echo "  determinism: FAILED, $distinct different state hashes"
+  fi
+  echo
+}

@@ -122,10 +122,6 @@ echo
 # Wall rate = steps x mobile / wall seconds of the loop: the number asked for. On a machine that
 # other jobs share, the CPU-time rate (steps x mobile / CPU seconds of the loop; LAMMPS: its loop
 # time x its "% CPU use") is printed next to it: it is far less sensitive to being descheduled.
-median() { sort -g | awk '{a[NR] = $1} END {if (NR % 2) print a[(NR + 1) / 2]; else print (a[NR / 2] + a[NR / 2 + 1]) / 2}'; }
-field() { awk -v key="$1" '{for (k = 1; k < NF; ++k) if ($k == key) print $(k + 1)}'; }
-rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
-
 for s in bed_1600 bed_6400; do
   if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
@@ -171,38 +167,10 @@ for s in bed_1600 bed_6400; do
 done
 
 # --- Threads ----------------------------------------------------------------------------------
-# taplab only: each step shared by 1 or 2 threads (LAMMPS stays serial above). The engine splits
-# a step by index ranges with a fixed summation order, so the state hash must not change.
+# taplab only: each step shared by 1 or 2 threads (LAMMPS stays serial above); bench/common.sh.
 THREADS_MAX=${THREADS_MAX:-2}
-for s in bed_6400 bed_1600; do
-  if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
-  mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
-  echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
-  printf '  %-3s | %-8s %-11s %-16s | %-8s %-11s %-16s\n' run 1thr_s wall_p-s/s state_hash \
-    "${THREADS_MAX}thr_s" wall_p-s/s state_hash
-  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; hashes=""
-  for i in $(seq 1 "$RUNS"); do
-    a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
-    b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
-    ta=$(field seconds <<< "$a"); tb=$(field seconds <<< "$b")
-    ha=$(field state_hash <<< "$a"); hb=$(field state_hash <<< "$b")
-    hashes="$hashes $ha $hb"
-    rate "$steps" "$mobile" "$ta" >> "$WORK/$s.t1"; echo >> "$WORK/$s.t1"
-    rate "$steps" "$mobile" "$tb" >> "$WORK/$s.tn"; echo >> "$WORK/$s.tn"
-    printf '  %-3s | %-8.3f %-11s %-16s | %-8.3f %-11s %-16s\n' "$i" "$ta" \
-      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$(rate "$steps" "$mobile" "$tb")" "$hb"
-  done
-  m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn")
-  distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
-  printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
-    "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
-  if [ "$distinct" = 1 ]; then
-    echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
-  else
-    echo "  determinism: FAILED, $distinct different state hashes"
-  fi
-  echo
-done
+bench_threads bed_6400 "$STEPS_6400"
+bench_threads bed_1600 "$STEPS_1600"
 
 # --- Physics cross-check ----------------------------------------------------------------------
 echo "Physics cross-check: both codes $CHECK_STEPS steps from the same state (shear springs zero"
