@@ -45,25 +45,35 @@ class Disks2D {
       }
     return best;
   }
-  // Indices of points within `radius` of point i (minimum image), excluding i.
-  std::vector<int> near(int i, double radius) const {
-    std::vector<int> out;
+  // Every periodic image of every point within `radius` of point i (i's own images included,
+  // i itself not), as (index, offset from i). All images, not only the nearest: on a base
+  // narrower than 2 radius, a triangle of the floor may use a farther image of a grain.
+  struct Image {
+    int k;
+    double dx, dy;
+  };
+  std::vector<Image> near(int i, double radius) const {
+    std::vector<Image> out;
     const int reach = static_cast<int>(std::ceil(radius / cell_));
     const double x = pts_[i].x, y = pts_[i].y;
     const int cx = std::min(n_ - 1, static_cast<int>(x / cell_));
     const int cy = std::min(n_ - 1, static_cast<int>(y / cell_));
     for (int dy = -reach; dy <= reach; ++dy)
       for (int dx = -reach; dx <= reach; ++dx) {
-        const int bx = ((cx + dx) % n_ + n_) % n_, by = ((cy + dy) % n_ + n_) % n_;
+        // Bin cx + dx is bin bx of the image wx periods over: each (point, image) once.
+        const int wx = static_cast<int>(std::floor(static_cast<double>(cx + dx) / n_));
+        const int wy = static_cast<int>(std::floor(static_cast<double>(cy + dy) / n_));
+        const int bx = cx + dx - wx * n_, by = cy + dy - wy * n_;
         for (int k : bins_[static_cast<std::size_t>(by) * n_ + bx]) {
-          if (k == i) continue;
-          const double ddx = image(pts_[k].x - x), ddy = image(pts_[k].y - y);
-          if (ddx * ddx + ddy * ddy < radius * radius &&
-              std::find(out.begin(), out.end(), k) == out.end())
-            out.push_back(k);
+          if (k == i && wx == 0 && wy == 0) continue;
+          const double ddx = pts_[k].x + wx * L_ - x, ddy = pts_[k].y + wy * L_ - y;
+          if (ddx * ddx + ddy * ddy < radius * radius) out.push_back({k, ddx, ddy});
         }
       }
-    std::sort(out.begin(), out.end());
+    std::sort(out.begin(), out.end(), [](const Image& a, const Image& b) {
+      if (a.k != b.k) return a.k < b.k;
+      return a.dx != b.dx ? a.dx < b.dx : a.dy < b.dy;
+    });
     return out;
   }
   const std::vector<Vec3>& points() const { return pts_; }
@@ -93,19 +103,17 @@ bool circumcentre(double ax, double ay, double bx, double by, double cx, double 
   return true;
 }
 
-// Calls f(x, y) at the circumcentre of every triple of points pairwise closer than `span`.
+// Calls f(x, y) at the circumcentre of every triple of points (periodic images included) pairwise
+// closer than `span`; each triple at least once, from the image of its lowest-numbered point.
 template <class F>
 void for_each_vertex(const Disks2D& disks, double span, F&& f) {
   const auto& p = disks.points();
   for (int i = 0; i < static_cast<int>(p.size()); ++i) {
-    const std::vector<int> nb = disks.near(i, span);
+    const auto nb = disks.near(i, span);
     for (std::size_t a = 0; a < nb.size(); ++a)
       for (std::size_t b = a + 1; b < nb.size(); ++b) {
-        const int j = nb[a], k = nb[b];
-        if (j < i || k < i) continue;  // each triple once, from its lowest index
-        const double jx = disks.image(p[j].x - p[i].x);
-        const double jy = disks.image(p[j].y - p[i].y);
-        const double kx = disks.image(p[k].x - p[i].x), ky = disks.image(p[k].y - p[i].y);
+        if (nb[a].k < i || nb[b].k < i) continue;
+        const double jx = nb[a].dx, jy = nb[a].dy, kx = nb[b].dx, ky = nb[b].dy;
         if ((jx - kx) * (jx - kx) + (jy - ky) * (jy - ky) >= span * span) continue;
         double ox, oy;
         if (circumcentre(0, 0, jx, jy, kx, ky, ox, oy)) f(p[i].x + ox, p[i].y + oy);

@@ -50,6 +50,36 @@ TEST(Phi, FaceCentredCubicLattice) {
   EXPECT_NEAR(lattice_phi(x, n * a), M_PI / (3 * std::sqrt(2.0)), 1e-13);
 }
 
+// On bases narrower than the hole search's span (5 d), a triangle of floor grains can use a
+// farther periodic image of a grain; the search must see those holes too (a 3.5 cm base, seed 3,
+// once let a grain through). Checked by brute force: every point of the base, every image.
+TEST(Floor, NarrowPeriodicBasesHaveNoHoleEither) {
+  int floors = 0;
+  for (double side : {2.2, 2.5, 3.0, 3.5, 4.0, 4.5, 5.5})
+    for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+      engine::Random rng(seed, 0);
+      const auto floor = engine::make_rough_floor(side, 1.0, rng);
+      double largest = 0;
+      const int grid = 120;
+      for (int gy = 0; gy < grid; ++gy)
+        for (int gx = 0; gx < grid; ++gx) {
+          const double x = (gx + 0.5) * side / grid, y = (gy + 0.5) * side / grid;
+          double nearest2 = 1e300;
+          for (const auto& p : floor)
+            for (int sy = -1; sy <= 1; ++sy)
+              for (int sx = -1; sx <= 1; ++sx) {
+                const double dx = p.x + sx * side - x, dy = p.y + sy * side - y;
+                nearest2 = std::min(nearest2, dx * dx + dy * dy);
+              }
+          largest = std::max(largest, std::sqrt(nearest2));
+        }
+      EXPECT_LT(largest, 1.0) << "side " << side << " seed " << seed;
+      EXPECT_LT(engine::largest_floor_gap(floor, side, 1.0), 1.0) << "side " << side << " seed " << seed;
+      ++floors;
+    }
+  EXPECT_EQ(floors, 42);
+}
+
 TEST(Floor, RoughFloorHasNoHoleAGrainFitsThrough) {
   for (std::uint64_t seed : {1u, 2u, 3u}) {
     engine::Random rng(seed);
