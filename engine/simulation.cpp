@@ -622,20 +622,27 @@ void Simulation::pair_chunk(int c, double& max_overlap) {
 
 void Simulation::reset_cursors(Cursor* cursors, int chunks, int member, int members) {
   const auto [c0, c1] = ThreadTeam::share(chunks, member, members);
-  cursors[member].next.store(c0, std::memory_order_relaxed);
-  cursors[member].end = c1;
+  cursors[member].range.store(static_cast<std::uint64_t>(c1) << 32 | static_cast<std::uint32_t>(c0),
+                              std::memory_order_relaxed);
 }
 
-// Runs f(chunk) on chunks claimed from the cursors: member's own first, then the others' in turn.
-// Claims are atomic, so every chunk runs once; the barrier after the phase publishes the results.
+// Runs f(chunk) on chunks claimed from the cursors: the member's own from the front, then the
+// others' from the back. Claims are atomic, so every chunk runs once; the barrier after the phase
+// publishes the results.
 template <class F>
 void Simulation::for_chunks(Cursor* cursors, int member, int members, F&& f) {
   for (int q = 0; q < members; ++q) {
-    Cursor& cur = cursors[(member + q) % members];
+    std::atomic<std::uint64_t>& range = cursors[(member + q) % members].range;
+    const bool own = q == 0;
+    std::uint64_t r = range.load(std::memory_order_relaxed);
     for (;;) {
-      const int c = cur.next.fetch_add(1, std::memory_order_relaxed);
-      if (c >= cur.end) break;
-      f(c);
+      const std::uint32_t front = static_cast<std::uint32_t>(r), back = static_cast<std::uint32_t>(r >> 32);
+      if (front >= back) break;
+      const std::uint64_t next = own ? (r & ~std::uint64_t{0xffffffff}) | (front + 1)
+                                     : (static_cast<std::uint64_t>(back - 1) << 32) | front;
+      if (!range.compare_exchange_weak(r, next, std::memory_order_relaxed)) continue;  // r reloaded
+      f(static_cast<int>(own ? front : back - 1));
+      r = range.load(std::memory_order_relaxed);
     }
   }
 }

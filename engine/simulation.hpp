@@ -158,11 +158,13 @@ class Simulation {
   // The team's work comes in chunks: of pairs for the pair pass (the mobile list's, then the
   // frozen list's), of grains for the grain pass and the half-step after it. Member m first takes
   // the chunks of its own contiguous share in order, then helps the others with what is left of
-  // theirs (a member on a busier core no longer holds the rest up at the barrier). Which member
-  // computes a chunk changes no bit: every chunk's results depend on the state alone.
+  // theirs, from the end (a member on a busier core no longer holds the rest up at the barrier).
+  // Which member computes a chunk changes no bit: every chunk's results depend on the state alone.
+  // The chunks [front, back) of a share not yet taken, packed in one word: the owner takes from
+  // the front, the others from the back, so a share's tail goes to the same helper step after
+  // step and its grains stay in that core's cache.
   struct alignas(64) Cursor {
-    std::atomic<int> next{0};
-    int end = 0;
+    std::atomic<std::uint64_t> range{0};
   };
   static constexpr int kPairChunk = 1024, kGrainChunk = 128;
   int pair_chunks() const;
