@@ -215,8 +215,8 @@ void Simulation::restart_bookkeeping() {
 
 namespace {
 
-// Cell index of u in [0, n) for cells of width w; a non-finite u goes to the last cell (the
-// state is check_sane's to report).
+// Cell index of u in [0, n) for cells of width w, clamped to the ends; a NaN goes to cell 0
+// (a non-finite state is check_sane's to report).
 std::uint64_t cell_of(double u, double w, std::uint64_t n) {
   const double c = std::floor(u / w);
   if (!(c >= 0)) return 0;
