@@ -224,6 +224,18 @@ std::uint64_t cell_of(double u, double w, std::uint64_t n) {
   return static_cast<std::uint64_t>(c);
 }
 
+// A per-grain array in the engine's order copied into the caller's: entry k goes to order[k];
+// entries past the mobile grains (the floor's) keep their place; an array the scene does not keep
+// (shorter than the mobile grains) is copied as it is (empty).
+template <class T>
+void to_caller_order(const std::vector<T>& in, std::vector<T>& out, std::span<const int> order) {
+  out.resize(in.size());
+  if (in.size() < order.size()) return;
+  for (std::size_t k = 0; k < order.size(); ++k) out[static_cast<std::size_t>(order[k])] = in[k];
+  std::copy(in.begin() + static_cast<std::ptrdiff_t>(order.size()), in.end(),
+            out.begin() + static_cast<std::ptrdiff_t>(order.size()));
+}
+
 }  // namespace
 
 void Simulation::reorder_and_rebuild(std::span<const Spring> user_springs,
@@ -356,21 +368,11 @@ void Simulation::invalidate_views() const {
 const State& Simulation::state() const {
   std::lock_guard lock(view_mu_);
   if (!view_fresh_) {
-    const int nm = s_.n_mobile;
-    auto unpermute = [&](const std::vector<Vec3>& in, std::vector<Vec3>& out) {
-      out.resize(in.size());
-      if (in.size() < static_cast<std::size_t>(nm)) return;
-      for (int k = 0; k < nm; ++k) out[order_[k]] = in[k];
-      std::copy(in.begin() + nm, in.end(), out.begin() + nm);  // floor grains
-    };
-    view_.n_mobile = nm;
+    view_.n_mobile = s_.n_mobile;
     view_.time = s_.time;
-    unpermute(s_.x, view_.x);
-    unpermute(s_.v, view_.v);
-    unpermute(s_.w, view_.w);
-    unpermute(s_.f, view_.f);
-    unpermute(s_.t, view_.t);
-    unpermute(s_.wall_shear, view_.wall_shear);
+    for (auto [in, out] : {std::pair{&s_.x, &view_.x}, {&s_.v, &view_.v}, {&s_.w, &view_.w},
+                           {&s_.f, &view_.f}, {&s_.t, &view_.t}, {&s_.wall_shear, &view_.wall_shear}})
+      to_caller_order(*in, *out, order_);
     view_fresh_ = true;
   }
   return view_;
@@ -384,14 +386,8 @@ std::span<const double> Simulation::local_fractions() const {
 std::span<const double> Simulation::drag_coefficients() const {
   std::lock_guard lock(view_mu_);
   if (!view_drag_fresh_) {
-    const int nm = s_.n_mobile;
-    auto unpermute = [&](const std::vector<double>& in, std::vector<double>& out) {
-      out.resize(in.size());
-      if (in.size() == static_cast<std::size_t>(nm))
-        for (int k = 0; k < nm; ++k) out[order_[k]] = in[k];
-    };
-    unpermute(phi_local_, view_phi_);
-    unpermute(drag_a_, view_drag_);
+    to_caller_order(phi_local_, view_phi_, order_);
+    to_caller_order(drag_a_, view_drag_, order_);
     view_drag_fresh_ = true;
   }
   return view_drag_;
