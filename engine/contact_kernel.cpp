@@ -18,6 +18,9 @@ struct alignas(64) Lanes {
   double dx[kSize], dy[kSize], dz[kSize];
   double vx[kSize], vy[kSize], vz[kSize];
   double wx[kSize], wy[kSize], wz[kSize];
+  // Where the overlaps go when the caller keeps none (PairArrays::overlap null): the loop stays
+  // the same, its stores land in this cache-resident block instead of a per-pair array.
+  mutable double overlap_scratch[kSize];
 };
 
 template <bool kFriction, bool kFrozen>
@@ -29,8 +32,8 @@ template <bool kFriction, bool kFrozen>
   for (int l = 0; l < n; ++l) {
     const int k = base + l;
     const int i3 = 3 * a.owner[k], j3 = 3 * a.j[k];
-    b.dx[l] = x[i3] - x[j3] - a.shift_x[k];
-    b.dy[l] = x[i3 + 1] - x[j3 + 1] - a.shift_y[k];
+    b.dx[l] = x[i3] - x[j3] - a.kx[k] * a.period;
+    b.dy[l] = x[i3 + 1] - x[j3 + 1] - a.ky[k] * a.period;
     b.dz[l] = x[i3 + 2] - x[j3 + 2];
     // A frozen partner neither moves nor turns.
     if constexpr (kFrozen) {
@@ -170,7 +173,7 @@ template <ContactLaw kLaw, bool kDampT>
   return contact_lanes<kLaw, kDampT>(p, n, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy, b.wz,
                               a.sx + base, a.sy + base, a.sz + base, a.fx + base, a.fy + base,
                               a.fz + base, a.tx + base, a.ty + base, a.tz + base,
-                              a.overlap + base);
+                              a.overlap ? a.overlap + base : b.overlap_scratch);
 }
 
 // Every CPU runs the same lane loop; the widest instruction set it has computes more pairs at a

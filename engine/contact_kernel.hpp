@@ -6,6 +6,8 @@
 // bit-identical across CPUs and thread counts.
 #pragma once
 
+#include <cstdint>
+
 namespace taplab::engine {
 
 // Constants of one pair list (m_eff differs between mobile-mobile and mobile-frozen pairs).
@@ -27,14 +29,16 @@ struct GrainArrays {
 };
 
 // One pair list, structure of arrays. Entry k is the pair (owner[k], j[k]) with j's image shifted
-// by (shift_x[k], shift_y[k]). In/out: the spring s (friction). Out: f = force on the owner (the
+// by (kx[k] period, ky[k] period). In/out: the spring s (friction). Out: f = force on the owner (the
 // force on j is -f), t = torque on the owner (the torque on j is the same vector), overlap =
-// d - |dx|; all three 0, and the spring 0, for a pair that does not touch.
+// d - |dx| (optional: null writes none); all three 0, and the spring 0, for a pair that does not
+// touch.
 struct PairArrays {
   const int* owner = nullptr;
   const int* j = nullptr;
-  const double* shift_x = nullptr;
-  const double* shift_y = nullptr;
+  const std::int32_t* kx = nullptr;
+  const std::int32_t* ky = nullptr;
+  double period = 0;
   double *sx = nullptr, *sy = nullptr, *sz = nullptr;
   double *fx = nullptr, *fy = nullptr, *fz = nullptr;
   double *tx = nullptr, *ty = nullptr, *tz = nullptr;

@@ -98,14 +98,8 @@ void NeighborList::build(std::span<const Vec3> pos, int n_mobile, double L, doub
   }
   for (PairList* pl : {&next_mobile, &next_frozen}) {
     pl->owner.resize(pl->size());
-    pl->shift_x.resize(pl->size());
-    pl->shift_y.resize(pl->size());
     for (int i = 0; i < n_mobile; ++i)
-      for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) {
-        pl->owner[k] = i;
-        pl->shift_x[k] = pl->kx[k] * L;
-        pl->shift_y[k] = pl->ky[k] * L;
-      }
+      for (int k = pl->start[i]; k < pl->start[i + 1]; ++k) pl->owner[k] = i;
   }
   // Transpose of the mobile list by counting sort over j: stable, so each row is in k order.
   next_mobile.in_start.assign(static_cast<std::size_t>(n_mobile) + 1, 0);

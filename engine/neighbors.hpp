@@ -80,10 +80,8 @@ struct PairList {
   bool has_shear() const { return !shear_x.empty(); }
   Vec3 shear(std::size_t k) const { return {shear_x[k], shear_y[k], shear_z[k]}; }
   void set_shear(std::size_t k, const Vec3& s) { shear_x[k] = s.x; shear_y[k] = s.y; shear_z[k] = s.z; }
-  // The same entries for the pair loop, which runs over k without the CSR: i of each entry and
-  // the image offsets kx L, ky L [cm].
+  // The same entries for the pair loop, which runs over k without the CSR: i of each entry.
   std::vector<int> owner;
-  std::vector<double> shift_x, shift_y;
   // Mobile-mobile list only: for each mobile grain g, the entries in which g is j, in increasing
   // k (a transpose of the CSR), so that each grain sums its forces itself, in a fixed order.
   std::vector<int> in_start, in_k;

@@ -1,6 +1,7 @@
 #include "engine/simulation.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <bit>
 #include <cassert>
 #include <cmath>
@@ -588,59 +589,60 @@ void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out
   PairArrays a;
   a.owner = pl.owner.data();
   a.j = pl.j.data();
-  a.shift_x = pl.shift_x.data();
-  a.shift_y = pl.shift_y.data();
+  a.kx = pl.kx.data();
+  a.ky = pl.ky.data();
+  a.period = model_.side;
   if constexpr (kFriction) {
     a.sx = pl.shear_x.data(); a.sy = pl.shear_y.data(); a.sz = pl.shear_z.data();
     a.tx = out.tx.data(); a.ty = out.ty.data(); a.tz = out.tz.data();
   }
   a.fx = out.fx.data(); a.fy = out.fy.data(); a.fz = out.fz.data();
-  a.overlap = out.overlap.data();
   max_overlap = std::max(max_overlap, contact_pairs(kLaw, kFrozen, p, g, a, k0, k1));
 }
 
-int Simulation::pair_chunks() const {
-  auto chunks = [](std::size_t n) { return static_cast<int>((n + kPairChunk - 1) / kPairChunk); };
-  return contact_ ? chunks(nlist_.mobile.size()) + chunks(nlist_.frozen.size()) : 0;
-}
-
-// Chunk c of the pair pass: the mobile list's chunks first, then the frozen list's.
+// The pairs owned by grains [g0, g1): their entries of the mobile list, then of the frozen list.
 template <Simulation::Kernel kMode>
-void Simulation::pair_chunk(int c, double& max_overlap) {
-  const int mobile_chunks = static_cast<int>((nlist_.mobile.size() + kPairChunk - 1) / kPairChunk);
-  const bool frozen = c >= mobile_chunks;
-  PairList& pl = frozen ? nlist_.frozen : nlist_.mobile;
-  const int k0 = (frozen ? c - mobile_chunks : c) * kPairChunk;
-  const int k1 = std::min(k0 + kPairChunk, static_cast<int>(pl.size()));
-  if (frozen) pair_pass<kMode, true>(pl, contact_frozen_, pair_f_, k0, k1, max_overlap);
-  else pair_pass<kMode, false>(pl, contact_mobile_, pair_m_, k0, k1, max_overlap);
+void Simulation::pair_range(int g0, int g1, double& max_overlap) {
+  if (!contact_) return;
+  PairList& pm = nlist_.mobile;
+  PairList& pf = nlist_.frozen;
+  pair_pass<kMode, false>(pm, contact_mobile_, pair_m_, pm.start[g0], pm.start[g1], max_overlap);
+  pair_pass<kMode, true>(pf, contact_frozen_, pair_f_, pf.start[g0], pf.start[g1], max_overlap);
 }
 
-void Simulation::reset_cursors(Cursor* cursors, int chunks, int member, int members) {
-  const auto [c0, c1] = ThreadTeam::share(chunks, member, members);
-  cursors[member].range.store(static_cast<std::uint64_t>(c1) << 32 | static_cast<std::uint32_t>(c0),
-                              std::memory_order_relaxed);
-}
-
-// Runs f(chunk) on chunks claimed from the cursors: the member's own from the front, then the
-// others' from the back. Claims are atomic, so every chunk runs once; the barrier after the phase
-// publishes the results.
-template <class F>
-void Simulation::for_chunks(Cursor* cursors, int member, int members, F&& f) {
-  for (int q = 0; q < members; ++q) {
-    std::atomic<std::uint64_t>& range = cursors[(member + q) % members].range;
-    const bool own = q == 0;
-    std::uint64_t r = range.load(std::memory_order_relaxed);
-    for (;;) {
-      const std::uint32_t front = static_cast<std::uint32_t>(r), back = static_cast<std::uint32_t>(r >> 32);
-      if (front >= back) break;
-      const std::uint64_t next = own ? (r & ~std::uint64_t{0xffffffff}) | (front + 1)
-                                     : (static_cast<std::uint64_t>(back - 1) << 32) | front;
-      if (!range.compare_exchange_weak(r, next, std::memory_order_relaxed)) continue;  // r reloaded
-      f(static_cast<int>(own ? front : back - 1));
-      r = range.load(std::memory_order_relaxed);
+// The estimated work of a grain in each phase, in rough CPU cycles (bed_6400, one thread,
+// AVX-512): the pair pass, per listed pair the grain owns (the contact kernel); the grain pass and
+// the half-step, a base per grain and per entry it sums (owned and transposed). Only the ratios
+// matter, and the measured speeds correct what the estimate misses.
+void Simulation::plan_shares() {
+  constexpr double kPairCost = 17, kGrainCost = 20, kEntryCost = 3;
+  const int members = threads();
+  const int nm = s_.n_mobile;
+  const auto n = static_cast<std::size_t>(nm) + 1;
+  for (Split* sp : {&pair_split_, &grain_split_}) {
+    if (sp->weight.size() != static_cast<std::size_t>(members))
+      sp->weight.assign(static_cast<std::size_t>(members), 1.0 / members);
+    if (members == 1) {
+      sp->prefix.clear();
+      sp->cut = {0, nm};
+    } else {
+      sp->prefix.resize(n);
+      sp->prefix[0] = 0;
     }
   }
+  if (members == 1) return;
+  const PairList& pm = nlist_.mobile;
+  const PairList& pf = nlist_.frozen;
+  const bool listed = contact_ && pm.start.size() == n && pf.start.size() == n && pm.in_start.size() == n;
+  for (int i = 0; i < nm; ++i) {
+    const int owned = listed ? pm.start[i + 1] - pm.start[i] + pf.start[i + 1] - pf.start[i] : 0;
+    const int transposed = listed ? pm.in_start[i + 1] - pm.in_start[i] : 0;
+    // + 1: a grain without pairs still costs a little (and the prefix keeps growing)
+    pair_split_.prefix[i + 1] = pair_split_.prefix[i] + kPairCost * owned + 1;
+    grain_split_.prefix[i + 1] = grain_split_.prefix[i] + kGrainCost + kEntryCost * (owned + transposed);
+  }
+  ThreadTeam::cut_by_weight(pair_split_.prefix, pair_split_.weight, kCutAlign, pair_split_.cut);
+  ThreadTeam::cut_by_weight(grain_split_.prefix, grain_split_.weight, kCutAlign, grain_split_.cut);
 }
 
 // Grain pass for grains [g0, g1): sums the forces and torques (gravity, pairs as i, pairs as j,
@@ -715,20 +717,18 @@ void Simulation::rebuild_neighbors() {
   nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
   pair_m_.resize(nlist_.mobile.size(), friction_);
   pair_f_.resize(nlist_.frozen.size(), friction_);
+  plan_shares();
 }
 
 void Simulation::compute_forces(bool advance_springs) {
   const Kernel mode = kernel(advance_springs);
   double max_overlap = max_overlap_;
-  const int chunks = pair_chunks();
-  for (int c = 0; c < chunks; ++c) {
-    switch (mode) {
-      case Kernel::frictionless: pair_chunk<Kernel::frictionless>(c, max_overlap); break;
-      case Kernel::advance: pair_chunk<Kernel::advance>(c, max_overlap); break;
-      case Kernel::fixed: pair_chunk<Kernel::fixed>(c, max_overlap); break;
-    }
-  }
   const int nm = s_.n_mobile;
+  switch (mode) {
+    case Kernel::frictionless: pair_range<Kernel::frictionless>(0, nm, max_overlap); break;
+    case Kernel::advance: pair_range<Kernel::advance>(0, nm, max_overlap); break;
+    case Kernel::fixed: pair_range<Kernel::fixed>(0, nm, max_overlap); break;
+  }
   switch (mode) {
     case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap); break;
     case Kernel::advance: grain_pass<Kernel::advance, false, false, false>(0, nm, max_overlap); break;
@@ -780,79 +780,102 @@ void Simulation::run_steps(std::int64_t steps) {
 template <Simulation::Kernel kMode, bool kDrag, bool kRotation>
 void Simulation::run_steps(std::int64_t steps) {
   const int members = team_ ? team_->size() : 1;
-  const int nm = s_.n_mobile;
-  stale_flags_.assign(static_cast<std::size_t>(members), 0);
-  member_max_overlap_.assign(static_cast<std::size_t>(members), 0.0);
+  const auto nmembers = static_cast<std::size_t>(members);
+  member_.assign(nmembers, MemberSlot{});
+  member_max_overlap_.assign(nmembers, 0.0);
+  if (grain_split_.cut.size() != nmembers + 1 || grain_split_.cut.back() != s_.n_mobile) plan_shares();
   const bool refreshes = drag_on_ && needs_.local_fraction;
   const std::int64_t refresh_steps = scene_.fluid.refresh_steps;
   const std::int64_t since_at_start = steps_since_refresh_;
   const double dt = model_.dt;
-  const int grain_chunks = (nm + kGrainChunk - 1) / kGrainChunk;
-  auto grains_of = [&](int c) { return std::pair{c * kGrainChunk, std::min(nm, (c + 1) * kGrainChunk)}; };
-  if (!pair_cursors_ || !grain_cursors_) {
-    pair_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads()));
-    grain_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads()));
-  }
-  Cursor* pairs = pair_cursors_.get();
-  Cursor* grains = grain_cursors_.get();
-  for (int q = 0; q < members; ++q) {
-    reset_cursors(pairs, pair_chunks(), q, members);
-    reset_cursors(grains, grain_chunks, q, members);
-  }
+  const bool timed = members > 1;
+  using Clock = std::chrono::steady_clock;
   // A step is: the first half-step (moving the grains, noting whether one went past half the
   // skin) | rebuild, Phi_l | the pair pass | the grain pass. The grain pass of a chunk runs the
-  // next step's first half at once (the grains are in cache), so a step has two barriers. A
-  // member resets its cursor of a phase while the team is in the other phase.
+  // next step's first half at once (the grains are in cache), so a step has two barriers.
   auto body = [&](int m) {
     std::int64_t since = since_at_start;  // every member keeps the same count
     double max_overlap = max_overlap_;
-    bool stale = false;
-    for_chunks(grains, m, members, [&](int c) {
-      const auto [g0, g1] = grains_of(c);
-      stale |= integrate_first_half<kDrag, kRotation>(g0, g1);
-    });
-    stale_flags_[m] = stale;
+    // This member's copies of the cuts and weights: every member updates them the same way.
+    std::vector<int> pc = pair_split_.cut, gc = grain_split_.cut;
+    std::vector<double> pw = pair_split_.weight, gw = grain_split_.weight;
+    std::vector<double> seen_p(nmembers, 0.0), seen_g(nmembers, 0.0), busy(nmembers);
+    double pair_busy = 0, grain_busy = 0;
+    int in_window = 0;
+    MemberSlot& me = member_[m];
+    me.stale = integrate_first_half<kDrag, kRotation>(gc[m], gc[m + 1]);
     barrier();
     for (std::int64_t s = 0; s < steps; ++s) {
-      reset_cursors(grains, grain_chunks, m, members);
       bool rebuild = false;
-      for (int q = 0; q < members; ++q) rebuild |= stale_flags_[q] != 0;
+      for (int q = 0; q < members; ++q) rebuild |= member_[q].stale;
       const bool refresh = refreshes && ++since >= refresh_steps;
       if (rebuild || refresh) {
         // Rare (a rebuild every few tens of steps while the pack moves): by member 0 alone, who
-        // also lays out the pair chunks of the new list. Phi_l (every refresh_steps, costly:
-        // exact sphere-cube volumes) is shared.
+        // also estimates the work anew and cuts it by the present weights. Phi_l (every
+        // refresh_steps, costly: exact sphere-cube volumes) is shared.
         if (rebuild) {
           if (m == 0) {
+            pair_split_.weight = pw;
+            grain_split_.weight = gw;
             rebuild_neighbors();
-            for (int q = 0; q < members; ++q) reset_cursors(pairs, pair_chunks(), q, members);
           }
           barrier();
+          pc = pair_split_.cut;
+          gc = grain_split_.cut;
         }
         if (refresh) {
           refresh_drag(m, members);  // shared; ends at a barrier
           since = 0;
         }
       }
-      for_chunks(pairs, m, members, [&](int c) { pair_chunk<kMode>(c, max_overlap); });
+      Clock::time_point t0, t1;
+      if (timed) t0 = Clock::now();
+      pair_range<kMode>(pc[m], pc[m + 1], max_overlap);
+      if (timed) {
+        t1 = Clock::now();
+        pair_busy += std::chrono::duration<double>(t1 - t0).count();
+      }
       barrier();
-      reset_cursors(pairs, pair_chunks(), m, members);
+      if (timed) t0 = Clock::now();
       const bool last = s + 1 == steps;
-      stale = false;
-      for_chunks(grains, m, members, [&](int c) {
-        const auto [g0, g1] = grains_of(c);
-        grain_pass<kMode, true, kDrag, kRotation>(g0, g1, max_overlap);
-        if (!last) stale |= integrate_first_half<kDrag, kRotation>(g0, g1);
-      });
-      stale_flags_[m] = stale;
+      bool stale = false;
+      for (int c0 = gc[m], g1 = gc[m + 1]; c0 < g1; c0 += kGrainChunk) {
+        const int c1 = std::min(g1, c0 + kGrainChunk);
+        grain_pass<kMode, true, kDrag, kRotation>(c0, c1, max_overlap);
+        if (!last) stale |= integrate_first_half<kDrag, kRotation>(c0, c1);
+      }
+      me.stale = stale;
       if (m == 0) {
         s_.time += dt;
         ++steps_;
       }
+      const bool balance = timed && ++in_window == kBalanceWindow;
+      if (timed) grain_busy += std::chrono::duration<double>(Clock::now() - t0).count();
+      if (balance) {
+        me.pair_busy = pair_busy;
+        me.grain_busy = grain_busy;
+      }
       barrier();
+      if (balance) {
+        in_window = 0;
+        for (std::size_t q = 0; q < nmembers; ++q) busy[q] = member_[q].pair_busy - seen_p[q];
+        for (std::size_t q = 0; q < nmembers; ++q) seen_p[q] = member_[q].pair_busy;
+        ThreadTeam::rebalance(pair_split_.prefix, pc, busy, kBalanceStep, pw);
+        ThreadTeam::cut_by_weight(pair_split_.prefix, pw, kCutAlign, pc);
+        for (std::size_t q = 0; q < nmembers; ++q) busy[q] = member_[q].grain_busy - seen_g[q];
+        for (std::size_t q = 0; q < nmembers; ++q) seen_g[q] = member_[q].grain_busy;
+        ThreadTeam::rebalance(grain_split_.prefix, gc, busy, kBalanceStep, gw);
+        ThreadTeam::cut_by_weight(grain_split_.prefix, gw, kCutAlign, gc);
+      }
     }
     member_max_overlap_[m] = max_overlap;
-    if (m == 0) steps_since_refresh_ = since;
+    if (m == 0) {
+      steps_since_refresh_ = since;
+      pair_split_.weight = pw;
+      pair_split_.cut = pc;
+      grain_split_.weight = gw;
+      grain_split_.cut = gc;
+    }
   };
   if (team_) team_->run(body);
   else body(0);
@@ -882,11 +905,35 @@ void Simulation::set_threads(int threads) {
   if (threads < 1) throw std::invalid_argument("threads must be >= 1, got " + std::to_string(threads));
   if (threads == this->threads()) return;
   team_ = threads > 1 ? std::make_unique<ThreadTeam>(threads) : nullptr;
-  pair_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads));
-  grain_cursors_ = std::make_unique<Cursor[]>(static_cast<std::size_t>(threads));
+  plan_shares();
 }
 
 int Simulation::threads() const { return team_ ? team_->size() : 1; }
+
+std::pair<std::vector<int>, std::vector<int>> Simulation::thread_cuts() const {
+  return {pair_split_.cut, grain_split_.cut};
+}
+
+void Simulation::set_thread_weights(std::span<const double> pair_pass, std::span<const double> grain_pass) {
+  const auto members = static_cast<std::size_t>(threads());
+  for (std::span<const double> w : {pair_pass, grain_pass}) {
+    if (w.size() != members)
+      throw std::invalid_argument("thread weights: " + std::to_string(w.size()) + " given for " +
+                                  std::to_string(members) + " threads");
+    for (double x : w)
+      if (!(x > 0) || !std::isfinite(x)) throw std::invalid_argument("thread weights must be positive and finite");
+  }
+  auto normalised = [](std::span<const double> w) {
+    double sum = 0;
+    for (double x : w) sum += x;
+    std::vector<double> out(w.begin(), w.end());
+    for (double& x : out) x /= sum;
+    return out;
+  };
+  pair_split_.weight = normalised(pair_pass);
+  grain_split_.weight = normalised(grain_pass);
+  plan_shares();
+}
 
 // ---------------------------------------------------------------------------------------------
 // Measurements.

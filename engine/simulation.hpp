@@ -89,6 +89,14 @@ class Simulation {
   // is split by index ranges and every sum is formed by one thread in a fixed order.
   void set_threads(int threads);
   int threads() const;
+  // How the team splits a step (diagnostics and tests): each phase's cuts of the mobile grains
+  // in the engine's numbering (member m has [cut[m], cut[m + 1])), pair pass then grain pass.
+  // The cuts follow the members' measured speeds as the run goes.
+  std::pair<std::vector<int>, std::vector<int>> thread_cuts() const;
+  // Sets the members' fractions of each phase's work (threads() entries each, positive; they
+  // are normalised), from which the measured speeds then move on. Changes no bit of any result.
+  // Throws std::invalid_argument for a wrong count or a weight that is not positive and finite.
+  void set_thread_weights(std::span<const double> pair_pass, std::span<const double> grain_pass);
 
   // Rebuilds the neighbour list and refreshes Phi_l now; done at the start of every tap so that a
   // tap's result depends only on the state it starts from (checkpoints resume bit for bit).
@@ -155,22 +163,27 @@ class Simulation {
   Kernel kernel(bool advance_springs) const;
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
-  // The team's work comes in chunks: of pairs for the pair pass (the mobile list's, then the
-  // frozen list's), of grains for the grain pass and the half-step after it. Member m first takes
-  // the chunks of its own contiguous share in order, then helps the others with what is left of
-  // theirs, from the end (a member on a busier core no longer holds the rest up at the barrier).
-  // Which member computes a chunk changes no bit: every chunk's results depend on the state alone.
-  // The chunks [front, back) of a share not yet taken, packed in one word: the owner takes from
-  // the front, the others from the back, so a share's tail goes to the same helper step after
-  // step and its grains stay in that core's cache.
-  struct alignas(64) Cursor {
-    std::atomic<std::uint64_t> range{0};
+  // The team's shares. Each phase of a step cuts the mobile grains (in the engine's order: slabs
+  // of the pack) into one contiguous range per member: in the pair pass member m computes the
+  // pairs owned by its grains (the entries whose i they are), in the grain pass it sums and
+  // integrates its grains. The ranges stay put step after step, so a grain's state and its pairs'
+  // results stay in the cache of one core; only the pairs that reach across a cut are read by the
+  // neighbouring member. Each phase's cuts split an estimate of the phase's work per grain by
+  // the members' weights, and the weights follow the members' measured speeds (a member on a
+  // core that the host gives less time gets less work; see ThreadTeam::rebalance). Which member
+  // computes a grain or a pair changes no bit: every result depends on the state alone.
+  struct Split {
+    std::vector<double> prefix;  // estimated work of grains [0, i), i = 0 .. n_mobile
+    std::vector<double> weight;  // member m's fraction of the work (they sum to 1)
+    std::vector<int> cut;        // member m's grains [cut[m], cut[m + 1])
   };
-  static constexpr int kPairChunk = 1024, kGrainChunk = 128;
-  int pair_chunks() const;
-  void reset_cursors(Cursor* cursors, int chunks, int member, int members);
-  template <class F> void for_chunks(Cursor* cursors, int member, int members, F&& f);
-  template <Kernel kMode> void pair_chunk(int c, double& max_overlap);
+  static constexpr int kGrainChunk = 128;  // the grain pass runs the next half-step per chunk
+  // The weights are rebalanced every kBalanceWindow steps, by at most kBalanceStep of the work;
+  // cuts fall on 8-grain boundaries, so no cache line of x, v, f is written by two members.
+  static constexpr int kBalanceWindow = 32, kCutAlign = 8;
+  static constexpr double kBalanceStep = 0.02;
+  void plan_shares();  // the estimates and cuts for the present lists and team
+  template <Kernel kMode> void pair_range(int g0, int g1, double& max_overlap);
   // Renumbers the mobile grains along space from their positions alone (z layers of one
   // diameter, then rows, then cells; ties by the caller's number), so that the neighbours of a
   // grain sit near it in memory, and rebuilds the lists with the springs `user_springs` (the
@@ -179,11 +192,12 @@ class Simulation {
   void reorder_and_rebuild(std::span<const Spring> user_springs, std::span<const Spring> fallback);
   void place_springs(std::span<const Spring> user_springs);
   void invalidate_views() const;
-  // The pair pass's results, per entry of a list: force and torque on i, overlap.
+  // The pair pass's results, per entry of a list: force and torque on i (the overlaps are not
+  // kept: only their maximum is).
   struct PairForces {
-    std::vector<double> fx, fy, fz, tx, ty, tz, overlap;
+    std::vector<double> fx, fy, fz, tx, ty, tz;
     void resize(std::size_t n, bool torque) {
-      for (auto* a : {&fx, &fy, &fz, &overlap}) a->resize(n);
+      for (auto* a : {&fx, &fy, &fz}) a->resize(n);
       if (torque) for (auto* a : {&tx, &ty, &tz}) a->resize(n);
     }
   };
@@ -232,8 +246,12 @@ class Simulation {
   PairForces pair_m_, pair_f_;
   // Threads sharing each step (none: one thread), and their per-step exchanges.
   std::unique_ptr<ThreadTeam> team_;
-  std::unique_ptr<Cursor[]> pair_cursors_, grain_cursors_;  // one per member
-  std::vector<char> stale_flags_;
+  Split pair_split_, grain_split_;
+  struct alignas(64) MemberSlot {  // a cache line each: written by one member, read by all
+    bool stale = false;
+    double pair_busy = 0, grain_busy = 0;  // [s] this member's busy time in each phase, so far
+  };
+  std::vector<MemberSlot> member_;
   std::vector<double> member_max_overlap_;
   // The engine's numbering of the mobile grains: engine index k is the caller's grain order_[k],
   // and the caller's grain u is engine index rank_[u]. The state in the caller's numbering is

@@ -1,5 +1,6 @@
 #include "engine/thread_team.hpp"
 
+#include <algorithm>
 #include <cassert>
 #include <chrono>
 
@@ -97,6 +98,43 @@ void ThreadTeam::barrier() {
     return;
   }
   wait_while_equal(round_, round);
+}
+
+void ThreadTeam::cut_by_weight(std::span<const double> prefix, std::span<const double> weight,
+                               int align, std::vector<int>& cut) {
+  const int n = static_cast<int>(prefix.size()) - 1;
+  const std::size_t members = weight.size();
+  const int a = std::max(1, align);
+  cut.assign(members + 1, n);
+  cut[0] = 0;
+  double acc = 0;
+  for (std::size_t q = 1; q < members; ++q) {
+    acc += weight[q - 1];
+    const double target = prefix.back() * acc;
+    const auto i = static_cast<int>(std::lower_bound(prefix.begin(), prefix.end(), target) - prefix.begin());
+    cut[q] = std::clamp((i + a / 2) / a * a, cut[q - 1], n);
+  }
+}
+
+void ThreadTeam::rebalance(std::span<const double> prefix, std::span<const int> cut,
+                           std::span<const double> busy, double max_step, std::vector<double>& weight) {
+  const std::size_t members = weight.size();
+  auto work = [&](std::size_t q) {
+    return prefix[static_cast<std::size_t>(cut[q + 1])] - prefix[static_cast<std::size_t>(cut[q])];
+  };
+  double speeds = 0;
+  for (std::size_t q = 0; q < members; ++q) {
+    if (!(work(q) > 0) || !(busy[q] > 0)) return;
+    speeds += work(q) / busy[q];
+  }
+  const double lowest = 0.1 / static_cast<double>(members);
+  double sum = 0;
+  for (std::size_t q = 0; q < members; ++q) {
+    const double target = work(q) / busy[q] / speeds;
+    weight[q] = std::max(lowest, weight[q] + std::clamp(0.5 * (target - weight[q]), -max_step, max_step));
+    sum += weight[q];
+  }
+  for (double& w : weight) w /= sum;
 }
 
 }  // namespace taplab::engine

@@ -9,6 +9,7 @@
 #include <exception>
 #include <functional>
 #include <memory>
+#include <span>
 #include <thread>
 #include <vector>
 
@@ -38,6 +39,21 @@ class ThreadTeam {
     const long long c = count;
     return {static_cast<int>(c * member / members), static_cast<int>(c * (member + 1) / members)};
   }
+
+  // Cutting items 0 .. n-1 into one contiguous range per member by an estimate of their work:
+  // prefix[i] is the estimated work of items [0, i) (n + 1 entries, non-decreasing).
+  // The cuts (weight.size() + 1 entries, cut[0] = 0, last = n) that give member m about the
+  // fraction weight[m] of the work; inner cuts are rounded to multiples of `align` items.
+  static void cut_by_weight(std::span<const double> prefix, std::span<const double> weight,
+                            int align, std::vector<int>& cut);
+  // Moves the weights towards equal times: busy[m] is member m's busy time over a stretch of
+  // work done with `cut`; a member's speed is its estimated work over that time, and each
+  // weight moves half-way towards its speed's share of the sum, by at most `max_step` (so that
+  // a core stalled by the host for a moment moves the cuts little), and stays above
+  // 0.1 / members. Leaves the weights as they are if a member measured no work or no time.
+  // Deterministic: the same arguments give the same weights on every thread.
+  static void rebalance(std::span<const double> prefix, std::span<const int> cut,
+                        std::span<const double> busy, double max_step, std::vector<double>& weight);
 
  private:
   void worker(int member);

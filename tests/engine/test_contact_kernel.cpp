@@ -39,19 +39,21 @@ struct Pairs {
   static constexpr int kCount = 150;
   std::vector<double> x, v, w;                // 2 kCount grains, (x, y, z) triples
   std::vector<int> owner, j;
-  std::vector<double> shift_x, shift_y;
+  std::vector<std::int32_t> kx, ky;             // periodic images of j, period L
   std::vector<double> sx, sy, sz, fx, fy, fz, tx, ty, tz, overlap;
   std::vector<double> dx, dy, dz;              // the separations as built, for the checks
 
+  static constexpr double L = 3.0;
+
   explicit Pairs(std::uint64_t seed) {
     engine::Random rng(seed);
-    const double L = 3.0;
     for (int q = 0; q < kCount; ++q) {
       const double r = q % 5 == 0 ? rng.uniform(0.2, 0.22) : rng.uniform(0.199, 0.19999);
       const double ct = rng.uniform(-1, 1), ph = rng.uniform(0, 6.283185307179586);
       const double st = std::sqrt(1 - ct * ct);
       const double d[3] = {r * st * std::cos(ph), r * st * std::sin(ph), r * ct};
-      const double shx = L * (q % 3 - 1), shy = L * ((q / 3) % 3 - 1);
+      const std::int32_t ix = q % 3 - 1, iy = (q / 3) % 3 - 1;
+      const double shx = ix * L, shy = iy * L;
       const double xi[3] = {rng.uniform(0, L), rng.uniform(0, L), rng.uniform(0, 2)};
       // x_i - x_j - shift = d, with floating-point rounding: keep the separation actually built.
       const double xj[3] = {xi[0] - d[0] - shx, xi[1] - d[1] - shy, xi[2] - d[2]};
@@ -64,8 +66,8 @@ struct Pairs {
       for (int c = 0; c < 6; ++c) w.push_back(rng.uniform(-50, 50));
       owner.push_back(2 * q);
       j.push_back(2 * q + 1);
-      shift_x.push_back(shx);
-      shift_y.push_back(shy);
+      kx.push_back(ix);
+      ky.push_back(iy);
       const double scale = q % 3 == 0 ? 1e-3 : 1e-7;  // 1e-3 cm: far past the cap
       sx.push_back(rng.uniform(-scale, scale));
       sy.push_back(rng.uniform(-scale, scale));
@@ -79,7 +81,7 @@ struct Pairs {
   double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p) {
     engine::GrainArrays g{x.data(), v.data(), w.data()};
     engine::PairArrays a;
-    a.owner = owner.data(); a.j = j.data(); a.shift_x = shift_x.data(); a.shift_y = shift_y.data();
+    a.owner = owner.data(); a.j = j.data(); a.kx = kx.data(); a.ky = ky.data(); a.period = L;
     a.sx = sx.data(); a.sy = sy.data(); a.sz = sz.data();
     a.fx = fx.data(); a.fy = fy.data(); a.fz = fz.data();
     a.tx = tx.data(); a.ty = ty.data(); a.tz = tz.data();
@@ -248,6 +250,45 @@ TEST(Threads, ResultsAreTheSameBitsForAnyThreadCount) {
   EXPECT_GT(std::get<2>(one), 5);     // the list was rebuilt many times
   EXPECT_EQ(run(2), one);
   EXPECT_EQ(run(3), one);
+}
+
+// However the team cuts the work (here far from even, and different in the two phases, while the
+// measured speeds move the cuts as the run goes): the same bits as one thread.
+TEST(Threads, ResultsDoNotDependOnHowTheWorkIsCut) {
+  const test::StirredPack pack = test::stirred_pack();
+  auto run = [&](int threads, std::vector<double> pair_w, std::vector<double> grain_w) {
+    engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
+    sim.set_threads(threads);
+    if (!pair_w.empty()) {
+      sim.set_thread_weights(pair_w, grain_w);
+      const auto [pc, gc] = sim.thread_cuts();
+      EXPECT_EQ(pc.size(), static_cast<std::size_t>(threads) + 1);
+      // the last member has most of the pairs, the first most of the grains
+      EXPECT_LT(pc[threads - 1], gc[1]);
+    }
+    sim.run(800);
+    std::uint64_t h = test::state_hash(sim.state());
+    for (const auto& sp : sim.springs())
+      for (double c : {sp.shear.x, sp.shear.y, sp.shear.z})
+        h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(c);
+    return std::tuple{h, sim.neighbor_builds(), sim.max_overlap()};
+  };
+  const auto one = run(1, {}, {});
+  EXPECT_GT(std::get<1>(one), 2);  // rebuilds, which cut the work anew
+  EXPECT_EQ(run(3, {0.1, 0.1, 0.8}, {0.8, 0.1, 0.1}), one);
+  EXPECT_EQ(run(2, {0.2, 0.8}, {0.7, 0.3}), one);
+}
+
+TEST(Threads, RejectsBadWeights) {
+  engine::Scene sc = test::small_pack(20, 3.0, 0.01, 1.0);
+  engine::Realization r(sc, 0);
+  engine::Simulation& sim = r.simulation();
+  sim.set_threads(2);
+  const std::vector<double> ok{1, 2}, three{1, 1, 1}, zero{1, 0}, nan{1, NAN};
+  EXPECT_THROW(sim.set_thread_weights(three, ok), std::invalid_argument);
+  EXPECT_THROW(sim.set_thread_weights(ok, zero), std::invalid_argument);
+  EXPECT_THROW(sim.set_thread_weights(nan, ok), std::invalid_argument);
+  EXPECT_NO_THROW(sim.set_thread_weights(ok, ok));
 }
 
 TEST(Threads, RejectsANonPositiveCount) {
