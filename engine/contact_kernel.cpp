@@ -1,5 +1,9 @@
 #include "engine/contact_kernel.hpp"
 
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <bit>
 #include <cstdint>
@@ -50,6 +54,74 @@ template <bool kFriction, bool kFrozen>
     }
   }
 }
+
+using GatherFn = void (*)(const GrainArrays&, const PairArrays&, int, int, Lanes&);
+
+template <bool kFriction, bool kFrozen>
+void gather_baseline(const GrainArrays& g, const PairArrays& a, int base, int n, Lanes& b) {
+  gather<kFriction, kFrozen>(g, a, base, n, b);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+// The same gather with AVX2, four pairs at a time: each grain's (x, y, z) comes in one masked
+// load (the fourth element is never read, so the last grain of an array is safe), the
+// differences are formed as vectors — the same IEEE operations on the same operands as the
+// scalar gather: (x_i - x_j) - kx L, and for z (z_i - z_j) - 0, which is z_i - z_j exactly —
+// and a 4x4 transpose puts them into the lanes. The scalar gather does it with ~30 scalar
+// loads and stores per pair; this with 6 loads and ~2 stores.
+[[gnu::always_inline, gnu::target("avx2")]] inline void store_transposed(
+    __m256d r0, __m256d r1, __m256d r2, __m256d r3, double* ox, double* oy, double* oz) {
+  const __m256d t0 = _mm256_unpacklo_pd(r0, r1);  // r0.x r1.x r0.z r1.z
+  const __m256d t1 = _mm256_unpackhi_pd(r0, r1);  // r0.y r1.y  -    -
+  const __m256d t2 = _mm256_unpacklo_pd(r2, r3);
+  const __m256d t3 = _mm256_unpackhi_pd(r2, r3);
+  _mm256_store_pd(ox, _mm256_permute2f128_pd(t0, t2, 0x20));
+  _mm256_store_pd(oy, _mm256_permute2f128_pd(t1, t3, 0x20));
+  _mm256_store_pd(oz, _mm256_permute2f128_pd(t0, t2, 0x31));
+}
+
+template <bool kFriction, bool kFrozen>
+[[gnu::noinline, gnu::target("avx2")]] void gather_avx2(const GrainArrays& g, const PairArrays& a,
+                                                        int base, int n, Lanes& b) {
+  const __m256i xyz = _mm256_setr_epi64x(-1, -1, -1, 0);
+  const double* __restrict x = g.x;
+  const double* __restrict v = g.v;
+  const double* __restrict w = g.w;
+  const double L = a.period;
+  int l = 0;
+  for (; l + 4 <= n; l += 4) {
+    __m256d d[4], dv[4], dw[4];
+    for (int u = 0; u < 4; ++u) {
+      const int k = base + l + u;
+      const int i3 = 3 * a.owner[k], j3 = 3 * a.j[k];
+      const __m256d shift = _mm256_setr_pd(a.kx[k] * L, a.ky[k] * L, 0.0, 0.0);
+      d[u] = _mm256_sub_pd(_mm256_sub_pd(_mm256_maskload_pd(x + i3, xyz), _mm256_maskload_pd(x + j3, xyz)), shift);
+      const __m256d vi = _mm256_maskload_pd(v + i3, xyz);
+      if constexpr (kFrozen) dv[u] = vi;
+      else dv[u] = _mm256_sub_pd(vi, _mm256_maskload_pd(v + j3, xyz));
+      if constexpr (kFriction) {
+        const __m256d wi = _mm256_maskload_pd(w + i3, xyz);
+        if constexpr (kFrozen) dw[u] = wi;
+        else dw[u] = _mm256_add_pd(wi, _mm256_maskload_pd(w + j3, xyz));
+      }
+    }
+    store_transposed(d[0], d[1], d[2], d[3], b.dx + l, b.dy + l, b.dz + l);
+    store_transposed(dv[0], dv[1], dv[2], dv[3], b.vx + l, b.vy + l, b.vz + l);
+    if constexpr (kFriction) store_transposed(dw[0], dw[1], dw[2], dw[3], b.wx + l, b.wy + l, b.wz + l);
+  }
+  if (l < n) {  // the last 1-3 pairs of a partial block, as the scalar gather does them
+    Lanes tail;
+    gather<kFriction, kFrozen>(g, a, base + l, n - l, tail);
+    for (int u = 0; u < n - l; ++u) {
+      b.dx[l + u] = tail.dx[u]; b.dy[l + u] = tail.dy[u]; b.dz[l + u] = tail.dz[u];
+      b.vx[l + u] = tail.vx[u]; b.vy[l + u] = tail.vy[u]; b.vz[l + u] = tail.vz[u];
+      if constexpr (kFriction) {
+        b.wx[l + u] = tail.wx[u]; b.wy[l + u] = tail.wy[u]; b.wz[l + u] = tail.wz[u];
+      }
+    }
+  }
+}
+#endif
 
 // The contact law for n gathered lanes, the pairs base .. base + n - 1 of the list, written
 // without branches so that the compiler evaluates it in vector registers: every value is computed
@@ -188,6 +260,7 @@ using LanesFn = std::int64_t (*)(const ContactParams&, const Lanes&, const PairA
 
 struct Kernels {
   LanesFn advance, advance_damped, fixed, fixed_damped, frictionless;
+  GatherFn gather[2][2];  // [friction][frozen partner]
 };
 
 #define TAPLAB_KERNELS(suffix, attributes)                                                       \
@@ -211,14 +284,19 @@ struct Kernels {
                                         const PairArrays& a, int base, int n) {                 \
     return contact_lanes<ContactLaw::frictionless, false>(p, b, a, base, n);                           \
   }                                                                                             \
-  constexpr Kernels kernels_##suffix = {advance_##suffix, advance_damped_##suffix,              \
-                                        fixed_##suffix, fixed_damped_##suffix,                  \
-                                        frictionless_##suffix};
+  constexpr Kernels kernels_##suffix = {                                                        \
+      advance_##suffix, advance_damped_##suffix, fixed_##suffix, fixed_damped_##suffix,         \
+      frictionless_##suffix,                                                                    \
+      {{gather_fn<false, false>, gather_fn<false, true>}, {gather_fn<true, false>, gather_fn<true, true>}}};
 
+#define gather_fn gather_baseline
 TAPLAB_KERNELS(baseline, __attribute__((noinline)))
+#undef gather_fn
 #ifdef TAPLAB_KERNEL_ISAS
+#define gather_fn gather_avx2
 TAPLAB_KERNELS(avx2, __attribute__((noinline, target("avx2"))))
 TAPLAB_KERNELS(avx512, __attribute__((noinline, target("avx512f"))))
+#undef gather_fn
 #endif
 #undef TAPLAB_KERNELS
 
@@ -262,14 +340,13 @@ Active& active() {
   return a;
 }
 
-template <bool kFriction, bool kFrozen>
-std::int64_t contact_blocks(LanesFn lanes, const ContactParams& p, const GrainArrays& g,
-                            const PairArrays& a, int k0, int k1) {
+std::int64_t contact_blocks(GatherFn gather_block, LanesFn lanes, const ContactParams& p,
+                            const GrainArrays& g, const PairArrays& a, int k0, int k1) {
   Lanes b;
   std::int64_t largest = 0;
   for (int base = k0; base < k1; base += Lanes::kSize) {
     const int n = std::min(Lanes::kSize, k1 - base);
-    gather<kFriction, kFrozen>(g, a, base, n, b);
+    gather_block(g, a, base, n, b);
     largest = std::max(largest, lanes(p, b, a, base, n));
   }
   return largest;
@@ -305,14 +382,8 @@ double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const 
   LanesFn lanes = fn.frictionless;
   if (law == ContactLaw::advance) lanes = damped ? fn.advance_damped : fn.advance;
   if (law == ContactLaw::fixed) lanes = damped ? fn.fixed_damped : fn.fixed;
-  std::int64_t largest = 0;
-  if (law != ContactLaw::frictionless) {
-    if (frozen) largest = contact_blocks<true, true>(lanes, p, g, pairs, k0, k1);
-    else largest = contact_blocks<true, false>(lanes, p, g, pairs, k0, k1);
-  } else {
-    if (frozen) largest = contact_blocks<false, true>(lanes, p, g, pairs, k0, k1);
-    else largest = contact_blocks<false, false>(lanes, p, g, pairs, k0, k1);
-  }
+  const GatherFn gather_block = fn.gather[law != ContactLaw::frictionless][frozen];
+  const std::int64_t largest = contact_blocks(gather_block, lanes, p, g, pairs, k0, k1);
   // The overlaps are >= 0 (non-finite states are check_sane's to report): their bit patterns
   // order like their values.
   return std::bit_cast<double>(largest);
