@@ -42,14 +42,16 @@ rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
 # threads, alternately, $RUNS times; prints each run, the medians, the speed-up and whether every
 # run ended with the same state hash (the engine's results do not depend on the thread count).
 # The CPU seconds of the 2-thread runs show the time spent waiting: 2 x wall when both threads
-# are busy all along, less when one waits at a barrier or is descheduled.
+# are busy all along, less when one waits at a barrier or is descheduled. Each run's own speed-up
+# (its 1-thread time over the N-thread time right after it) is printed too, and their median: on
+# a host whose speed drifts over minutes, neighbouring runs see the most similar machine.
 bench_threads() {
-  local s=$1 steps=$2 mobile i a b ta tb ca cb ha hb hashes="" m1 mn distinct
+  local s=$1 steps=$2 mobile i a b ta tb ca cb ha hb hashes="" m1 mn mr distinct
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
   echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
-  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s\n' run 1thr_s cpu_s \
-    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash
-  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"
+  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %s\n' run 1thr_s cpu_s \
+    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash speed-up
+  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"
   for i in $(seq 1 "$RUNS"); do
     a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
     b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
@@ -59,13 +61,17 @@ bench_threads() {
     hashes="$hashes $ha $hb"
     rate "$steps" "$mobile" "$ta" >> "$WORK/$s.t1"; echo >> "$WORK/$s.t1"
     rate "$steps" "$mobile" "$tb" >> "$WORK/$s.tn"; echo >> "$WORK/$s.tn"
-    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s\n' "$i" "$ta" "$ca" \
-      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb"
+    awk -v a="$ta" -v b="$tb" 'BEGIN {printf "%.3f\n", a / b}' >> "$WORK/$s.tr"
+    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s | %s\n' "$i" "$ta" "$ca" \
+      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb" \
+      "$(tail -n 1 "$WORK/$s.tr")"
   done
-  m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn")
+  m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn"); mr=$(median < "$WORK/$s.tr")
   distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
   printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
     "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
+  printf '  median of the runs'"'"' own speed-ups: %s (range %s .. %s)\n' "$mr" \
+    "$(sort -g "$WORK/$s.tr" | head -n 1)" "$(sort -g "$WORK/$s.tr" | tail -n 1)"
   if [ "$distinct" = 1 ]; then
     echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
   else
