@@ -95,7 +95,8 @@ template <bool kFriction, bool kFrozen>
       const int k = base + l + u;
       const int i3 = 3 * a.owner[k], j3 = 3 * a.j[k];
       const __m256d shift = _mm256_setr_pd(a.kx[k] * L, a.ky[k] * L, 0.0, 0.0);
-      d[u] = _mm256_sub_pd(_mm256_sub_pd(_mm256_maskload_pd(x + i3, xyz), _mm256_maskload_pd(x + j3, xyz)), shift);
+      const __m256d xi = _mm256_maskload_pd(x + i3, xyz), xj = _mm256_maskload_pd(x + j3, xyz);
+      d[u] = _mm256_sub_pd(_mm256_sub_pd(xi, xj), shift);
       const __m256d vi = _mm256_maskload_pd(v + i3, xyz);
       if constexpr (kFrozen) dv[u] = vi;
       else dv[u] = _mm256_sub_pd(vi, _mm256_maskload_pd(v + j3, xyz));
@@ -107,7 +108,8 @@ template <bool kFriction, bool kFrozen>
     }
     store_transposed(d[0], d[1], d[2], d[3], b.dx + l, b.dy + l, b.dz + l);
     store_transposed(dv[0], dv[1], dv[2], dv[3], b.vx + l, b.vy + l, b.vz + l);
-    if constexpr (kFriction) store_transposed(dw[0], dw[1], dw[2], dw[3], b.wx + l, b.wy + l, b.wz + l);
+    if constexpr (kFriction)
+      store_transposed(dw[0], dw[1], dw[2], dw[3], b.wx + l, b.wy + l, b.wz + l);
   }
   if (l < n) {  // the last 1-3 pairs of a partial block, as the scalar gather does them
     Lanes tail;
