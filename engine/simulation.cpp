@@ -790,6 +790,9 @@ void Simulation::run_steps(std::int64_t steps) {
   const double dt = model_.dt;
   const bool timed = members > 1;
   using Clock = std::chrono::steady_clock;
+  auto seconds_since = [](Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+  };
   // A step is: the first half-step (moving the grains, noting whether one went past half the
   // skin) | rebuild, Phi_l | the pair pass | the grain pass. The grain pass of a chunk runs the
   // next step's first half at once (the grains are in cache), so a step has two barriers.
@@ -803,6 +806,16 @@ void Simulation::run_steps(std::int64_t steps) {
     double pair_busy = 0, grain_busy = 0;
     int in_window = 0;
     MemberSlot& me = member_[m];
+    // New weights and cuts for one phase from every member's busy time since the last window.
+    auto rebalance = [&](double MemberSlot::*busy_so_far, std::vector<double>& seen, const Split& sp,
+                         std::vector<double>& weight, std::vector<int>& cut) {
+      for (std::size_t q = 0; q < nmembers; ++q) {
+        busy[q] = member_[q].*busy_so_far - seen[q];
+        seen[q] = member_[q].*busy_so_far;
+      }
+      ThreadTeam::rebalance(sp.prefix, cut, busy, kBalanceStep, weight);
+      ThreadTeam::cut_by_weight(sp.prefix, weight, kCutAlign, cut);
+    };
     me.stale = integrate_first_half<kDrag, kRotation>(gc[m], gc[m + 1]);
     barrier();
     for (std::int64_t s = 0; s < steps; ++s) {
@@ -828,13 +841,10 @@ void Simulation::run_steps(std::int64_t steps) {
           since = 0;
         }
       }
-      Clock::time_point t0, t1;
+      Clock::time_point t0;
       if (timed) t0 = Clock::now();
       pair_range<kMode>(pc[m], pc[m + 1], max_overlap);
-      if (timed) {
-        t1 = Clock::now();
-        pair_busy += std::chrono::duration<double>(t1 - t0).count();
-      }
+      if (timed) pair_busy += seconds_since(t0);
       barrier();
       if (timed) t0 = Clock::now();
       const bool last = s + 1 == steps;
@@ -850,7 +860,7 @@ void Simulation::run_steps(std::int64_t steps) {
         ++steps_;
       }
       const bool balance = timed && ++in_window == kBalanceWindow;
-      if (timed) grain_busy += std::chrono::duration<double>(Clock::now() - t0).count();
+      if (timed) grain_busy += seconds_since(t0);
       if (balance) {
         me.pair_busy = pair_busy;
         me.grain_busy = grain_busy;
@@ -858,14 +868,8 @@ void Simulation::run_steps(std::int64_t steps) {
       barrier();
       if (balance) {
         in_window = 0;
-        for (std::size_t q = 0; q < nmembers; ++q) busy[q] = member_[q].pair_busy - seen_p[q];
-        for (std::size_t q = 0; q < nmembers; ++q) seen_p[q] = member_[q].pair_busy;
-        ThreadTeam::rebalance(pair_split_.prefix, pc, busy, kBalanceStep, pw);
-        ThreadTeam::cut_by_weight(pair_split_.prefix, pw, kCutAlign, pc);
-        for (std::size_t q = 0; q < nmembers; ++q) busy[q] = member_[q].grain_busy - seen_g[q];
-        for (std::size_t q = 0; q < nmembers; ++q) seen_g[q] = member_[q].grain_busy;
-        ThreadTeam::rebalance(grain_split_.prefix, gc, busy, kBalanceStep, gw);
-        ThreadTeam::cut_by_weight(grain_split_.prefix, gw, kCutAlign, gc);
+        rebalance(&MemberSlot::pair_busy, seen_p, pair_split_, pw, pc);
+        rebalance(&MemberSlot::grain_busy, seen_g, grain_split_, gw, gc);
       }
     }
     member_max_overlap_[m] = max_overlap;
