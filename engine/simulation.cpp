@@ -469,7 +469,7 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
 // ---------------------------------------------------------------------------------------------
 // Fluid drag: A_i = gamma (1 - Phi_l)^(-exponent), Phi_l in a cube of side local_cube d.
 
-void Simulation::refresh_drag() { refresh_drag(0, 1); }
+void Simulation::refresh_drag() { refresh_drag(0, 1, 0, s_.n_mobile); }
 
 // Phi_l of every mobile grain, shared by the team's members (each call of a member reaches the
 // same barriers). The part of sphere j in the cube around i equals the part of sphere i in the
@@ -479,10 +479,11 @@ void Simulation::refresh_drag() { refresh_drag(0, 1); }
 //     row[i] = the sum of the row in that order;
 //  B. member m, for its grains g: column[g] = the volumes of the pairs (i < g, g) summed in
 //     increasing i (the rows of all members, in order); Phi_l = (row + column) / cube.
-// Neither sum depends on how the rows are split: the same bits for any number of members.
-void Simulation::refresh_drag(int member, int members) {
+// Neither sum depends on how the rows are split: the same bits for any number of members. In a
+// step the rows are the member's grains of the grain pass, [g0, g1): the drag coefficients it
+// writes are the ones it reads next, from its own cache.
+void Simulation::refresh_drag(int member, int members, int g0, int g1) {
   const int nm = s_.n_mobile;
-  const auto [g0, g1] = ThreadTeam::share(nm, member, members);
   if (member == 0) {
     phi_local_.resize(nm);
     drag_a_.resize(nm);
@@ -837,7 +838,7 @@ void Simulation::run_steps(std::int64_t steps) {
           gc = grain_split_.cut;
         }
         if (refresh) {
-          refresh_drag(m, members);  // shared; ends at a barrier
+          refresh_drag(m, members, gc[m], gc[m + 1]);  // shared; ends at a barrier
           since = 0;
         }
       }

@@ -215,7 +215,7 @@ class Simulation {
   void barrier();
   void barrier_if(int members);  // a team barrier when `members` share the work
   void refresh_drag();
-  void refresh_drag(int member, int members);
+  void refresh_drag(int member, int members, int g0, int g1);  // member m: rows [g0, g1)
   void update_drag_coefficients(int g0, int g1);
 
   Scene scene_;

@@ -34,12 +34,6 @@ class ThreadTeam {
   // any member is visible to every member after it.
   void barrier();
 
-  // [begin, end) of member `member` when `count` items are split in contiguous, nearly equal parts.
-  static std::pair<int, int> share(int count, int member, int members) {
-    const long long c = count;
-    return {static_cast<int>(c * member / members), static_cast<int>(c * (member + 1) / members)};
-  }
-
   // Cutting items 0 .. n-1 into one contiguous range per member by an estimate of their work:
   // prefix[i] is the estimated work of items [0, i) (n + 1 entries, non-decreasing).
   // The cuts (weight.size() + 1 entries, cut[0] = 0, last = n) that give member m about the
