@@ -381,6 +381,7 @@ TapRecord Realization::record(int tap, double wall_seconds) const {
   rec.rotational_energy = sim.rotational_energy_per_grain();
   rec.max_overlap = sim.max_overlap();
   rec.wall_seconds = wall_seconds;
+  rec.threads = sim.threads();
   return rec;
 }
 

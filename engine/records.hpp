@@ -18,6 +18,7 @@ struct TapRecord {
   double rotational_energy = 0;  // rotational kinetic energy per grain at rest [m g d]
   double max_overlap = 0;        // largest overlap seen during the tap, / d
   double wall_seconds = 0;       // wall time of the tap
+  int threads = 1;               // threads that stepped the realization (0: not recorded)
 };
 
 }  // namespace taplab::engine

@@ -132,10 +132,15 @@ std::string iso_time(double unix_seconds) {
 }
 
 json Throughput::to_json() const {
-  return {{"particle_steps_per_second", particle_steps_per_second}, {"basis", basis}, {"detail", detail}};
+  return {{"particle_steps_per_second", particle_steps_per_second},
+          {"threads", threads},
+          {"basis", basis},
+          {"detail", detail}};
 }
 
-Throughput calibrate_throughput(int grains_per_side, int layers, int steps, int runs) {
+Throughput calibrate_throughput(int threads, int grains_per_side, int layers, int steps, int runs) {
+  threads = std::max(1, threads);
+  if (threads > 1) grains_per_side *= 2;
   engine::Scene sc;  // the paper's model: contact law, friction, drag with the exact fraction
   const double d = sc.grains.diameter, spacing = 0.998 * d;
   sc.box.side = grains_per_side * spacing;
@@ -148,6 +153,7 @@ Throughput calibrate_throughput(int grains_per_side, int layers, int steps, int 
       for (int i = 0; i < grains_per_side; ++i)
         x.push_back({(i + 0.5) * spacing, (j + 0.5) * spacing, 1.5 * d + k * spacing});
   engine::Simulation sim(sc, std::move(floor), std::move(x));
+  sim.set_threads(threads);
   sim.run(steps / 4);  // warm-up: the first neighbour list, caches
   std::vector<double> seconds;
   for (int r = 0; r < std::max(1, runs); ++r) {
@@ -158,18 +164,20 @@ Throughput calibrate_throughput(int grains_per_side, int layers, int steps, int 
   const double s = median(seconds);
   Throughput t;
   t.particle_steps_per_second = s > 0 ? static_cast<double>(sc.grains.count) * steps / s : kNaN;
+  t.threads = threads;
   t.basis = "calibration";
   t.detail = "engine run at daemon start: " + std::to_string(sc.grains.count) +
              " grains on a compressed simple cubic lattice over a rough floor, paper's effects, median of " +
              std::to_string(std::max(1, runs)) + " runs of " + std::to_string(steps) + " steps (" +
-             number(s) + " s each)";
+             number(s) + " s each" + (threads > 1 ? ", " + std::to_string(threads) + " threads" : "") + ")";
   return t;
 }
 
-std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains) {
+std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains,
+                                              int threads) {
   for (const bool same_grains : {true, false}) {
     const auto taps = st.recent_tap_costs(host_prefix, same_grains ? std::optional<int>(grains) : std::nullopt,
-                                          kThroughputTaps);
+                                          kThroughputTaps, threads);
     double particle_steps = 0, wall = 0;
     std::set<std::int64_t> jobs;
     std::set<int> counts;
@@ -185,10 +193,12 @@ std::optional<Throughput> measured_throughput(store::Store& st, std::string_view
     if (used == 0 || !(particle_steps > 0)) continue;
     Throughput out;
     out.particle_steps_per_second = particle_steps / wall;
+    out.threads = threads;
     out.basis = "store";
     std::string grains_text;
     for (int g : counts) grains_text += (grains_text.empty() ? "" : ", ") + std::to_string(g);
-    out.detail = "the " + std::to_string(used) + " most recent taps run on this host (jobs " + job_list(jobs) +
+    out.detail = "the " + std::to_string(used) + " most recent taps run on this host" +
+                 (threads > 1 ? " by " + std::to_string(threads) + " threads" : "") + " (jobs " + job_list(jobs) +
                  "; " + grains_text + " grains" +
                  (same_grains ? "" : ": none with " + std::to_string(grains) + " grains yet") + ")";
     return out;
@@ -208,7 +218,7 @@ json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput
   p["workers"] = workers;
   const double rate = throughput.particle_steps_per_second;
   p["particle_steps_per_second"] = finite_or_null(rate);
-  p["throughput_basis"] = {{"kind", throughput.basis}, {"detail", throughput.detail}};
+  p["throughput_basis"] = {{"kind", throughput.basis}, {"threads", throughput.threads}, {"detail", throughput.detail}};
   auto wall_of = [&](double steps) { return rate > 0 ? steps * n / rate : kNaN; };
 
   double steps_per_tap = 0, preparation_steps = 0;

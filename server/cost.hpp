@@ -18,9 +18,11 @@
 
 namespace taplab::server {
 
-// Particle-steps per second of this machine on one core, and where the number comes from.
+// Particle-steps per second of one worker of this machine (a realization stepped by `threads`
+// threads), and where the number comes from.
 struct Throughput {
   double particle_steps_per_second = 0;
+  int threads = 1;
   std::string basis;   // "store": recent taps of this machine; "calibration": a timed engine run
   std::string detail;  // what was measured, for people
   nlohmann::json to_json() const;
@@ -31,12 +33,18 @@ struct Throughput {
 // simple cubic lattice compressed by 0.2 % above a rough floor, `steps` steps per run, the median
 // of `runs` runs (after a warm-up run). A lattice is not a settled bed: the number is indicative,
 // and the store's own taps replace it as soon as there are any. About 0.1 s at the defaults.
-Throughput calibrate_throughput(int grains_per_side = 8, int layers = 4, int steps = 1000, int runs = 3);
+// `threads` step the pack, as a worker's threads step a realization; with more than one, the
+// side is doubled (four times the grains), so that the threads share a pack of a job's size
+// rather than one too small to split.
+Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 4, int steps = 1000,
+                                int runs = 3);
 
 // The throughput of this machine's most recent taps in the store: tasks whose worker starts with
-// `host_prefix` ("host/"), up to 50 taps of jobs with `grains` grains, or, when there are none, of
-// any grain count: sum of grains x steps over sum of wall seconds. nullopt when there are none.
-std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains);
+// `host_prefix` ("host/"), up to 50 taps stepped by `threads` threads of jobs with `grains`
+// grains, or, when there are none, of any grain count: sum of grains x steps over sum of wall
+// seconds. nullopt when there are none (taps run with another thread count are no evidence).
+std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains,
+                                              int threads = 1);
 
 // The cost of a scene about to be submitted (JSON, docs/API.md): dt, pulse steps (exact:
 // round(pulse_duration / dt), as the engine does), settle steps (the median settle time of the

@@ -94,7 +94,8 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   const int threads = std::clamp(opt.threads, 1, std::max(1, scene.realizations));
-  std::optional<Throughput> measured = measured_throughput(db, std::string(host) + "/", scene.grains.count);
+  // Each realization is stepped by one thread (`threads` realizations run side by side).
+  std::optional<Throughput> measured = measured_throughput(db, std::string(host) + "/", scene.grains.count, 1);
   const Throughput rate = measured ? *measured : calibrate_throughput();
   const json prediction = predict_cost(scene, db, rate, threads,
                                        std::chrono::duration<double>(

@@ -147,7 +147,8 @@ json tap_view(const engine::TapRecord& t) {
           {"slab", {t.slab_lo, t.slab_hi}}, {"pulse_steps", t.pulse_steps},
           {"settle_steps", t.settle_steps}, {"settle_time", t.settle_time},
           {"kinetic_energy", t.kinetic_energy}, {"rotational_energy", t.rotational_energy},
-          {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds}};
+          {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds},
+          {"threads", t.threads > 0 ? json(t.threads) : json(nullptr)}};
 }
 
 // A query parameter that must be a whole number; anything else (text, an empty value, a number
@@ -280,13 +281,14 @@ int Service::start() {
     log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
 
   // Predictions need this machine's throughput: its taps in the store, or a short engine run now.
-  if (db.recent_tap_costs(host_prefix_, std::nullopt, 1).empty()) {
+  if (db.recent_tap_costs(host_prefix_, std::nullopt, 1, opt_.threads_per_worker).empty()) {
     std::lock_guard lock(calibration_mu_);
-    calibration_ = calibrate_throughput();
+    calibration_ = calibrate_throughput(opt_.threads_per_worker);
     char rate[32];
     std::snprintf(rate, sizeof rate, "%.3g", calibration_->particle_steps_per_second);
-    log_line(std::string("no taps of this host in the store yet: calibrated the engine at ") + rate +
-             " particle-steps/s for cost predictions");
+    const int t = opt_.threads_per_worker;
+    log_line(std::string("no taps of this host") + (t > 1 ? " by " + std::to_string(t) + " threads" : "") +
+             " in the store yet: calibrated the engine at " + rate + " particle-steps/s for cost predictions");
   }
 
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
@@ -327,9 +329,9 @@ void Service::stop() {
 }
 
 Throughput Service::throughput(store::Store& st, int grains) {
-  if (auto measured = measured_throughput(st, host_prefix_, grains)) return *measured;
+  if (auto measured = measured_throughput(st, host_prefix_, grains, opt_.threads_per_worker)) return *measured;
   std::lock_guard lock(calibration_mu_);
-  if (!calibration_) calibration_ = calibrate_throughput();
+  if (!calibration_) calibration_ = calibrate_throughput(opt_.threads_per_worker);
   return *calibration_;
 }
 

@@ -445,6 +445,11 @@ CREATE TABLE observable_grains (
     R"sql(
 ALTER TABLE jobs ADD COLUMN prediction TEXT CHECK (prediction IS NULL OR json_valid(prediction));
 )sql",
+
+    // 5: how many threads stepped a tap (its wall time's context); NULL for the taps before.
+    R"sql(
+ALTER TABLE taps ADD COLUMN threads INTEGER CHECK (threads IS NULL OR threads >= 1);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -603,7 +608,7 @@ JobRow read_job(const Statement& s) {
 
 constexpr std::string_view kTapColumns =
     "realization, tap, phi, slab_lo, slab_hi, pulse_steps, settle_steps, settle_time, "
-    "kinetic_energy, rotational_energy, max_overlap, wall_seconds";
+    "kinetic_energy, rotational_energy, max_overlap, wall_seconds, threads";
 
 engine::TapRecord read_tap(const Statement& s) {
   engine::TapRecord r;
@@ -619,6 +624,7 @@ engine::TapRecord read_tap(const Statement& s) {
   r.rotational_energy = s.column_double(9);
   r.max_overlap = s.column_double(10);
   r.wall_seconds = s.column_double(11);
+  r.threads = s.column_is_null(12) ? 0 : to_int(s.column_int64(12), "threads");
   return r;
 }
 
@@ -691,7 +697,7 @@ Store::Store(const std::string& path) : db_(path) {
       "wall_seconds = wall_seconds + ?4 WHERE id = ?1");
   insert_tap_ = db_.prepare(concat({"INSERT INTO taps (job_id, ", kTapColumns,
                                     ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, "
-                                    "?12, ?13)"}));
+                                    "?12, ?13, ?14)"}));
   insert_positions_ = db_.prepare(
       "INSERT INTO positions (job_id, realization, tap, data) VALUES (?1, ?2, ?3, ?4)");
   insert_floor_ =
@@ -714,10 +720,11 @@ Store::Store(const std::string& path) : db_(path) {
   select_floor_ = db_.prepare("SELECT data FROM floors WHERE job_id = ?1 AND realization = ?2");
   select_recent_tap_costs_ = db_.prepare(
       "SELECT t.job_id, j.grains, t.realization, t.tap, t.pulse_steps, t.settle_steps, "
-      "t.settle_time, t.wall_seconds FROM taps t "
+      "t.settle_time, t.wall_seconds, t.threads FROM taps t "
       "JOIN tasks k ON k.job_id = t.job_id AND k.realization = t.realization "
       "JOIN jobs j ON j.id = t.job_id "
       "WHERE substr(k.worker, 1, length(?1)) = ?1 AND (?2 IS NULL OR j.grains = ?2) "
+      "AND (?4 IS NULL OR t.threads = ?4) "
       "ORDER BY t.job_id DESC, t.tap DESC, t.realization LIMIT ?3");
   insert_observable_ = db_.prepare(
       "INSERT INTO observables (job_id, realization, tap, name, data) VALUES (?1, ?2, ?3, ?4, ?5)");
@@ -992,6 +999,9 @@ void Store::add_cost(std::int64_t job, std::int64_t steps, std::int64_t particle
 void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
                             std::span<const std::byte> data, std::string_view doing) {
   const std::string which = task_name(job, rec.realization) + " tap " + std::to_string(rec.tap);
+  if (rec.threads < 1)
+    throw StoreError(std::string(doing) + ": " + which + ": threads must be >= 1, got " +
+                     std::to_string(rec.threads));
   try {
     insert_tap_.bind(1, job)
         .bind(2, rec.realization)
@@ -1006,6 +1016,7 @@ void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
         .bind(11, rec.rotational_energy)
         .bind(12, rec.max_overlap)
         .bind(13, rec.wall_seconds)
+        .bind(14, rec.threads)
         .run();
   } catch (const StoreError& e) {
     if (e.code() == SQLITE_CONSTRAINT_PRIMARYKEY)
@@ -1188,11 +1199,13 @@ std::optional<std::vector<engine::Vec3>> Store::floor(std::int64_t job, int real
 }
 
 std::vector<TapCost> Store::recent_tap_costs(std::string_view worker_prefix,
-                                             std::optional<int> grains, int limit) const {
+                                             std::optional<int> grains, int limit,
+                                             std::optional<int> threads) const {
   if (worker_prefix.empty()) throw StoreError("recent_tap_costs: the worker prefix must not be empty");
   if (limit < 0) throw StoreError("recent_tap_costs: limit must be >= 0");
   StatementReset reset(select_recent_tap_costs_);
-  select_recent_tap_costs_.bind(1, worker_prefix).bind(2, grains).bind(3, limit);
+  if (threads && *threads < 1) throw StoreError("recent_tap_costs: threads must be >= 1");
+  select_recent_tap_costs_.bind(1, worker_prefix).bind(2, grains).bind(3, limit).bind(4, threads);
   std::vector<TapCost> out;
   while (select_recent_tap_costs_.step()) {
     const Statement& q = select_recent_tap_costs_;
@@ -1205,6 +1218,7 @@ std::vector<TapCost> Store::recent_tap_costs(std::string_view worker_prefix,
     c.settle_steps = q.column_int64(5);
     c.settle_time = q.column_double(6);
     c.wall_seconds = q.column_double(7);
+    c.threads = q.column_is_null(8) ? 0 : to_int(q.column_int64(8), "threads");
     out.push_back(c);
   }
   return out;

@@ -169,7 +169,7 @@ std::vector<double> decode_doubles(std::span<const std::byte> bytes);
 
 // ---- The store.
 
-inline constexpr int kSchemaVersion = 4;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 5;  // the newest schema this build knows
 
 // Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
 struct JobRow {
@@ -213,6 +213,7 @@ struct TapCost {
   std::int64_t settle_steps = 0;
   double settle_time = 0;   // [s] simulated
   double wall_seconds = 0;  // [s]
+  int threads = 0;          // threads that stepped it (0: not recorded, a tap of schema < 5)
 };
 
 // A task: one realization of one job, the unit a worker claims.
@@ -425,9 +426,10 @@ class Store {
   std::optional<std::vector<engine::Vec3>> floor(std::int64_t job, int realization) const;
   // The most recent tap records -- highest job id first, then the highest taps -- of the tasks
   // whose worker string starts with worker_prefix (non-empty; e.g. "host/" for the daemons of one
-  // machine), at most `limit` (>= 0). `grains`, when given, keeps only jobs of that grain count.
+  // machine), at most `limit` (>= 0). `grains`, when given, keeps only jobs of that grain count;
+  // `threads`, only taps stepped by that many threads (a wall time means nothing without it).
   std::vector<TapCost> recent_tap_costs(std::string_view worker_prefix, std::optional<int> grains,
-                                        int limit) const;
+                                        int limit, std::optional<int> threads = {}) const;
 
   int schema_version() const;        // PRAGMA user_version
   std::string journal_mode() const;  // "wal" for files, "memory" for ":memory:"

@@ -138,5 +138,55 @@ TEST(HttpCost, PredictedBeforeTheRunMeasuredAfter) {
   }
 }
 
+// A wall time is a cost only with the thread count that produced it: a daemon sharing each
+// realization among two threads neither goes by the taps of one-thread workers nor calibrates
+// with one thread, and its own taps say 2.
+TEST(HttpCost, ThroughputGoesByTheWorkersThreadCount) {
+  TempDir dir;
+  const std::string db = dir.file("shared.db");
+  const json scene = tiny_scene(2, 1);
+  double one_thread_rate = 0;
+  {
+    LiveService one(serve_options(1), db);
+    const Reply r = http_post(one.port(), "/v1/jobs", scene.dump());
+    ASSERT_EQ(r.status, 201) << r.body;
+    EXPECT_EQ(r.doc["cost"]["predicted"]["throughput_basis"]["threads"], 1);
+    ASSERT_EQ(wait_ended(one.port(), r.doc["id"].get<std::int64_t>(), 120), "done");
+    const Reply taps = http_get(one.port(), "/v1/jobs/" + r.doc["id"].dump() + "/taps");
+    for (const auto& t : taps.doc["taps"]) EXPECT_EQ(t["threads"], 1);
+    const Reply next = http_post(one.port(), "/v1/jobs", scene.dump());
+    EXPECT_EQ(next.doc["cost"]["predicted"]["throughput_basis"]["kind"], "store");
+    one_thread_rate = next.doc["cost"]["predicted"]["particle_steps_per_second"].get<double>();
+    http_delete(one.port(), "/v1/jobs/" + next.doc["id"].dump());
+  }
+  ServeOptions o = serve_options(1);
+  o.threads_per_worker = 2;
+  LiveService two(o, db);
+  const Reply r = http_post(two.port(), "/v1/jobs", scene.dump());
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json& basis = r.doc["cost"]["predicted"]["throughput_basis"];
+  EXPECT_EQ(basis["kind"], "calibration") << basis.dump();
+  EXPECT_EQ(basis["threads"], 2);
+  EXPECT_NE(basis["detail"].get<std::string>().find("2 threads"), std::string::npos) << basis.dump();
+  const std::int64_t id = r.doc["id"].get<std::int64_t>();
+  ASSERT_EQ(wait_ended(two.port(), id, 120), "done");
+  const Reply taps = http_get(two.port(), "/v1/jobs/" + std::to_string(id) + "/taps");
+  ASSERT_EQ(taps.doc["taps"].size(), 3u);
+  double steps = 0, wall = 0;
+  for (const auto& t : taps.doc["taps"]) {
+    EXPECT_EQ(t["threads"], 2);
+    steps += t["pulse_steps"].get<double>() + t["settle_steps"].get<double>();
+    wall += t["wall_seconds"].get<double>();
+  }
+  const Reply next = http_post(two.port(), "/v1/jobs", scene.dump());
+  const json& p = next.doc["cost"]["predicted"];
+  EXPECT_EQ(p["throughput_basis"]["kind"], "store");
+  EXPECT_EQ(p["throughput_basis"]["threads"], 2);
+  // Its own three taps only, not the first daemon's.
+  EXPECT_NEAR(p["particle_steps_per_second"].get<double>(), 40 * steps / wall, 1e-6 * 40 * steps / wall);
+  EXPECT_NE(p["particle_steps_per_second"].get<double>(), one_thread_rate);
+  http_delete(two.port(), "/v1/jobs/" + next.doc["id"].dump());
+}
+
 }  // namespace
 }  // namespace taplab::server::test

@@ -146,6 +146,7 @@ inline TapRecord record(int realization, int tap) {
   r.rotational_energy = 5e-324;  // the smallest subnormal
   r.max_overlap = 0.1 + 0.2;
   r.wall_seconds = 3.5e-3 * (tap + 1);
+  r.threads = 1 + (tap + realization) % 3;
   return r;
 }
 
@@ -181,6 +182,7 @@ inline void expect_same_record(const TapRecord& got, const TapRecord& want) {
   EXPECT_TRUE(same_bits(got.rotational_energy, want.rotational_energy));
   EXPECT_TRUE(same_bits(got.max_overlap, want.max_overlap));
   EXPECT_TRUE(same_bits(got.wall_seconds, want.wall_seconds));
+  EXPECT_EQ(got.threads, want.threads);
 }
 
 // Runs f, expects a StoreError whose message contains `needle`.

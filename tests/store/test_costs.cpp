@@ -1,5 +1,6 @@
 // Schema 4: the cost predicted for a job when it was submitted, and the tap costs of one machine's
-// workers that the next prediction reads (recent_tap_costs).
+// workers that the next prediction reads (recent_tap_costs). Schema 5: how many threads stepped
+// each tap.
 #include "store/store.hpp"
 
 #include <gtest/gtest.h>
@@ -47,12 +48,13 @@ TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
     // Back to schema 3: without the column, as a build of schema 3 left the file.
     Database raw(path);
     raw.exec("ALTER TABLE jobs DROP COLUMN prediction");
+    raw.exec("ALTER TABLE taps DROP COLUMN threads");
     raw.exec("PRAGMA user_version = 3");
     raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
              "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
   }
   Store st(path);
-  EXPECT_EQ(st.schema_version(), 4);
+  EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_TRUE(st.job(1).has_value());
   EXPECT_FALSE(st.job(1)->prediction.has_value());
   EXPECT_EQ(st.job(1)->seed, 7u);
@@ -103,6 +105,62 @@ TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
   EXPECT_TRUE(st.recent_tap_costs("host_/", std::nullopt, 100).empty());
   EXPECT_THROW(st.recent_tap_costs("", std::nullopt, 10), StoreError);
   EXPECT_THROW(st.recent_tap_costs("hostA/", std::nullopt, -1), StoreError);
+}
+
+TEST(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
+  Store st(":memory:");
+  const std::int64_t a = st.create_job(one_realization(100));
+  ASSERT_TRUE(st.claim_task("hostA/11/0", 60).has_value());
+  // helpers' record(): threads 1, 2, 3, 1, 2 for taps 0..4 of realization 0
+  for (int n = 0; n < 5; ++n) st.append_task_tap(a, record(0, n), test::grains(100, 0), "hostA/11/0", 60);
+  const auto taps = st.taps(a);
+  ASSERT_EQ(taps.size(), 5u);
+  for (int n = 0; n < 5; ++n) EXPECT_EQ(taps[n].threads, 1 + n % 3) << n;
+  EXPECT_EQ(st.recent_tap_costs("hostA/", std::nullopt, 100).size(), 5u);  // any count
+  const auto two = st.recent_tap_costs("hostA/", std::nullopt, 100, 2);
+  ASSERT_EQ(two.size(), 2u);
+  EXPECT_EQ(two[0].tap, 4);
+  EXPECT_EQ(two[1].tap, 1);
+  for (const auto& t : two) EXPECT_EQ(t.threads, 2);
+  EXPECT_EQ(st.recent_tap_costs("hostA/", 100, 100, 1).size(), 2u);
+  EXPECT_TRUE(st.recent_tap_costs("hostA/", 100, 100, 4).empty());
+  EXPECT_THROW(st.recent_tap_costs("hostA/", std::nullopt, 10, 0), StoreError);
+  // A record must say: 0 threads is refused, and nothing of the tap is stored.
+  TapRecord bad = record(0, 5);
+  bad.threads = 0;
+  EXPECT_THROW(st.append_task_tap(a, bad, test::grains(100, 0), "hostA/11/0", 60), StoreError);
+  EXPECT_EQ(st.taps(a).size(), 5u);
+}
+
+TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
+  TempDir dir;
+  const std::string path = dir.file("v4.db");
+  std::int64_t job = 0;
+  {
+    Store st(path);
+    job = st.create_job(one_realization(10));
+    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
+    st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
+  }
+  {
+    // Back to schema 4: the taps table without the column, as a build of schema 4 left the file.
+    Database raw(path);
+    raw.exec("ALTER TABLE taps DROP COLUMN threads");
+    raw.exec("PRAGMA user_version = 4");
+  }
+  Store st(path);
+  EXPECT_EQ(st.schema_version(), 5);
+  const auto taps = st.taps(job);
+  ASSERT_EQ(taps.size(), 1u);
+  EXPECT_EQ(taps[0].threads, 0);  // not recorded
+  const TapRecord want = record(0, 0);
+  EXPECT_TRUE(same_bits(taps[0].phi, want.phi));
+  // Such a tap is a cost of unknown configuration: no thread count asks for it.
+  EXPECT_EQ(st.recent_tap_costs("hostA/", std::nullopt, 10).size(), 1u);
+  EXPECT_TRUE(st.recent_tap_costs("hostA/", std::nullopt, 10, 1).empty());
+  // New taps record theirs.
+  st.append_task_tap(job, record(0, 1), test::grains(10, 0), "hostA/1/0", 60);
+  EXPECT_EQ(st.taps(job).back().threads, record(0, 1).threads);
 }
 
 }  // namespace

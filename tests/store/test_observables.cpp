@@ -311,7 +311,9 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
     EXPECT_EQ(store.job(1)->seed, 7u);
     EXPECT_EQ(store.tasks(1).at(0).worker, "w");
     ASSERT_EQ(store.taps(1).size(), 1u);
-    expect_same_record(store.taps(1)[0], record(0, 0));
+    TapRecord old = record(0, 0);
+    old.threads = 0;  // a tap of schema < 5 does not say
+    expect_same_record(store.taps(1)[0], old);
     EXPECT_TRUE(store.observables(1).empty());
     EXPECT_TRUE(store.observable_index(1).empty());
     // The old tap takes observables; the old worker still holds its task and appends with them.

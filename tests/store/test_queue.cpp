@@ -107,7 +107,9 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
     EXPECT_EQ(old->scene_resolved, R"({"grains":10,"seed":9})");
     const auto taps = store.taps(1);
     ASSERT_EQ(taps.size(), 1u);
-    expect_same_record(taps[0], record(0, 0));
+    TapRecord old_tap = record(0, 0);
+    old_tap.threads = 0;  // a tap of schema < 5 does not say
+    expect_same_record(taps[0], old_tap);
     EXPECT_FALSE(store.cancel_requested(1));
     EXPECT_FALSE(store.cancel_requested(2));
     // No task is invented for them, so the queue never hands them out.
