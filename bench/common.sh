@@ -12,7 +12,7 @@ bench_build() {
 }
 
 # bench_results KIND: from here on, stdout also goes to
-# bench/results/<date>-<KIND><cpu>-<n>cores.txt (KIND "" or e.g. "store-"); sets OUT, cpu_model,
+# bench/results/<date>-<KIND><cpu>-<n>cores[-runN].txt (KIND "" or e.g. "store-"); sets OUT, cpu_model,
 # cores (from /proc/cpuinfo, not nproc: that follows OMP_NUM_THREADS).
 bench_results() {
   cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
@@ -21,6 +21,10 @@ bench_results() {
   slug=$(printf '%s' "$cpu_model" | tr 'A-Z' 'a-z' | sed -e 's/([^)]*)//g' -e 's/[^a-z0-9]\+/-/g' \
          -e 's/^-//' -e 's/-$//')
   OUT="$BENCH_DIR/results/$(date +%F)-$1${slug}-${cores}cores.txt"
+  # A second run on the same day gets its own file (-run2, -run3, ...): results are never
+  # overwritten.
+  local n=2 base=${OUT%.txt}
+  while [ -e "$OUT" ]; do OUT="$base-run$n.txt"; n=$((n + 1)); done
   exec > >(tee "$OUT")
 }
 
@@ -45,16 +49,31 @@ rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
 # are busy all along, less when one waits at a barrier or is descheduled. Each run's own speed-up
 # (its 1-thread time over the N-thread time right after it) is printed too, and their median: on
 # a host whose speed drifts over minutes, neighbouring runs see the most similar machine.
+# On a shared host the cores are not all there at every moment: each run also starts
+# $THREADS_MAX independent 1-thread copies at once and takes the slowest. The host's ceiling,
+# N x (1-thread time) / (slowest copy), is the speed-up a perfect split with no communication at
+# all would get from the cores the host gave right then; "of ceiling" is the run's speed-up
+# over it (what the engine's threads lose themselves).
 bench_threads() {
-  local s=$1 steps=$2 mobile i a b ta tb ca cb ha hb hashes="" m1 mn mr distinct
+  local s=$1 steps=$2 mobile i k a b ta tb ca cb ha hb tc pids hashes="" m1 mn mr mc me distinct
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
   echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
-  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %s\n' run 1thr_s cpu_s \
-    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash speed-up
-  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"
+  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s | %-8s %-7s %s
+' run 1thr_s cpu_s \
+    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash "${THREADS_MAX}x1_s" speed-up \
+    ceiling "of ceiling"
+  : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"; : > "$WORK/$s.tc"; : > "$WORK/$s.te"
   for i in $(seq 1 "$RUNS"); do
     a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
     b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+    pids=""
+    for k in $(seq 1 "$THREADS_MAX"); do
+      "$BIN" run "$s" "$steps" --dir "$WORK" --threads 1 > "$WORK/$s.copy$k" &
+      pids="$pids $!"
+    done
+    # These copies only: a bare `wait` would also wait for the results file's tee.
+    for k in $pids; do wait "$k"; done
+    tc=$(for k in $(seq 1 "$THREADS_MAX"); do field seconds < "$WORK/$s.copy$k"; done | sort -g | tail -n 1)
     ta=$(field seconds <<< "$a"); tb=$(field seconds <<< "$b")
     ca=$(field cpu_seconds <<< "$a"); cb=$(field cpu_seconds <<< "$b")
     ha=$(field state_hash <<< "$a"); hb=$(field state_hash <<< "$b")
@@ -62,16 +81,23 @@ bench_threads() {
     rate "$steps" "$mobile" "$ta" >> "$WORK/$s.t1"; echo >> "$WORK/$s.t1"
     rate "$steps" "$mobile" "$tb" >> "$WORK/$s.tn"; echo >> "$WORK/$s.tn"
     awk -v a="$ta" -v b="$tb" 'BEGIN {printf "%.3f\n", a / b}' >> "$WORK/$s.tr"
-    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s | %s\n' "$i" "$ta" "$ca" \
-      "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb" \
-      "$(tail -n 1 "$WORK/$s.tr")"
+    awk -v a="$ta" -v c="$tc" -v n="$THREADS_MAX" 'BEGIN {printf "%.3f\n", n * a / c}' >> "$WORK/$s.tc"
+    awk -v r="$(tail -n 1 "$WORK/$s.tr")" -v c="$(tail -n 1 "$WORK/$s.tc")" 'BEGIN {printf "%.3f\n", r / c}' \
+      >> "$WORK/$s.te"
+    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s | %-8.3f | %-8s %-7s %s\n' "$i" "$ta" \
+      "$ca" "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb" "$tc" \
+      "$(tail -n 1 "$WORK/$s.tr")" "$(tail -n 1 "$WORK/$s.tc")" "$(tail -n 1 "$WORK/$s.te")"
   done
+  rm -f "$WORK/$s".copy*
   m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn"); mr=$(median < "$WORK/$s.tr")
+  mc=$(median < "$WORK/$s.tc"); me=$(median < "$WORK/$s.te")
   distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
   printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
     "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
   printf '  median of the runs'"'"' own speed-ups: %s (range %s .. %s)\n' "$mr" \
     "$(sort -g "$WORK/$s.tr" | head -n 1)" "$(sort -g "$WORK/$s.tr" | tail -n 1)"
+  printf '  median host ceiling: %s (range %s .. %s); the runs'"'"' speed-up over it: median %s\n' "$mc" \
+    "$(sort -g "$WORK/$s.tc" | head -n 1)" "$(sort -g "$WORK/$s.tc" | tail -n 1)" "$me"
   if [ "$distinct" = 1 ]; then
     echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
   else
