@@ -407,16 +407,21 @@ void Service::routes() {
       return reply(rs, 422, body);
     }
     store::Store& st = reader(db);
+    const std::string full = std::to_string(opt_.max_queued_jobs) + " jobs are already queued";
+    // A first look spares the prediction when the queue is plainly full; the insert below
+    // counts again inside its transaction, which is what keeps the limit.
     if (st.count_jobs(std::string_view("queued")) >= opt_.max_queued_jobs)
-      return error_reply(rs, 503, "queue full",
-                         std::to_string(opt_.max_queued_jobs) + " jobs are already queued");
+      return error_reply(rs, 503, "queue full", full);
     const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
     // The cost is predicted now, before any worker runs the job, from what the store holds.
     const json prediction =
         predict_cost(scene, st, throughput(st, scene.grains.count), opt_.workers, now_unix());
-    const std::int64_t id = st.create_job({rq.body, api::scene_to_json(scene).dump(), scene.seed,
-                                           scene.realizations, taps, scene.grains.count,
-                                           prediction.dump()});
+    const std::optional<std::int64_t> created_id =
+        st.create_job_if_room({rq.body, api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
+                               scene.grains.count, prediction.dump()},
+                              opt_.max_queued_jobs);
+    if (!created_id) return error_reply(rs, 503, "queue full", full);
+    const std::int64_t id = *created_id;
     log_line("job " + std::to_string(id) + ": queued (" + std::to_string(scene.grains.count) +
              " grains, " + std::to_string(scene.realizations) + " realization(s), " +
              std::to_string(taps) + " taps)");

@@ -946,9 +946,23 @@ std::string Store::derive_job(std::int64_t job, double now) {
 }
 
 std::int64_t Store::create_job(const NewJob& job) {
+  Transaction tx(db_);
+  const std::int64_t id = insert_job(job);
+  tx.commit();
+  return id;
+}
+
+std::optional<std::int64_t> Store::create_job_if_room(const NewJob& job, std::int64_t max_queued) {
+  Transaction tx(db_);
+  if (count_jobs(std::string_view("queued")) >= max_queued) return std::nullopt;
+  const std::int64_t id = insert_job(job);
+  tx.commit();
+  return id;
+}
+
+std::int64_t Store::insert_job(const NewJob& job) {
   if (job.realizations < 0 || job.taps < 0 || job.grains < 0)
     throw StoreError("create_job: realizations, taps and grains must be >= 0");
-  Transaction tx(db_);
   insert_job_.bind(1, now())
       .bind(2, job.scene_given)
       .bind(3, job.scene_resolved)
@@ -960,7 +974,6 @@ std::int64_t Store::create_job(const NewJob& job) {
       .run();
   const std::int64_t id = db_.last_insert_rowid();
   for (int r = 0; r < job.realizations; ++r) insert_task_.bind(1, id).bind(2, r).run();
-  tx.commit();
   return id;
 }
 

@@ -295,6 +295,11 @@ class Store {
   // A new job, status 'queued', created_at = now, with one 'queued' task per realization.
   // Returns its id. Throws, writing nothing, for a prediction that is not valid JSON.
   std::int64_t create_job(const NewJob& job);
+  // The same, unless `max_queued` jobs or more are queued already: then nullopt, and nothing is
+  // written. The count and the insert are one write transaction, so that any number of threads
+  // and processes sharing the file never queue more than max_queued between them (a count
+  // followed by create_job could: each caller counts before any of them inserts).
+  std::optional<std::int64_t> create_job_if_room(const NewJob& job, std::int64_t max_queued);
 
   // ---- The single-process path (`taplab run`): create_job, mark_running, append_tap,
   // ---- finish_job. Its tasks are 'running' with no worker and no lease, so the queue never
@@ -440,6 +445,7 @@ class Store {
 
  private:
   double now() const;
+  std::int64_t insert_job(const NewJob& job);  // inside the caller's transaction
   void require_job_for_update(std::int64_t job, std::string_view doing,
                               std::string_view expected_status);
   void insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,

@@ -727,6 +727,53 @@ TEST(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
 
 // ---- Concurrent claims --------------------------------------------------------------------
 
+TEST(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
+  Store st(":memory:");
+  const auto a = st.create_job_if_room(job_with(2), 2);
+  ASSERT_TRUE(a.has_value());
+  EXPECT_EQ(st.tasks(*a).size(), 2u);
+  ASSERT_TRUE(st.create_job_if_room(job_with(1), 2).has_value());
+  // Full: nothing written.
+  EXPECT_FALSE(st.create_job_if_room(job_with(1), 2).has_value());
+  EXPECT_EQ(st.count_jobs(std::nullopt), 2);
+  // A job that leaves the queue (a worker claims it) makes room.
+  ASSERT_TRUE(st.claim_task("w/1/0", 60).has_value());
+  EXPECT_TRUE(st.create_job_if_room(job_with(1), 2).has_value());
+  EXPECT_EQ(st.count_jobs(std::string_view("queued")), 2);
+}
+
+// Many connections at once, each submitting until refused: the limit holds between them (a
+// count followed by an insert let every caller pass the count before any inserted).
+TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
+  TempDir dir;
+  const std::string path = dir.file("limit.db");
+  { Store setup(path); }
+  constexpr int kThreads = 8, kLimit = 5;
+  std::vector<int> created(kThreads, 0);
+  std::vector<std::string> errors(kThreads);
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kThreads; ++k) {
+    threads.emplace_back([&, k] {
+      try {
+        Store store(path);
+        for (int i = 0; i < kLimit + 1; ++i)
+          if (store.create_job_if_room(job_with(1), kLimit)) ++created[static_cast<std::size_t>(k)];
+      } catch (const std::exception& e) {
+        errors[static_cast<std::size_t>(k)] = e.what();
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  int total = 0;
+  for (int k = 0; k < kThreads; ++k) {
+    EXPECT_EQ(errors[static_cast<std::size_t>(k)], "") << "thread " << k;
+    total += created[static_cast<std::size_t>(k)];
+  }
+  EXPECT_EQ(total, kLimit);
+  Store check(path);
+  EXPECT_EQ(check.count_jobs(std::nullopt), kLimit);
+}
+
 TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   TempDir dir;
   const std::string path = dir.file("claims.db");
