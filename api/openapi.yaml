@@ -137,6 +137,7 @@ paths:
             text/event-stream:
               schema: {type: string}
         "404": {$ref: "#/components/responses/Error"}
+        "503": {description: "too many event streams are open (each holds an HTTP thread; http_threads - 4 at most)", content: {application/json: {schema: {$ref: "#/components/schemas/Error"}}}}
   /v1/jobs/{id}/fit:
     parameters: [{$ref: "#/components/parameters/JobId"}]
     get:
@@ -493,6 +494,7 @@ components:
           type: object
           properties:
             kind: {type: string, enum: [store, calibration]}
+            threads: {type: integer, description: threads per realization the throughput was measured with (the daemon's --threads-per-worker)}
             detail: {type: string}
         wall_seconds_per_tap: {type: [number, "null"]}
         wall_seconds_preparation: {type: [number, "null"]}
@@ -558,3 +560,4 @@ components:
         rotational_energy: {type: number, description: per grain, m g d}
         max_overlap: {type: number, description: largest overlap during the tap, / d}
         wall_seconds: {type: number}
+        threads: {type: [integer, "null"], description: threads that stepped the realization in this tap (null for taps recorded before schema 5)}

@@ -802,6 +802,14 @@ void Service::routes() {
       bool finished = false;
     };
     auto cursor = std::make_shared<Cursor>();
+    const int most = std::max(1, opt_.http_threads - kReservedHttpThreads);
+    if (event_streams_.fetch_add(1) >= most) {
+      event_streams_.fetch_sub(1);
+      return error_reply(rs, 503, "too many event streams",
+                         std::to_string(most) + " event streams are open, the most this daemon serves at once (each " +
+                             "holds one of its " + std::to_string(opt_.http_threads) +
+                             " HTTP threads; the others are kept for the rest of the API)");
+    }
     rs.set_header("Cache-Control", "no-cache");
     rs.set_chunked_content_provider(
         "text/event-stream", [this, db, id, cursor](std::size_t, httplib::DataSink& sink) {
@@ -839,7 +847,9 @@ void Service::routes() {
           }
           if (out.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
           return sink.is_writable();
-        });
+        },
+        // Called when the response is destroyed: the stream ended, failed, or never started.
+        [this](bool) { event_streams_.fetch_sub(1); });
   });
 
   svr.Get("/v1/health", [this, db](const httplib::Request&, httplib::Response& rs) {
@@ -859,6 +869,9 @@ void Service::routes() {
             "# HELP taplab_tasks_running Tasks being simulated.\n"
             "# TYPE taplab_tasks_running gauge\n"
             "taplab_tasks_running " + std::to_string(counts.running_tasks) + "\n"
+            "# HELP taplab_event_streams Open /v1/jobs/{id}/events streams.\n"
+            "# TYPE taplab_event_streams gauge\n"
+            "taplab_event_streams " + std::to_string(event_streams_.load()) + "\n"
             "# HELP taplab_jobs Jobs in the store by status.\n"
             "# TYPE taplab_jobs gauge\n";
     for (const char* s : {"queued", "running", "done", "failed", "cancelled"}) {

@@ -29,7 +29,7 @@ struct ServeOptions {
   double lease_seconds = 30.0;
   std::size_t max_body_bytes = 64u << 20;
   int max_queued_jobs = 1000;
-  int http_threads = 16;                 // event streams hold one each
+  int http_threads = 16;                 // event streams hold one each (all but kReservedHttpThreads)
 };
 
 class Service {
@@ -57,6 +57,10 @@ class Service {
   std::unique_ptr<WorkerPool> workers_;
   std::unique_ptr<httplib::Server> http_;
   std::atomic<bool> stopping_{false};
+  // Open /events streams: each holds an HTTP thread for as long as it is open, so at most
+  // http_threads - kReservedHttpThreads may be (at least 1): the rest of the API keeps answering.
+  static constexpr int kReservedHttpThreads = 4;
+  std::atomic<int> event_streams_{0};
   std::atomic<bool> serving_{false};
   int port_ = 0;
 };

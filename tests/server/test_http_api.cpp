@@ -3,6 +3,8 @@
 #include <cmath>
 #include <regex>
 #include <set>
+#include <thread>
+#include <vector>
 
 #include "api/scene_json.hpp"
 #include "tests/server/helpers.hpp"
@@ -338,6 +340,40 @@ TEST(HttpResults, EventsStreamEveryTapOnceThenEnds) {
   ASSERT_EQ(replay.size(), static_cast<std::size_t>(reals * (taps + 1) + 1));
   EXPECT_EQ(replay.back().event, "status");
   EXPECT_EQ(replay.back().data.at("status"), "done");
+}
+
+// Every open stream holds an HTTP thread: past the daemon's limit a stream is refused, so that
+// watchers can never take every thread from the rest of the API; a closed stream frees its place.
+TEST(HttpResults, EventStreamsAreCappedAndTheApiKeepsAnswering) {
+  ServeOptions o = serve_options(0);  // no workers: the job stays queued, its streams stay open
+  o.http_threads = 6;                 // 6 - 4 kept for the API: 2 streams
+  LiveService svc(o);
+  const int port = svc.port();
+  const std::int64_t id = submit(port, tiny_scene(2, 1, 5));
+  auto open_streams = [&] { return parse_metrics(http_get(port, "/metrics").body)["taplab_event_streams"]; };
+  std::vector<std::thread> watchers;
+  for (int k = 0; k < 2; ++k)
+    watchers.emplace_back([&] {
+      bool finished = false;
+      read_events(port, id, 2.0, &finished);
+    });
+  EXPECT_TRUE(wait_until([&] { return open_streams() == 2; }, 10.0, std::chrono::milliseconds(20)));
+  const Reply third = http_get(port, "/v1/jobs/" + std::to_string(id) + "/events");
+  EXPECT_EQ(third.status, 503);
+  EXPECT_EQ(third.doc.value("error", ""), "too many event streams") << third.body;
+  EXPECT_EQ(http_get(port, "/v1/health").status, 200);
+  EXPECT_EQ(http_get(port, "/v1/jobs/" + std::to_string(id)).status, 200);
+  for (auto& w : watchers) w.join();  // each ends at its client's read timeout
+  // The watchers gave up (their clients timed out): the places are free again.
+  EXPECT_TRUE(wait_until([&] { return open_streams() == 0; }, 10.0, std::chrono::milliseconds(20)));
+  EXPECT_EQ(http_delete(port, "/v1/jobs/" + std::to_string(id)).status, 202);
+  bool finished = false;
+  int status = 0;
+  const auto events = read_events(port, id, 10, &finished, &status);
+  EXPECT_EQ(status, 200);
+  EXPECT_TRUE(finished);
+  ASSERT_FALSE(events.empty());
+  EXPECT_EQ(events.back().data.value("status", ""), "cancelled");
 }
 
 TEST(HttpService, HealthReportsWorkersAndQueue) {
