@@ -342,6 +342,8 @@ paths:
                 properties:
                   status: {type: string, enum: [ok, stopping]}
                   workers: {type: integer}
+                  threads_per_worker: {type: integer}
+                  cores: {type: integer, description: CPUs the daemon may run on (its affinity mask)}
                   queued_tasks: {type: integer}
                   running_tasks: {type: integer}
   /metrics:

@@ -140,7 +140,7 @@ json Throughput::to_json() const {
 
 Throughput calibrate_throughput(int threads, int grains_per_side, int layers, int steps, int runs) {
   threads = std::max(1, threads);
-  if (threads > 1) grains_per_side *= 2;
+  if (threads > 1) layers *= 4;
   engine::Scene sc;  // the paper's model: contact law, friction, drag with the exact fraction
   const double d = sc.grains.diameter, spacing = 0.998 * d;
   sc.box.side = grains_per_side * spacing;

@@ -34,8 +34,10 @@ struct Throughput {
 // of `runs` runs (after a warm-up run). A lattice is not a settled bed: the number is indicative,
 // and the store's own taps replace it as soon as there are any. About 0.1 s at the defaults.
 // `threads` step the pack, as a worker's threads step a realization; with more than one, the
-// side is doubled (four times the grains), so that the threads share a pack of a job's size
-// rather than one too small to split.
+// pack is four times as deep (16 layers at the defaults, the depth of the paper's bed), so
+// that the threads share a pack of a job's size and shape: each thread keeps a slab of layers,
+// and on 4 layers the slabs' common face is a quarter of the pack (measured: no speed-up at
+// all from 2 threads on 16 x 16 x 4 grains, 1.1-1.3x on 8 x 8 x 16).
 Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 4, int steps = 1000,
                                 int runs = 3);
 

@@ -2,6 +2,7 @@
 
 #include <csignal>
 #include <pthread.h>
+#include <sched.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -240,6 +241,11 @@ bool process_alive(pid_t pid) {
 }  // namespace
 
 Service::Service(ServeOptions options) : opt_(std::move(options)) {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  cores_ = sched_getaffinity(0, sizeof allowed, &allowed) == 0
+               ? CPU_COUNT(&allowed)
+               : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   WorkerOptions wo;
@@ -290,6 +296,16 @@ int Service::start() {
     log_line(std::string("no taps of this host") + (t > 1 ? " by " + std::to_string(t) + " threads" : "") +
              " in the store yet: calibrated the engine at " + rate + " particle-steps/s for cost predictions");
   }
+
+  // Every thread of a realization's team must run at every step (two barriers a step): with
+  // more threads than cores, teams wait for members the kernel has descheduled. Measured: two
+  // 2-thread runs of the 1600-grain bed side by side on 2 cores took 2.2x as long as two
+  // 1-thread runs side by side.
+  const int threads = opt_.workers * opt_.threads_per_worker;
+  if (opt_.threads_per_worker > 1 && threads > cores_)
+    log_line("warning: " + std::to_string(opt_.workers) + " worker(s) x " + std::to_string(opt_.threads_per_worker) +
+             " threads = " + std::to_string(threads) + " threads on " + std::to_string(cores_) +
+             " core(s): the threads of a realization will wait for each other; give each thread a core");
 
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
@@ -856,6 +872,8 @@ void Service::routes() {
     const auto counts = reader(db).counts();
     reply(rs, 200, {{"status", stopping_ ? "stopping" : "ok"},
                     {"workers", opt_.workers},
+                    {"threads_per_worker", opt_.threads_per_worker},
+                    {"cores", cores_},
                     {"queued_tasks", counts.queued_tasks},
                     {"running_tasks", counts.running_tasks}});
   });

@@ -61,6 +61,7 @@ class Service {
   // http_threads - kReservedHttpThreads may be (at least 1): the rest of the API keeps answering.
   static constexpr int kReservedHttpThreads = 4;
   std::atomic<int> event_streams_{0};
+  int cores_ = 1;  // CPUs this process may run on (its affinity mask), read at construction
   std::atomic<bool> serving_{false};
   int port_ = 0;
 };

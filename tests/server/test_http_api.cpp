@@ -382,6 +382,10 @@ TEST(HttpService, HealthReportsWorkersAndQueue) {
   ASSERT_EQ(r.status, 200);
   EXPECT_EQ(r.doc.at("status"), "ok");
   EXPECT_EQ(r.doc.at("workers"), 2);
+  EXPECT_EQ(r.doc.at("threads_per_worker"), 1);
+  // The CPUs this process may run on: at least one, at most the machine's.
+  EXPECT_GE(r.doc.at("cores").get<int>(), 1);
+  EXPECT_LE(r.doc.at("cores").get<unsigned>(), std::max(1u, std::thread::hardware_concurrency()));
   EXPECT_EQ(r.doc.at("queued_tasks"), 0);
   EXPECT_EQ(r.doc.at("running_tasks"), 0);
   const std::int64_t id = submit(svc.port(), tiny_scene(200, 1));
