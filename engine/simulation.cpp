@@ -502,7 +502,11 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     const double sphere_volume = 4.0 / 3.0 * pi * r * r * r;
     const double L = model_.side;
     const bool exact = scene_.fluid.local_fraction == LocalFraction::exact;
-    std::vector<FluidPair>& pairs = fluid_rows_[member];
+    // The rows are filled in a vector of this member's own: the members' vectors sit side by
+    // side in fluid_rows_, and a push_back on one wrote the cache line that the others' pushes
+    // wrote too (two threads each took as long for half the rows as one thread for all of them).
+    std::vector<FluidPair> pairs;
+    pairs.swap(fluid_rows_[member]);  // its buffer, kept from the last refresh
     pairs.clear();
     for (int i = g0; i < g1; ++i) {
       const Vec3 p = s_.x[i];
@@ -523,6 +527,7 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
       });
       fluid_row_sum_[i] = row;
     }
+    fluid_rows_[member].swap(pairs);
     barrier_if(members);
     // Column sums for this member's grains, from every member's rows in order.
     for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;

@@ -37,7 +37,7 @@ struct Throughput {
 // pack is four times as deep (16 layers at the defaults, the depth of the paper's bed), so
 // that the threads share a pack of a job's size and shape: each thread keeps a slab of layers,
 // and on 4 layers the slabs' common face is a quarter of the pack (measured: no speed-up at
-// all from 2 threads on 16 x 16 x 4 grains, 1.1-1.3x on 8 x 8 x 16).
+// all from 2 threads on 16 x 16 x 4 grains, 1.1x on 8 x 8 x 16).
 Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 4, int steps = 1000,
                                 int runs = 3);
 
