@@ -41,6 +41,8 @@ bench_machine() {
 median() { sort -g | awk '{a[NR] = $1} END {if (NR % 2) print a[(NR + 1) / 2]; else print (a[NR / 2] + a[NR / 2 + 1]) / 2}'; }
 field() { awk -v key="$1" '{for (k = 1; k < NF; ++k) if ($k == key) print $(k + 1)}'; }
 rate() { awk -v n="$1" -v m="$2" -v t="$3" 'BEGIN {printf "%.4e", n * m / t}'; }
+# span < numbers: "smallest .. largest"
+span() { sort -g | awk 'NR == 1 {lo = $1} {hi = $1} END {print lo " .. " hi}'; }
 
 # bench_threads SCENE STEPS: taplab_bench ($BIN) on $WORK/SCENE.state with 1 and $THREADS_MAX
 # threads, alternately, $RUNS times; prints each run, the medians, the speed-up and whether every
@@ -58,8 +60,7 @@ bench_threads() {
   local s=$1 steps=$2 mobile i k a b ta tb ca cb ha hb tc pids hashes="" m1 mn mr mc me distinct
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
   echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
-  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s | %-8s %-7s %s
-' run 1thr_s cpu_s \
+  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s | %-8s %-7s %s\n' run 1thr_s cpu_s \
     wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash "${THREADS_MAX}x1_s" speed-up \
     ceiling "of ceiling"
   : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"; : > "$WORK/$s.tc"; : > "$WORK/$s.te"
@@ -94,10 +95,9 @@ bench_threads() {
   distinct=$(tr ' ' '\n' <<< "$hashes" | sed '/^$/d' | sort -u | wc -l)
   printf '  median wall particle-steps/s: 1 thread %s, %s threads %s, speed-up %s\n' "$m1" \
     "$THREADS_MAX" "$mn" "$(awk -v a="$mn" -v b="$m1" 'BEGIN {printf "%.3f", a / b}')"
-  printf '  median of the runs'"'"' own speed-ups: %s (range %s .. %s)\n' "$mr" \
-    "$(sort -g "$WORK/$s.tr" | head -n 1)" "$(sort -g "$WORK/$s.tr" | tail -n 1)"
-  printf '  median host ceiling: %s (range %s .. %s); the runs'"'"' speed-up over it: median %s\n' "$mc" \
-    "$(sort -g "$WORK/$s.tc" | head -n 1)" "$(sort -g "$WORK/$s.tc" | tail -n 1)" "$me"
+  printf '  median of the runs'"'"' own speed-ups: %s (range %s)\n' "$mr" "$(span < "$WORK/$s.tr")"
+  printf '  median host ceiling: %s (range %s); the runs'"'"' speed-up over it: median %s\n' "$mc" \
+    "$(span < "$WORK/$s.tc")" "$me"
   if [ "$distinct" = 1 ]; then
     echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
   else
