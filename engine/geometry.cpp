@@ -34,6 +34,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <vector>
 #include <numbers>
 
 namespace taplab::engine {
@@ -225,6 +227,42 @@ double sphere_box_volume(const Vec3& c, double r, const Vec3& lo, const Vec3& hi
     }
   }
   return general_box(r, l, u, cut_l, cut_u);
+}
+
+void sphere_cube_volumes(std::span<const Vec3> c, double r, double half, std::span<double> v) {
+  const std::size_t n = c.size();
+  if (!(r > 0.0) || !(half > -half)) {  // the degenerate cases, as the single call has them
+    for (std::size_t e = 0; e < n; ++e) v[e] = sphere_box_volume(c[e], r, Vec3{-half, -half, -half}, Vec3{half, half, half});
+    return;
+  }
+  const double ball = (4.0 / 3.0) * kPi * r * r * r;
+  // The general cases are collected here and done after the sweep (index, in order).
+  thread_local std::vector<std::uint32_t> rest;
+  rest.resize(n);
+  std::size_t nrest = 0;
+  for (std::size_t e = 0; e < n; ++e) {
+    const double l[3] = {-half - c[e].x, -half - c[e].y, -half - c[e].z};
+    const double u[3] = {half - c[e].x, half - c[e].y, half - c[e].z};
+    const bool out = l[0] >= r || l[1] >= r || l[2] >= r || u[0] <= -r || u[1] <= -r || u[2] <= -r ||
+                     !(u[0] > l[0]) || !(u[1] > l[1]) || !(u[2] > l[2]);
+    const bool cl0 = l[0] > -r, cl1 = l[1] > -r, cl2 = l[2] > -r;
+    const bool cu0 = u[0] < r, cu1 = u[1] < r, cu2 = u[2] < r;
+    const int cuts = int(cl0) + int(cl1) + int(cl2) + int(cu0) + int(cu1) + int(cu2);
+    // With one face cut, the cap beyond it (the same face sphere_box_volume picks).
+    const double a = cl2 ? l[2] : cu2 ? -u[2] : cl0 ? l[0] : cu0 ? -u[0] : cl1 ? l[1] : -u[1];
+    const double cap = cap_above(r, a);
+    v[e] = out ? 0.0 : cuts == 0 ? ball : cap;
+    rest[nrest] = static_cast<std::uint32_t>(e);
+    nrest += static_cast<std::size_t>(!out && cuts > 1);
+  }
+  for (std::size_t q = 0; q < nrest; ++q) {
+    const std::size_t e = rest[q];
+    const double l[3] = {-half - c[e].x, -half - c[e].y, -half - c[e].z};
+    const double u[3] = {half - c[e].x, half - c[e].y, half - c[e].z};
+    const bool cut_l[3] = {l[0] > -r, l[1] > -r, l[2] > -r};
+    const bool cut_u[3] = {u[0] < r, u[1] < r, u[2] < r};
+    v[e] = general_box(r, l, u, cut_l, cut_u);
+  }
 }
 
 // Exposed for tests only (declared there, not in the header): the z-antiderivatives of the

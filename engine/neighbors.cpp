@@ -38,7 +38,16 @@ void CellGrid::build(std::span<const Vec3> pos, double L, double cell_min) {
   }
   std::partial_sum(cell_start_.begin(), cell_start_.end(), cell_start_.begin());
   std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
-  for (std::size_t i = 0; i < pos.size(); ++i) items_[fill[cell_of[i]]++] = static_cast<int>(i);
+  item_pos_.resize(pos.size());
+  item_wrap_x_.resize(pos.size());
+  item_wrap_y_.resize(pos.size());
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    const auto k = static_cast<std::size_t>(fill[cell_of[i]]++);
+    items_[k] = static_cast<int>(i);
+    item_pos_[k] = pos[i];
+    item_wrap_x_[k] = wrap_x_[i];
+    item_wrap_y_[k] = wrap_y_[i];
+  }
 }
 
 namespace {

@@ -22,6 +22,16 @@ class CellGrid {
   // tests the distance. Each (j, image) is visited at most once.
   template <class F>
   void for_each_near(const Vec3& p, double reach, F&& f) const;
+  // The same candidates cell by cell, in the same order: f(k0, k1, ox, oy) for each cell and
+  // image, where the slots k in [k0, k1) hold grain item(k) at item_pos(k) (its stored position),
+  // whose image is item_pos(k) + ((ox - item_wrap_x(k)) L, (oy - item_wrap_y(k)) L). For loops
+  // that test every candidate without a branch (the slots are contiguous arrays).
+  template <class F>
+  void for_each_cell_near(const Vec3& p, double reach, F&& f) const;
+  int item(int k) const { return items_[static_cast<std::size_t>(k)]; }
+  const Vec3& item_pos(int k) const { return item_pos_[static_cast<std::size_t>(k)]; }
+  std::int32_t item_wrap_x(int k) const { return item_wrap_x_[static_cast<std::size_t>(k)]; }
+  std::int32_t item_wrap_y(int k) const { return item_wrap_y_[static_cast<std::size_t>(k)]; }
 
   double period() const { return L_; }
 
@@ -31,12 +41,25 @@ class CellGrid {
   std::vector<int> cell_start_;  // CSR over cells
   std::vector<int> items_;       // grain indices, by cell
   std::vector<std::int32_t> wrap_x_, wrap_y_;  // floor(x / L) of each grain's stored position
+  // The same per slot of items_ (in cell order), with the stored positions.
+  std::vector<Vec3> item_pos_;
+  std::vector<std::int32_t> item_wrap_x_, item_wrap_y_;
 
   int cell_index(int cx, int cy, int cz) const { return (cz * nxy_ + cy) * nxy_ + cx; }
 };
 
 template <class F>
 void CellGrid::for_each_near(const Vec3& p, double reach, F&& f) const {
+  for_each_cell_near(p, reach, [&](int k0, int k1, int ox, int oy) {
+    for (int k = k0; k < k1; ++k) {
+      const int j = items_[static_cast<std::size_t>(k)];
+      f(j, ox - wrap_x_[static_cast<std::size_t>(j)], oy - wrap_y_[static_cast<std::size_t>(j)]);
+    }
+  });
+}
+
+template <class F>
+void CellGrid::for_each_cell_near(const Vec3& p, double reach, F&& f) const {
   const double px = p.x - L_ * std::floor(p.x / L_);
   const double py = p.y - L_ * std::floor(p.y / L_);
   const int pwx = static_cast<int>(std::floor(p.x / L_));
@@ -58,10 +81,7 @@ void CellGrid::for_each_near(const Vec3& p, double reach, F&& f) const {
       const int ccx = rx - wx * nxy_;
       for (int cz = czlo; cz <= czhi; ++cz) {
         const int c = cell_index(ccx, ccy, cz);
-        for (int k = cell_start_[c]; k < cell_start_[c + 1]; ++k) {
-          const int j = items_[k];
-          f(j, wx + pwx - wrap_x_[j], wy + pwy - wrap_y_[j]);
-        }
+        f(cell_start_[c], cell_start_[c + 1], wx + pwx, wy + pwy);
       }
     }
   }

@@ -490,6 +490,7 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     c_decay_.resize(nm); c_x_v_.resize(nm); c_x_f_.resize(nm); c_x_flow_.resize(nm);
     c_v_f0_.resize(nm); c_v_f1_.resize(nm); c_v_flow_.resize(nm);
     fluid_rows_.resize(static_cast<std::size_t>(members));
+    fluid_near_.resize(static_cast<std::size_t>(members));
     fluid_row_sum_.resize(nm);
   }
   const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
@@ -508,23 +509,50 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     std::vector<FluidPair> pairs;
     pairs.swap(fluid_rows_[member]);  // its buffer, kept from the last refresh
     pairs.clear();
+    FluidCandidates& near = fluid_near_[member];
+    // A sphere j adds to the cube around i if its centre lies within `inside` of i on every axis:
+    // all of it (centres) or some of it (exact).
+    const double inside = exact ? reach : half;
+    const CellGrid& grid = fluid_grid_;
     for (int i = g0; i < g1; ++i) {
       const Vec3 p = s_.x[i];
-      double row = 0;
-      fluid_grid_.for_each_near(p, reach, [&](int j, std::int32_t kx, std::int32_t ky) {
-        if (j < i) return;  // counted in the row of j
-        const Vec3 c{s_.x[j].x + kx * L - p.x, s_.x[j].y + ky * L - p.y, s_.x[j].z - p.z};
-        double v = 0;
-        if (exact) {
-          if (std::abs(c.x) < reach && std::abs(c.y) < reach && std::abs(c.z) < reach)
-            v = sphere_box_volume(c, r, Vec3{-half, -half, -half}, Vec3{half, half, half});
-        } else if (std::abs(c.x) < half && std::abs(c.y) < half && std::abs(c.z) < half) {
-          v = sphere_volume;
+      // The candidates j >= i (the rest are counted in the row of j) in the grid's order,
+      // gathered without a branch: every one is written, and the count moves on if it is kept.
+      std::size_t n = 0;
+      grid.for_each_cell_near(p, reach, [&](int k0, int k1, int ox, int oy) {
+        const auto span = static_cast<std::size_t>(k1 - k0);
+        if (near.j.size() < n + span) {
+          const std::size_t size = std::max(2 * near.j.size(), n + span + 64);
+          near.j.resize(size);
+          near.c.resize(size);
+          near.volume.resize(size);
         }
-        if (v == 0) return;
+        // A cell's slots are in increasing j: skip those below i.
+        if (k0 == k1 || grid.item(k1 - 1) < i) return;
+        for (int k = k0; k < k1; ++k) {
+          const int j = grid.item(k);
+          const Vec3& xj = grid.item_pos(k);
+          const std::int32_t kx = ox - grid.item_wrap_x(k), ky = oy - grid.item_wrap_y(k);
+          const Vec3 c{xj.x + kx * L - p.x, xj.y + ky * L - p.y, xj.z - p.z};
+          near.j[n] = j;
+          near.c[n] = c;
+          n += static_cast<std::size_t>((j >= i) & (std::abs(c.x) < inside) &
+                                        (std::abs(c.y) < inside) & (std::abs(c.z) < inside));
+        }
+      });
+      if (exact) {
+        sphere_cube_volumes(std::span(near.c).first(n), r, half, near.volume);
+      } else {
+        std::fill_n(near.volume.begin(), n, sphere_volume);
+      }
+      double row = 0;
+      for (std::size_t e = 0; e < n; ++e) {
+        const int j = near.j[e];
+        const double v = near.volume[e];
+        if (v == 0) continue;
         row += v;
         if (j != i && j < nm) pairs.push_back({j, v});  // frozen grains need no Phi_l
-      });
+      }
       fluid_row_sum_[i] = row;
     }
     fluid_rows_[member].swap(pairs);

@@ -239,6 +239,12 @@ class Simulation {
     double volume;
   };
   std::vector<std::vector<FluidPair>> fluid_rows_;
+  struct FluidCandidates {  // a row's: grain j, the centre of (its image) relative to i, volume
+    std::vector<int> j;
+    std::vector<Vec3> c;
+    std::vector<double> volume;
+  };
+  std::vector<FluidCandidates> fluid_near_;  // per member
   std::vector<double> fluid_row_sum_;
   // The contact law's constants for mobile-mobile (m_eff = m/2) and mobile-frozen (m_eff = m)
   // pairs, and the pair pass's per-pair results (indexed like the lists' entries).

@@ -6,6 +6,8 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <string>
@@ -597,6 +599,49 @@ TEST(GeometryDerivation, AntiderivativesDifferentiateToTheirIntegrands) {
   }
   EXPECT_NEAR(2.0 * geometry_detail::quadrant_antiderivative(R, 0.0, 0.0, R),
               ball_volume(R) / 4.0, 1e-15);
+}
+
+// The batch form the Phi_l refresh uses gives the single call's bits, in every case it sorts
+// the spheres into (inside, outside, one face, edge, corner; cubes narrower than the sphere;
+// degenerate inputs).
+TEST(SphereCubeVolumes, SameBitsAsOneByOne) {
+  std::mt19937_64 rng(7);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  for (const auto& [r, half] : std::vector<std::pair<double, double>>{
+           {0.5, 1.5}, {0.5, 0.3}, {1.0, 1.0}, {2.3e-3, 7e-3}, {0.0, 1.5}, {0.5, 0.0}, {0.5, -1.0}}) {
+    std::uniform_real_distribution<double> U(-(half + r) * 1.2 - 0.1, (half + r) * 1.2 + 0.1);
+    std::vector<Vec3> c;
+    for (int n = 0; n < 4000; ++n) c.push_back({U(rng), U(rng), U(rng)});
+    // On faces, edges and corners exactly, touching from outside, and degenerate values.
+    for (double a : {half - r, half + r, half, -half + r, -(half + r)})
+      for (double b : {0.0, half, half - r, -half - r}) {
+        c.push_back({a, b, 0.0});
+        c.push_back({b, 0.0, a});
+        c.push_back({a, a, b});
+      }
+    for (double bad : {nan, inf, -inf, 1e300, -1e300}) {
+      c.push_back({bad, 0.0, 0.0});
+      c.push_back({0.0, bad, 0.0});
+      c.push_back({0.0, 0.0, bad});
+    }
+    std::vector<double> v(c.size() + 3, -1.0);
+    sphere_cube_volumes(c, r, half, v);
+    int zero = 0, whole = 0, other = 0;
+    for (std::size_t e = 0; e < c.size(); ++e) {
+      const double one = sphere_box_volume(c[e], r, Vec3{-half, -half, -half}, Vec3{half, half, half});
+      ASSERT_EQ(std::memcmp(&one, &v[e], sizeof one), 0)
+          << "r " << r << " half " << half << " c " << c[e].x << " " << c[e].y << " " << c[e].z
+          << ": " << one << " vs " << v[e];
+      (one == 0 ? zero : one == ball_volume(r) ? whole : other)++;
+    }
+    EXPECT_EQ(v[c.size()], -1.0);  // nothing written past the inputs
+    if (r > 0 && half > r) {
+      EXPECT_GT(zero * whole * other, 0) << "every kind of case was met";
+    }
+  }
+  std::vector<double> none;
+  sphere_cube_volumes({}, 0.5, 1.5, none);  // an empty batch
 }
 
 // Local packing fraction of a simple-cubic lattice of touching spheres (spacing 2r) in a cube
