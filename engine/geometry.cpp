@@ -243,15 +243,24 @@ void sphere_cube_volumes(std::span<const Vec3> c, double r, double half, std::sp
   for (std::size_t e = 0; e < n; ++e) {
     const double l[3] = {-half - c[e].x, -half - c[e].y, -half - c[e].z};
     const double u[3] = {half - c[e].x, half - c[e].y, half - c[e].z};
-    const bool out = l[0] >= r || l[1] >= r || l[2] >= r || u[0] <= -r || u[1] <= -r || u[2] <= -r ||
-                     !(u[0] > l[0]) || !(u[1] > l[1]) || !(u[2] > l[2]);
+    // Bitwise operators and selects, not short circuits: no branch on the case.
+    const bool out = (l[0] >= r) | (l[1] >= r) | (l[2] >= r) | (u[0] <= -r) | (u[1] <= -r) |
+                     (u[2] <= -r) | !(u[0] > l[0]) | !(u[1] > l[1]) | !(u[2] > l[2]);
     const bool cl0 = l[0] > -r, cl1 = l[1] > -r, cl2 = l[2] > -r;
     const bool cu0 = u[0] < r, cu1 = u[1] < r, cu2 = u[2] < r;
     const int cuts = int(cl0) + int(cl1) + int(cl2) + int(cu0) + int(cu1) + int(cu2);
-    // With one face cut, the cap beyond it (the same face sphere_box_volume picks).
-    const double a = cl2 ? l[2] : cu2 ? -u[2] : cl0 ? l[0] : cu0 ? -u[0] : cl1 ? l[1] : -u[1];
+    // With one face cut, the cap beyond it (the face sphere_box_volume picks first: lower z,
+    // upper z, lower x, upper x, lower y, upper y).
+    double a = -u[1];
+    a = cl1 ? l[1] : a;
+    a = cu0 ? -u[0] : a;
+    a = cl0 ? l[0] : a;
+    a = cu2 ? -u[2] : a;
+    a = cl2 ? l[2] : a;
     const double cap = cap_above(r, a);
-    v[e] = out ? 0.0 : cuts == 0 ? ball : cap;
+    double ve = cuts == 0 ? ball : cap;
+    ve = out ? 0.0 : ve;
+    v[e] = ve;
     rest[nrest] = static_cast<std::uint32_t>(e);
     nrest += static_cast<std::size_t>(!out && cuts > 1);
   }
