@@ -56,14 +56,30 @@ span() { sort -g | awk 'NR == 1 {lo = $1} {hi = $1} END {print lo " .. " hi}'; }
 # N x (1-thread time) / (slowest copy), is the speed-up a perfect split with no communication at
 # all would get from the cores the host gave right then; "of ceiling" is the run's speed-up
 # over it (what the engine's threads lose themselves).
+# The vCPUs of a shared host need not be equally fast (one may share its physical core with
+# another guest): each run also times one 1-thread copy pinned to each of the first
+# $THREADS_MAX CPUs this shell may use, one after the other (`pinned_s`, in CPU order), and
+# "cores" = sum over those CPUs of (1-thread time) / (pinned time) is the speed-up a perfect split
+# would get from cores as fast as they are alone; "of cores" is the run's speed-up over it.
+# allowed_cpus N: the first N CPUs of this shell's affinity list, one per line (none without
+# taskset).
+allowed_cpus() {
+  command -v taskset > /dev/null || return 0
+  taskset -pc $$ | sed 's/.*: *//' | tr ',' '\n' |
+    awk -F- 'NF == 2 {for (c = $1; c <= $2; ++c) print c; next} NF == 1 {print $1}' | head -n "$1"
+}
+
 bench_threads() {
   local s=$1 steps=$2 mobile i k a b ta tb ca cb ha hb tc pids hashes="" m1 mn mr mc me distinct
+  local cpus cpu pinned tp cc mcc mce
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
   echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
-  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s | %-8s %-7s %s\n' run 1thr_s cpu_s \
-    wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash "${THREADS_MAX}x1_s" speed-up \
-    ceiling "of ceiling"
+  cpus=$(allowed_cpus "$THREADS_MAX")
+  printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s | %-8s %-7s %-10s | %-13s %-6s %s\n' run \
+    1thr_s cpu_s wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash "${THREADS_MAX}x1_s" \
+    speed-up ceiling "of ceiling" pinned_s cores "of cores"
   : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"; : > "$WORK/$s.tc"; : > "$WORK/$s.te"
+  : > "$WORK/$s.tcc"; : > "$WORK/$s.tce"
   for i in $(seq 1 "$RUNS"); do
     a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
     b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
@@ -76,6 +92,12 @@ bench_threads() {
     for k in $pids; do wait "$k"; done
     tc=$(for k in $(seq 1 "$THREADS_MAX"); do field seconds < "$WORK/$s.copy$k"; done | sort -g | tail -n 1)
     ta=$(field seconds <<< "$a"); tb=$(field seconds <<< "$b")
+    pinned=""; cc=0
+    for cpu in $cpus; do
+      tp=$(taskset -c "$cpu" "$BIN" run "$s" "$steps" --dir "$WORK" --threads 1 | field seconds)
+      pinned="${pinned:+$pinned/}$(awk -v t="$tp" 'BEGIN {printf "%.2f", t}')"
+      cc=$(awk -v c="$cc" -v a="$ta" -v t="$tp" 'BEGIN {printf "%.3f", c + a / t}')
+    done
     ca=$(field cpu_seconds <<< "$a"); cb=$(field cpu_seconds <<< "$b")
     ha=$(field state_hash <<< "$a"); hb=$(field state_hash <<< "$b")
     hashes="$hashes $ha $hb"
@@ -85,9 +107,15 @@ bench_threads() {
     awk -v a="$ta" -v c="$tc" -v n="$THREADS_MAX" 'BEGIN {printf "%.3f\n", n * a / c}' >> "$WORK/$s.tc"
     awk -v r="$(tail -n 1 "$WORK/$s.tr")" -v c="$(tail -n 1 "$WORK/$s.tc")" 'BEGIN {printf "%.3f\n", r / c}' \
       >> "$WORK/$s.te"
-    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s | %-8.3f | %-8s %-7s %s\n' "$i" "$ta" \
-      "$ca" "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb" "$tc" \
-      "$(tail -n 1 "$WORK/$s.tr")" "$(tail -n 1 "$WORK/$s.tc")" "$(tail -n 1 "$WORK/$s.te")"
+    if [ -n "$pinned" ]; then
+      echo "$cc" >> "$WORK/$s.tcc"
+      awk -v r="$(tail -n 1 "$WORK/$s.tr")" -v c="$cc" 'BEGIN {printf "%.3f\n", r / c}' >> "$WORK/$s.tce"
+    fi
+    printf '  %-3s | %-8.3f %-8.3f %-11s %-16s | %-8.3f %-8.3f %-11s %-16s | %-8.3f | %-8s %-7s %-10s | %-13s %-6s %s\n' \
+      "$i" "$ta" "$ca" "$(rate "$steps" "$mobile" "$ta")" "$ha" "$tb" "$cb" "$(rate "$steps" "$mobile" "$tb")" "$hb" \
+      "$tc" "$(tail -n 1 "$WORK/$s.tr")" "$(tail -n 1 "$WORK/$s.tc")" "$(tail -n 1 "$WORK/$s.te")" \
+      "${pinned:--}" "$([ -n "$pinned" ] && echo "$cc" || echo -)" \
+      "$([ -n "$pinned" ] && tail -n 1 "$WORK/$s.tce" || echo -)"
   done
   rm -f "$WORK/$s".copy*
   m1=$(median < "$WORK/$s.t1"); mn=$(median < "$WORK/$s.tn"); mr=$(median < "$WORK/$s.tr")
@@ -98,6 +126,11 @@ bench_threads() {
   printf '  median of the runs'"'"' own speed-ups: %s (range %s)\n' "$mr" "$(span < "$WORK/$s.tr")"
   printf '  median host ceiling: %s (range %s); the runs'"'"' speed-up over it: median %s\n' "$mc" \
     "$(span < "$WORK/$s.tc")" "$me"
+  if [ -s "$WORK/$s.tcc" ]; then
+    mcc=$(median < "$WORK/$s.tcc"); mce=$(median < "$WORK/$s.tce")
+    printf '  median ceiling of the cores'"'"' own speeds (pinned, one at a time): %s (range %s); the runs'"'"' speed-up over it: median %s\n' \
+      "$mcc" "$(span < "$WORK/$s.tcc")" "$mce"
+  fi
   if [ "$distinct" = 1 ]; then
     echo "  determinism: every run, 1 or $THREADS_MAX threads, ended with the same state hash"
   else
