@@ -20,6 +20,11 @@
 //    For each: the median cost of a tap by kind, the mean over all N taps (what a realization pays
 //    per tap, checkpoints and observables amortised), the largest, and the mean as a fraction of
 //    the median measured tap.
+// 3. Both jobs are stored twice, in fresh files: as the daemon does it (the writer's connection
+//    checkpoints the WAL only past kDaemonWalAutocheckpointPages, and a thread with a connection of
+//    its own runs PASSIVE WAL checkpoints all along, as often as it can: more often than the
+//    daemon's once a second, so its I/O meets the writer's commits at least as often), and with
+//    SQLite's default (the commit that takes the log past 1000 pages copies it, fsyncs included).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -27,7 +32,9 @@
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
+#include <atomic>
 #include <map>
+#include <thread>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -38,6 +45,7 @@
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
 #include "server/observe.hpp"
+#include "server/worker_pool.hpp"
 #include "store/store.hpp"
 
 namespace eng = taplab::engine;
@@ -255,48 +263,91 @@ int main(int argc, char** argv) {
     }
     std::printf("\n");
 
-    // ---- 2. the store
+    // ---- 2. the store, 3. in both ways of checkpointing the WAL
     namespace fs = std::filesystem;
-    for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(db_path + suffix);
-    store::Store db(db_path);
-    std::printf("The store: %s (journal %s, schema %d), %d taps per job, checkpoint every %d taps\n",
-                db_path.c_str(), db.journal_mode().c_str(), db.schema_version(), taps,
-                kCheckpointEvery);
-
-    eng::Scene observed_scene = scene;
-    observed_scene.observe = all_observables();
-    // The observables of a tap depend on its number only through which are due: compute each
-    // set once, on the resting bed (positions after the last two measured taps).
-    std::map<std::vector<std::string>, std::vector<store::ObservableInput>> computed;
-    double compute_seconds = 0;
-    auto observables_for = [&](int n) -> std::vector<store::ObservableInput> {
-      const std::vector<std::string> due = server::observables_due(observed_scene, n);
-      auto it = computed.find(due);
-      if (it == computed.end()) {
-        const auto t0 = Clock::now();
-        const server::TapObservables obs = server::compute_observables(
-            observed_scene, n, sim.state().x, sim.state().n_mobile, before_last, sim.model(),
-            {});
-        compute_seconds += seconds_since(t0);
-        it = computed.emplace(due, server::to_store(obs)).first;
+    for (const bool daemon_way : {true, false}) {
+      for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(db_path + suffix);
+      store::Store db(db_path);
+      std::printf("The store: %s (journal %s, schema %d), %d taps per job, checkpoint every %d taps\n",
+                  db_path.c_str(), db.journal_mode().c_str(), db.schema_version(), taps,
+                  kCheckpointEvery);
+      std::atomic<bool> stored{false};
+      int wal_checkpoints = 0;
+      double wal_seconds = 0;
+      std::thread wal_thread;
+      struct Joiner {  // an exception below must not leave the thread running (std::terminate)
+        std::atomic<bool>& stop;
+        std::thread& t;
+        ~Joiner() {
+          stop = true;
+          if (t.joinable()) t.join();
+        }
+      } joiner{stored, wal_thread};
+      if (daemon_way) {
+        db.set_wal_autocheckpoint(server::kDaemonWalAutocheckpointPages);
+        std::printf("  WAL: as the daemon (the writer checkpoints only past %d pages; a thread of its "
+                    "own checkpoints all along)\n",
+                    server::kDaemonWalAutocheckpointPages);
+        wal_thread = std::thread([&] {
+          store::Store ck(db_path);
+          for (;;) {
+            const bool last = stored.load();
+            const auto t0 = Clock::now();
+            const store::Store::WalCheckpoint c = ck.checkpoint_wal();
+            if (!c.busy && c.log_frames > 0) {
+              ++wal_checkpoints;
+              wal_seconds += seconds_since(t0);
+            }
+            if (last) break;
+            std::this_thread::sleep_for(std::chrono::milliseconds(2));
+          }
+        });
+      } else {
+        std::printf("  WAL: SQLite's default (the commit past 1000 pages checkpoints)\n");
       }
-      return it->second;
-    };
 
-    const JobResult plain = store_job(db, "default", scene, real, last, taps,
-                                      [](int) { return std::vector<store::ObservableInput>{}; });
-    const JobResult observed =
-        store_job(db, "observed", observed_scene, real, last, taps, observables_for);
-    std::printf("  (computing the observables, not counted: %.3f s for %zu distinct sets)\n",
-                compute_seconds, computed.size());
-    std::printf("  file size after both jobs: %.1f MB (+ WAL %.1f MB)\n\n",
-                fs::file_size(db_path) / 1e6,
-                fs::exists(db_path + "-wal") ? fs::file_size(db_path + "-wal") / 1e6 : 0.0);
-    std::printf("Cost of storing a tap (ms; positions = copying them out of the engine, encode = "
-                "the checkpoint,\nappend = Store::append_task_tap, one transaction; bytes = "
-                "positions + checkpoint + observables)\n");
-    report(plain, tap_times);
-    report(observed, tap_times);
+      eng::Scene observed_scene = scene;
+      observed_scene.observe = all_observables();
+      // The observables of a tap depend on its number only through which are due: compute each
+      // set once, on the resting bed (positions after the last two measured taps).
+      std::map<std::vector<std::string>, std::vector<store::ObservableInput>> computed;
+      double compute_seconds = 0;
+      auto observables_for = [&](int n) -> std::vector<store::ObservableInput> {
+        const std::vector<std::string> due = server::observables_due(observed_scene, n);
+        auto it = computed.find(due);
+        if (it == computed.end()) {
+          const auto t0 = Clock::now();
+          const server::TapObservables obs = server::compute_observables(
+              observed_scene, n, sim.state().x, sim.state().n_mobile, before_last, sim.model(),
+              {});
+          compute_seconds += seconds_since(t0);
+          it = computed.emplace(due, server::to_store(obs)).first;
+        }
+        return it->second;
+      };
+
+      const JobResult plain = store_job(db, "default", scene, real, last, taps,
+                                        [](int) { return std::vector<store::ObservableInput>{}; });
+      const JobResult observed =
+          store_job(db, "observed", observed_scene, real, last, taps, observables_for);
+      stored = true;
+      if (wal_thread.joinable()) {
+        wal_thread.join();
+        std::printf("  (the checkpoint thread: %d WAL checkpoints, %.3f s in all)\n", wal_checkpoints,
+                    wal_seconds);
+      }
+      std::printf("  (computing the observables, not counted: %.3f s for %zu distinct sets)\n",
+                  compute_seconds, computed.size());
+      std::printf("  file size after both jobs: %.1f MB (+ WAL %.1f MB)\n\n",
+                  fs::file_size(db_path) / 1e6,
+                  fs::exists(db_path + "-wal") ? fs::file_size(db_path + "-wal") / 1e6 : 0.0);
+      std::printf("Cost of storing a tap (ms; positions = copying them out of the engine, encode = "
+                  "the checkpoint,\nappend = Store::append_task_tap, one transaction; bytes = "
+                  "positions + checkpoint + observables)\n");
+      report(plain, tap_times);
+      report(observed, tap_times);
+      std::printf("\n");
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "taplab_bench_store: %s\n", e.what());
     return 1;

@@ -24,6 +24,13 @@ void Metrics::checkpoint_written(double seconds, std::size_t bytes) {
   checkpoint_bytes_ += static_cast<std::int64_t>(bytes);
 }
 
+void Metrics::wal_checkpointed(double seconds, int log_frames) {
+  std::lock_guard lock(mu_);
+  ++wal_checkpoints_;
+  wal_seconds_ += seconds;
+  wal_frames_ = log_frames;
+}
+
 std::string Metrics::render() const {
   std::lock_guard lock(mu_);
   std::ostringstream out;
@@ -49,6 +56,15 @@ std::string Metrics::render() const {
       << "# HELP taplab_checkpoint_bytes_total Bytes of checkpoints written.\n"
       << "# TYPE taplab_checkpoint_bytes_total counter\n"
       << "taplab_checkpoint_bytes_total " << checkpoint_bytes_ << "\n"
+      << "# HELP taplab_wal_checkpoints_total WAL checkpoints run by the daemon's checkpoint thread.\n"
+      << "# TYPE taplab_wal_checkpoints_total counter\n"
+      << "taplab_wal_checkpoints_total " << wal_checkpoints_ << "\n"
+      << "# HELP taplab_wal_checkpoint_seconds_total Wall time of those checkpoints (off the workers' path).\n"
+      << "# TYPE taplab_wal_checkpoint_seconds_total counter\n"
+      << "taplab_wal_checkpoint_seconds_total " << wal_seconds_ << "\n"
+      << "# HELP taplab_wal_frames Frames in the store's write-ahead log at the last checkpoint.\n"
+      << "# TYPE taplab_wal_frames gauge\n"
+      << "taplab_wal_frames " << wal_frames_ << "\n"
       << "# HELP taplab_http_requests_total HTTP requests by route and status code.\n"
       << "# TYPE taplab_http_requests_total counter\n";
   for (const auto& [key, n] : http_)

@@ -36,6 +36,10 @@ namespace {
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
+// The readers' connections take their WAL bound from here when they open: -1 (SQLite's default)
+// until a daemon with a checkpoint thread starts, then kDaemonWalAutocheckpointPages.
+std::atomic<int> g_reader_wal_pages{-1};
+
 // Each HTTP thread reads through its own connection (a Store is used by one thread at a time).
 store::Store& reader(const std::string& path) {
   thread_local std::unique_ptr<store::Store> db;
@@ -43,6 +47,7 @@ store::Store& reader(const std::string& path) {
   if (!db || db_path != path) {
     db = std::make_unique<store::Store>(path);
     db_path = path;
+    if (const int pages = g_reader_wal_pages.load(); pages >= 0) db->set_wal_autocheckpoint(pages);
   }
   return *db;
 }
@@ -254,6 +259,7 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
   wo.threads_per_worker = opt_.threads_per_worker;
   wo.checkpoint_every = opt_.checkpoint_every;
   wo.lease_seconds = opt_.lease_seconds;
+  if (opt_.wal_checkpoint_seconds > 0) wo.wal_autocheckpoint = kDaemonWalAutocheckpointPages;
   wo.id_prefix = std::string(host) + "/" + std::to_string(getpid()) + "/";
   host_prefix_ = std::string(host) + "/";
   workers_ = std::make_unique<WorkerPool>(wo, metrics_);
@@ -310,6 +316,10 @@ int Service::start() {
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
   if (port_ < 0) throw std::runtime_error("cannot bind " + opt_.bind + ":" + std::to_string(opt_.port));
+  if (opt_.wal_checkpoint_seconds > 0) {
+    g_reader_wal_pages = kDaemonWalAutocheckpointPages;
+    wal_thread_ = std::thread([this] { checkpoint_wal_loop(); });
+  }
   workers_->start();
   log_line("taplab serving " + opt_.db + " on http://" + opt_.bind + ":" + std::to_string(port_) +
            " with " + std::to_string(opt_.workers) + " worker(s)");
@@ -341,7 +351,43 @@ void Service::stop() {
     http_->stop();
   }
   workers_->stop();
+  if (wal_thread_.joinable()) {
+    {
+      std::lock_guard lock(wal_mu_);
+      wal_stop_ = true;
+    }
+    wal_cv_.notify_all();
+    wal_thread_.join();  // after a last checkpoint of what the workers wrote as they stopped
+  }
   log_line("stopped");
+}
+
+// Every wal_checkpoint_seconds, a PASSIVE checkpoint through a connection of its own: the copy of
+// the log into the database file and its fsyncs happen here, not in a worker's commit. An error
+// is logged once until the next success (a full disk, say) and the thread goes on trying.
+void Service::checkpoint_wal_loop() {
+  std::unique_ptr<store::Store> db;
+  std::string last_error;
+  const auto period = std::chrono::duration<double>(opt_.wal_checkpoint_seconds);
+  for (bool last = false; !last;) {
+    {
+      std::unique_lock lock(wal_mu_);
+      wal_cv_.wait_for(lock, period, [&] { return wal_stop_; });
+      last = wal_stop_;
+    }
+    try {
+      if (!db) db = std::make_unique<store::Store>(opt_.db);
+      const auto t0 = Clock::now();
+      const store::Store::WalCheckpoint c = db->checkpoint_wal();
+      if (!c.busy && c.log_frames > 0)
+        metrics_.wal_checkpointed(std::chrono::duration<double>(Clock::now() - t0).count(), c.log_frames);
+      last_error.clear();
+    } catch (const std::exception& e) {
+      if (last_error != e.what()) log_line(std::string("WAL checkpoint: ") + e.what());
+      last_error = e.what();
+      db.reset();
+    }
+  }
 }
 
 Throughput Service::throughput(store::Store& st, int grains) {

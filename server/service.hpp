@@ -3,11 +3,13 @@
 #pragma once
 
 #include <atomic>
+#include <condition_variable>
 #include <cstddef>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 
 #include "server/cost.hpp"
 #include "server/metrics.hpp"
@@ -30,6 +32,10 @@ struct ServeOptions {
   std::size_t max_body_bytes = 64u << 20;
   int max_queued_jobs = 1000;
   int http_threads = 16;                 // event streams hold one each (all but kReservedHttpThreads)
+  // The store's WAL is checkpointed by a thread of the daemon this often [s] (a PASSIVE
+  // checkpoint: workers and readers go on meanwhile), instead of inside whichever commit takes
+  // the log past 1000 pages (15-35 ms of a worker's tap, measured); 0: SQLite's own way.
+  double wal_checkpoint_seconds = 1.0;
 };
 
 class Service {
@@ -45,6 +51,7 @@ class Service {
 
  private:
   void routes();
+  void checkpoint_wal_loop();  // the WAL checkpoint thread
   // This machine's throughput for a prediction: its recent taps in the store, else the engine
   // calibration made at start (or now, if start found taps that have since gone).
   Throughput throughput(store::Store& st, int grains);
@@ -64,6 +71,10 @@ class Service {
   int cores_ = 1;  // CPUs this process may run on (its affinity mask), read at construction
   std::atomic<bool> serving_{false};
   int port_ = 0;
+  std::thread wal_thread_;
+  std::mutex wal_mu_;
+  std::condition_variable wal_cv_;
+  bool wal_stop_ = false;  // under wal_mu_
 };
 
 // `taplab serve ...` with signal handling (SIGTERM, SIGINT: clean stop). Returns the exit code.

@@ -80,7 +80,10 @@ void WorkerPool::work(int k) {
   std::unique_ptr<store::Store> db;
   while (!stopping_) {
     try {
-      if (!db) db = std::make_unique<store::Store>(opt_.db);
+      if (!db) {
+        db = std::make_unique<store::Store>(opt_.db);
+        if (opt_.wal_autocheckpoint >= 0) db->set_wal_autocheckpoint(opt_.wal_autocheckpoint);
+      }
       std::optional<store::Claim> claim = db->claim_task(worker, opt_.lease_seconds);
       if (!claim) {
         std::unique_lock lock(mu_);

@@ -21,6 +21,11 @@ struct Claim;
 
 namespace taplab::server {
 
+// The bound past which one of the daemon's own commits checkpoints the store's WAL itself, when
+// the daemon's checkpoint thread runs (ServeOptions::wal_checkpoint_seconds): 64 MB of log, which
+// only a stalled checkpoint thread lets it reach.
+inline constexpr int kDaemonWalAutocheckpointPages = 16384;
+
 struct WorkerOptions {
   std::string db;
   int workers = 1;
@@ -28,6 +33,10 @@ struct WorkerOptions {
   int checkpoint_every = 5;     // taps between checkpoints (tap 0 is always checkpointed)
   double lease_seconds = 30.0;  // a task whose worker stops renewing is claimed again after this
   std::string id_prefix;        // "host/pid/": worker k is id_prefix + k
+  // Pages past which a worker's own commit checkpoints the store's WAL (Store::
+  // set_wal_autocheckpoint); -1 leaves SQLite's 1000. The daemon, which checkpoints on a
+  // thread of its own, sets a high bound that only a stalled checkpoint thread lets a log reach.
+  int wal_autocheckpoint = -1;
 };
 
 class WorkerPool {

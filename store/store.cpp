@@ -1475,6 +1475,24 @@ int Store::schema_version() const {
   return static_cast<int>(user_version_.column_int64(0));
 }
 
+void Store::set_wal_autocheckpoint(int pages) {
+  if (pages < 0) throw StoreError("wal_autocheckpoint must be >= 0 pages");
+  sqlite3_wal_autocheckpoint(db_.handle(), pages);
+}
+
+Store::WalCheckpoint Store::checkpoint_wal() {
+  WalCheckpoint out;
+  const int rc = sqlite3_wal_checkpoint_v2(db_.handle(), nullptr, SQLITE_CHECKPOINT_PASSIVE,
+                                           &out.log_frames, &out.checkpointed);
+  if (rc == SQLITE_BUSY) {
+    out.busy = true;
+    return out;
+  }
+  if (rc != SQLITE_OK)
+    throw StoreError(std::string("WAL checkpoint: ") + sqlite3_errmsg(db_.handle()), rc);
+  return out;
+}
+
 std::string Store::journal_mode() const {
   StatementReset reset(journal_mode_);
   if (!journal_mode_.step()) throw StoreError("PRAGMA journal_mode returned no row");

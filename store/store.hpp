@@ -439,6 +439,23 @@ class Store {
   int schema_version() const;        // PRAGMA user_version
   std::string journal_mode() const;  // "wal" for files, "memory" for ":memory:"
 
+  // ---- The write-ahead log. SQLite copies the WAL back into the database file (a WAL
+  // ---- checkpoint, not the engine checkpoints above) in the commit that takes the log past
+  // ---- wal_autocheckpoint pages (1000, ~4 MB, by default), with an fsync of both files: measured
+  // ---- 15-35 ms inside that commit, on the thread that made it. The daemon moves the work to a
+  // ---- thread of its own (ServeOptions::wal_checkpoint_seconds) and keeps a high bound here.
+
+  // Pages past which a commit made through this connection checkpoints the WAL itself (0: never).
+  void set_wal_autocheckpoint(int pages);
+  struct WalCheckpoint {
+    bool busy = false;         // another connection was checkpointing: nothing was done
+    int log_frames = -1;       // frames in the WAL (-1: no WAL, e.g. ":memory:")
+    int checkpointed = -1;     // of which are now in the database file
+  };
+  // A PASSIVE checkpoint now: copies as much of the WAL as it can without waiting for readers
+  // or writers (they go on meanwhile). Throws StoreError on an I/O error.
+  WalCheckpoint checkpoint_wal();
+
   // Replaces the clock (Unix seconds) of every time this Store writes or compares (created_at,
   // started_at, finished_at, leases); an empty function restores the system clock.
   void set_clock_for_tests(std::function<double()> clock);

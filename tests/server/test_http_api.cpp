@@ -395,6 +395,33 @@ TEST(HttpService, HealthReportsWorkersAndQueue) {
   EXPECT_EQ(wait_ended(svc.port(), id, 30), "cancelled");
 }
 
+// The store's WAL is copied into the database file by the daemon's own thread (its workers'
+// commits no longer do it past 1000 pages); without the thread, nothing counts checkpoints.
+TEST(HttpService, TheDaemonsThreadCheckpointsTheWal) {
+  for (const double period : {0.05, 0.0}) {
+    ServeOptions opt = serve_options(1);
+    opt.wal_checkpoint_seconds = period;
+    LiveService svc(opt);
+    const std::int64_t id = submit(svc.port(), tiny_scene(2));
+    ASSERT_EQ(wait_ended(svc.port(), id, 60), "done");
+    std::map<std::string, double> m;
+    const bool counted = wait_until(
+        [&] {
+          m = parse_metrics(http_get(svc.port(), "/metrics").body);
+          return m.at("taplab_wal_checkpoints_total") >= 1;
+        },
+        period > 0 ? 10 : 0.5);
+    if (period > 0) {
+      EXPECT_TRUE(counted);
+      EXPECT_GT(m.at("taplab_wal_frames"), 0);
+      EXPECT_GE(m.at("taplab_wal_checkpoint_seconds_total"), 0);
+    } else {
+      EXPECT_FALSE(counted);
+      EXPECT_EQ(m.at("taplab_wal_checkpoints_total"), 0);
+    }
+  }
+}
+
 TEST(HttpService, MetricsInPrometheusText) {
   LiveService svc(serve_options(1));
   const int port = svc.port();

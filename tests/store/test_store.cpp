@@ -571,5 +571,46 @@ TEST(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
   EXPECT_EQ(job->wall_seconds, 2 * kTaps * 0.5);
 }
 
+// The daemon's WAL checkpoints: a connection told not to checkpoint lets the log grow past SQLite's
+// 1000-page bound, and a PASSIVE checkpoint from another connection then copies all of it; the
+// next commit starts the log again from the beginning.
+TEST(StoreWal, CheckpointsMoveToTheConnectionThatAsks) {
+  TempDir dir;
+  const std::string path = dir.file("wal.db");
+  constexpr int kTaps = 120, kGrains = 2000;  // 48 kB of positions a tap: ~1400 pages in all
+  auto fill = [&](Store& w, std::int64_t id, int realization) {
+    for (int t = 0; t < kTaps; ++t) w.append_tap(id, record(realization, t), grains(kGrains, t));
+  };
+  {
+    Store w(path);  // SQLite's default: the writer checkpoints at 1000 pages
+    const std::int64_t id = w.create_job(new_job());
+    fill(w, id, 0);
+    const auto after = Store(path).checkpoint_wal();
+    EXPECT_FALSE(after.busy);
+    EXPECT_GT(after.log_frames, 0);
+    EXPECT_LT(after.log_frames, 1000 + 100) << "the writer checkpointed (and restarted the log) itself";
+  }
+  Store w(path);
+  w.set_wal_autocheckpoint(0);
+  const std::int64_t id = w.create_job(new_job(7));
+  fill(w, id, 0);
+  Store checkpointer(path);
+  const auto done = checkpointer.checkpoint_wal();
+  EXPECT_FALSE(done.busy);
+  EXPECT_GT(done.log_frames, 1000 + 100) << "the writer left the log alone";
+  EXPECT_EQ(done.checkpointed, done.log_frames);
+  // Everything is in the database file: a fresh connection reads it, and the next commit
+  // restarts the log.
+  EXPECT_EQ(Store(path).taps(id).size(), static_cast<std::size_t>(kTaps));
+  w.append_tap(id, record(1, 0), grains(10, 0));
+  const auto next = checkpointer.checkpoint_wal();
+  EXPECT_GT(next.log_frames, 0);
+  EXPECT_LT(next.log_frames, 20);
+  EXPECT_THROW(w.set_wal_autocheckpoint(-1), StoreError);
+  const auto memory = Store(":memory:").checkpoint_wal();
+  EXPECT_FALSE(memory.busy);
+  EXPECT_EQ(memory.log_frames, -1);
+}
+
 }  // namespace
 }  // namespace taplab::store
