@@ -254,12 +254,20 @@ int main(int argc, char** argv) {
       paper.protocol.rest_criterion = eng::RestCriterion::strict;
       eng::Realization strict_real(paper, 0);
       strict_real.prepare();
-      const eng::TapRecord t = strict_real.tap(1);
-      std::printf("  strict rest (scenes/paper.json), tap 1: %.3f s wall, %lld pulse + %lld settle "
-                  "steps, phi %.4f\n",
-                  t.wall_seconds, static_cast<long long>(t.pulse_steps),
-                  static_cast<long long>(t.settle_steps), t.phi);
-      tap_times.push_back({"strict-rest", t.wall_seconds});
+      // A tap that does not come to rest within the scene's max_settle_time fails (as a job's
+      // would); the store's costs are measured all the same, against the default-scene tap.
+      const auto t0 = Clock::now();
+      try {
+        const eng::TapRecord t = strict_real.tap(1);
+        std::printf("  strict rest (scenes/paper.json), tap 1: %.3f s wall, %lld pulse + %lld settle "
+                    "steps, phi %.4f\n",
+                    t.wall_seconds, static_cast<long long>(t.pulse_steps),
+                    static_cast<long long>(t.settle_steps), t.phi);
+        tap_times.push_back({"strict-rest", t.wall_seconds});
+      } catch (const eng::SimulationError& e) {
+        std::printf("  strict rest (scenes/paper.json), tap 1: FAILED after %.1f s wall: %s\n",
+                    seconds_since(t0), e.what());
+      }
     }
     std::printf("\n");
 
