@@ -360,7 +360,24 @@ Realization::SettleResult Realization::settle(const std::string& context, double
       why << context << ": not at rest after " << max_time << " s (kinetic energy per grain "
           << sim.kinetic_energy_per_grain() << " m g d, largest speed " << sim.max_speed()
           << " cm/s, largest unbalanced force " << sim.max_unbalanced_force() / (sim.model().mass * sim.model().g_unit)
-          << " m g)";
+          << " m g, mean vertical velocity " << sim.mean_vertical_velocity() << " cm/s)";
+      if (scene_.protocol.rest_criterion == RestCriterion::strict) {
+        // Which grains hold the tap: a few rattlers creeping into place against the drag, or the
+        // pack? The scene's answer is a longer max_settle_time or a larger rest_force.
+        const double m_g = sim.model().mass * sim.model().g_unit;
+        const auto held = sim.unbalanced_grains(scene_.protocol.rest_force * m_g);
+        int loose = 0;
+        for (const auto& u : held) loose += u.contacts < 3;
+        why << "; " << held.size() << " grain(s) above the strict force bound ("
+            << scene_.protocol.rest_force << " m g)";
+        for (std::size_t k = 0; k < held.size() && k < 3; ++k)
+          why << (k == 0 ? ": " : ", ") << "grain " << held[k].grain << " " << held[k].force / m_g
+              << " m g with " << held[k].contacts << " contact(s)";
+        if (held.size() > 3) why << ", ...";
+        if (!held.empty() && loose == static_cast<int>(held.size()))
+          why << "; all have fewer than 3 contacts: rattlers still rolling into place (allow more "
+                 "time with protocol.max_settle_time, or a larger protocol.rest_force)";
+      }
       throw SimulationError(why.str());
     }
   }

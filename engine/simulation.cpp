@@ -1003,6 +1003,39 @@ double Simulation::max_unbalanced_force() const {
   return std::sqrt(m2);
 }
 
+std::vector<Simulation::Unbalanced> Simulation::unbalanced_grains(double bound) const {
+  std::vector<Unbalanced> out;
+  const int nm = s_.n_mobile;
+  for (int i = 0; i < nm; ++i)
+    if (const double f = std::sqrt(norm2(s_.f[i])); f >= bound) out.push_back({i, f, 0});
+  if (out.empty()) return out;
+  // Contacts from the lists: a listed pair whose centres are closer than d (with j's image).
+  std::vector<int> contacts(static_cast<std::size_t>(nm), 0);
+  const double d2 = model_.diameter * model_.diameter, L = model_.side;
+  if (contact_) {
+    for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
+      for (std::size_t k = 0; k < pl->size(); ++k) {
+        const int i = pl->owner[k], j = pl->j[k];
+        const Vec3 xj{s_.x[j].x + pl->kx[k] * L, s_.x[j].y + pl->ky[k] * L, s_.x[j].z};
+        if (norm2(s_.x[i] - xj) < d2) {
+          ++contacts[static_cast<std::size_t>(i)];
+          if (j < nm) ++contacts[static_cast<std::size_t>(j)];
+        }
+      }
+    if (scene_.floor.type == FloorType::flat)
+      for (int i = 0; i < nm; ++i)
+        if (s_.x[i].z < model_.radius) ++contacts[static_cast<std::size_t>(i)];
+  }
+  for (Unbalanced& u : out) {
+    u.contacts = contacts[static_cast<std::size_t>(u.grain)];
+    u.grain = order_[static_cast<std::size_t>(u.grain)];  // the caller's number
+  }
+  std::sort(out.begin(), out.end(), [](const Unbalanced& a, const Unbalanced& b) {
+    return a.force != b.force ? a.force > b.force : a.grain < b.grain;
+  });
+  return out;
+}
+
 double Simulation::mean_vertical_velocity() const {
   if (s_.n_mobile == 0) return 0;
   double sum = 0;

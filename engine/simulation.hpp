@@ -135,6 +135,16 @@ class Simulation {
   double rotational_energy_per_grain() const;
   double max_speed() const;              // [cm/s]
   double max_unbalanced_force() const;   // largest |contact + gravity force| [dyn]
+  // The mobile grains whose |contact + gravity force| is at least `bound` [dyn], largest first:
+  // the caller's number, the force's magnitude [dyn], and how many grains (or the flat floor)
+  // touch the grain. A grain with fewer than three contacts is not held: a rattler rolling into
+  // place, which strong drag can make take seconds.
+  struct Unbalanced {
+    int grain;
+    double force;
+    int contacts;
+  };
+  std::vector<Unbalanced> unbalanced_grains(double bound) const;
   double mean_vertical_velocity() const; // [cm/s]
   double total_energy() const;           // kinetic + rotational + gravity + springs [erg]
   Vec3 total_momentum() const;

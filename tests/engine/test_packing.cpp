@@ -146,6 +146,49 @@ TEST(Rest, TapSettlesAfterThePackSinksNotAtTheVelocityReversal) {
   EXPECT_NEAR(sim.pack_top(), top_before, 0.05 * md.diameter);
 }
 
+// A tap that cannot meet the strict criterion within max_settle_time fails loudly, and says which
+// grains hold it (here the lifted pack has no time to come down).
+TEST(Rest, TapNotAtRestByTheCapFailsAndNamesTheGrainsThatHoldIt) {
+  engine::Scene sc = test::small_pack(80, 4.0, 0.01, 2.0);
+  sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  sc.protocol.max_settle_time = 0.02;
+  sc.fluid.gamma = 100.0;
+  engine::Realization r(sc, 0);
+  try {
+    r.prepare();
+    r.tap(1);
+    FAIL() << "the tap came to rest";
+  } catch (const engine::SimulationError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("not at rest after 0.02 s"), std::string::npos) << what;
+    EXPECT_EQ(what.rfind("tap 1: not at rest after 0.02 s", 0), 0u) << what;
+    EXPECT_NE(what.find("grain(s) above the strict force bound (0.1 m g): grain "), std::string::npos) << what;
+    EXPECT_NE(what.find("mean vertical velocity"), std::string::npos) << what;
+  }
+}
+
+// The grains not held: a free grain has no contact and feels its weight; two touching grains in
+// mid-air one contact each; numbered as the caller numbered them.
+TEST(Rest, UnbalancedGrainsCountTheirContacts) {
+  engine::Scene sc = test::small_pack(3, 6.0, 0.01, 0.0);
+  sc.effects = {"gravity", "contact", "friction"};
+  sc.floor.type = engine::FloorType::flat;
+  const double d = sc.grains.diameter;
+  // Grain 0 alone high up, grains 1 and 2 overlapping by 1e-4 d (20 m g of spring), both in the air.
+  engine::Simulation sim(sc, {}, {{1.0, 1.0, 8.0}, {3.0, 3.0, 5.0}, {3.0 + 0.9999 * d, 3.0, 5.0}});
+  const double m_g = sc.grains.mass * sc.gravity.acceleration;
+  const auto all = sim.unbalanced_grains(0.5 * m_g);
+  ASSERT_EQ(all.size(), 3u);
+  for (const auto& u : all) {
+    EXPECT_EQ(u.contacts, u.grain == 0 ? 0 : 1) << u.grain;
+    if (u.grain == 0) {
+      EXPECT_NEAR(u.force, m_g, 1e-9 * m_g);
+    }
+  }
+  EXPECT_GE(all[0].force, all[1].force);  // largest first
+  EXPECT_TRUE(sim.unbalanced_grains(1e3 * m_g).empty());
+}
+
 TEST(Determinism, RealizationsAreIndependentOfEachOtherAndOfOrder) {
   // What --threads relies on: realization k gives the same bits whether or not others ran first.
   engine::Scene sc;
