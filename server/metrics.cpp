@@ -31,41 +31,39 @@ void Metrics::wal_checkpointed(double seconds, int log_frames) {
   wal_frames_ = log_frames;
 }
 
+namespace {
+
+// One metric in the text exposition: its HELP and TYPE lines and its value.
+template <class T>
+void metric(std::ostringstream& out, const char* name, const char* type, const char* help, T value) {
+  out << "# HELP " << name << " " << help << "\n"
+      << "# TYPE " << name << " " << type << "\n"
+      << name << " " << value << "\n";
+}
+
+}  // namespace
+
 std::string Metrics::render() const {
   std::lock_guard lock(mu_);
   std::ostringstream out;
   out.precision(17);
-  out << "# HELP taplab_taps_finished_total Taps finished by this daemon's workers.\n"
-      << "# TYPE taplab_taps_finished_total counter\n"
-      << "taplab_taps_finished_total " << taps_ << "\n"
-      << "# HELP taplab_particle_steps_total Particle-steps integrated by this daemon's workers.\n"
-      << "# TYPE taplab_particle_steps_total counter\n"
-      << "taplab_particle_steps_total " << particle_steps_ << "\n"
-      << "# HELP taplab_particle_steps_per_second Throughput of the most recently finished tap.\n"
-      << "# TYPE taplab_particle_steps_per_second gauge\n"
-      << "taplab_particle_steps_per_second " << recent_rate_ << "\n"
-      << "# HELP taplab_tap_seconds_total Wall time spent in taps.\n"
-      << "# TYPE taplab_tap_seconds_total counter\n"
-      << "taplab_tap_seconds_total " << tap_seconds_ << "\n"
-      << "# HELP taplab_checkpoints_total Checkpoints written.\n"
-      << "# TYPE taplab_checkpoints_total counter\n"
-      << "taplab_checkpoints_total " << checkpoints_ << "\n"
-      << "# HELP taplab_checkpoint_seconds_total Wall time spent making and encoding checkpoints.\n"
-      << "# TYPE taplab_checkpoint_seconds_total counter\n"
-      << "taplab_checkpoint_seconds_total " << checkpoint_seconds_ << "\n"
-      << "# HELP taplab_checkpoint_bytes_total Bytes of checkpoints written.\n"
-      << "# TYPE taplab_checkpoint_bytes_total counter\n"
-      << "taplab_checkpoint_bytes_total " << checkpoint_bytes_ << "\n"
-      << "# HELP taplab_wal_checkpoints_total WAL checkpoints run by the daemon's checkpoint thread.\n"
-      << "# TYPE taplab_wal_checkpoints_total counter\n"
-      << "taplab_wal_checkpoints_total " << wal_checkpoints_ << "\n"
-      << "# HELP taplab_wal_checkpoint_seconds_total Wall time of those checkpoints (off the workers' path).\n"
-      << "# TYPE taplab_wal_checkpoint_seconds_total counter\n"
-      << "taplab_wal_checkpoint_seconds_total " << wal_seconds_ << "\n"
-      << "# HELP taplab_wal_frames Frames in the store's write-ahead log at the last checkpoint.\n"
-      << "# TYPE taplab_wal_frames gauge\n"
-      << "taplab_wal_frames " << wal_frames_ << "\n"
-      << "# HELP taplab_http_requests_total HTTP requests by route and status code.\n"
+  metric(out, "taplab_taps_finished_total", "counter", "Taps finished by this daemon's workers.", taps_);
+  metric(out, "taplab_particle_steps_total", "counter",
+         "Particle-steps integrated by this daemon's workers.", particle_steps_);
+  metric(out, "taplab_particle_steps_per_second", "gauge", "Throughput of the most recently finished tap.",
+         recent_rate_);
+  metric(out, "taplab_tap_seconds_total", "counter", "Wall time spent in taps.", tap_seconds_);
+  metric(out, "taplab_checkpoints_total", "counter", "Checkpoints written.", checkpoints_);
+  metric(out, "taplab_checkpoint_seconds_total", "counter",
+         "Wall time spent making and encoding checkpoints.", checkpoint_seconds_);
+  metric(out, "taplab_checkpoint_bytes_total", "counter", "Bytes of checkpoints written.", checkpoint_bytes_);
+  metric(out, "taplab_wal_checkpoints_total", "counter",
+         "WAL checkpoints run by the daemon's checkpoint thread.", wal_checkpoints_);
+  metric(out, "taplab_wal_checkpoint_seconds_total", "counter",
+         "Wall time of those checkpoints (off the workers' path).", wal_seconds_);
+  metric(out, "taplab_wal_frames", "gauge", "Frames in the store's write-ahead log at the last checkpoint.",
+         wal_frames_);
+  out << "# HELP taplab_http_requests_total HTTP requests by route and status code.\n"
       << "# TYPE taplab_http_requests_total counter\n";
   for (const auto& [key, n] : http_)
     out << "taplab_http_requests_total{route=\"" << key.first << "\",code=\"" << key.second
