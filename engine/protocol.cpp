@@ -5,6 +5,8 @@
 #include <cmath>
 #include <numbers>
 #include <sstream>
+#include <stdexcept>
+#include <string>
 
 namespace taplab::engine {
 
@@ -176,6 +178,53 @@ double largest_floor_gap(std::span<const Vec3> floor, double side, double d) {
       if (m2 > 1.2 * 1.2 * d * d) largest2 = std::max(largest2, m2);
     }
   return std::sqrt(largest2);
+}
+
+std::vector<Vec3> make_dense_pack(int count, double side, double d, std::span<const Vec3> floor,
+                                  Random& rng, double fraction, double tolerance, int max_sweeps) {
+  if (count < 1 || !(side > 0) || !(d > 0) || !(fraction > 0 && fraction < 0.74))
+    throw std::invalid_argument("make_dense_pack: needs count >= 1, side, d > 0, 0 < fraction < 0.74");
+  const double height = count * (std::numbers::pi / 6 * d * d * d) / (fraction * side * side);
+  std::vector<Vec3> x;
+  x.reserve(static_cast<std::size_t>(count) + floor.size());
+  for (int i = 0; i < count; ++i)
+    x.push_back({rng.uniform(0, side), rng.uniform(0, side), d + rng.uniform(0, height)});
+  x.insert(x.end(), floor.begin(), floor.end());
+  CellGrid grid;
+  const double d2 = d * d;
+  for (int sweep = 0; sweep < max_sweeps; ++sweep) {
+    grid.build(x, side, d);
+    double worst = 0;
+    // Gauss-Seidel: a correction is applied at once, so later pairs of the sweep see it.
+    for (int i = 0; i < count; ++i)
+      grid.for_each_near(x[i], d, [&](int j, std::int32_t kx, std::int32_t ky) {
+        if (j <= i) return;  // each pair once (floor grains come after the mobile ones)
+        const Vec3 delta{x[j].x + kx * side - x[i].x, x[j].y + ky * side - x[i].y, x[j].z - x[i].z};
+        const double r2 = norm2(delta);
+        if (!(r2 < d2) || r2 == 0) return;
+        const double r = std::sqrt(r2), overlap = d - r;
+        worst = std::max(worst, overlap);
+        const Vec3 u = delta * (1.01 * overlap / r);  // a little more than the overlap: converges
+        if (j < count) {
+          x[i] = x[i] - u * 0.5;
+          x[j] = x[j] + u * 0.5;
+          x[j].z = std::max(x[j].z, d);
+        } else {
+          x[i] = x[i] - u;
+        }
+        x[i].z = std::max(x[i].z, d);
+      });
+    if (worst <= tolerance * d) {
+      x.resize(static_cast<std::size_t>(count));
+      for (Vec3& p : x) {  // back into the base [0, side)^2
+        p.x -= side * std::floor(p.x / side);
+        p.y -= side * std::floor(p.y / side);
+      }
+      return x;
+    }
+  }
+  throw std::runtime_error("make_dense_pack: overlaps still above " + std::to_string(tolerance) +
+                           " d after " + std::to_string(max_sweeps) + " sweeps");
 }
 
 std::vector<Vec3> make_loose_column(int count, double side, double d, double z0,

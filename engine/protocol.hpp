@@ -34,6 +34,18 @@ double largest_floor_gap(std::span<const Vec3> floor, double side, double diamet
 std::vector<Vec3> make_loose_column(int count, double side, double diameter, double z0,
                                     double fraction, Random& rng);
 
+// A dense random pack on `floor` without any dynamics: `count` centres at random, at volume
+// fraction `fraction`, between z = d and the height that gives it, then every overlapping pair
+// (mobile-mobile, or mobile-floor with the floor grain fixed) pushed apart along its line of
+// centres, sweep after sweep, until no two grains overlap by more than `tolerance` d; centres
+// stay at z >= d and the top is free, so the pack grows a little (to a bulk fraction ~0.60 from
+// 0.62). In about 100 sweeps for a few hundred grains: a realistic bed in milliseconds, where a
+// pour takes seconds (the cost calibration, tests). Throws std::runtime_error if it does not
+// converge in `max_sweeps`.
+std::vector<Vec3> make_dense_pack(int count, double side, double diameter, std::span<const Vec3> floor,
+                                  Random& rng, double fraction = 0.62, double tolerance = 1e-3,
+                                  int max_sweeps = 20000);
+
 class Realization {
  public:
   // Builds the floor and the initial pack of realization `index` (seeded from scene.seed and the

@@ -140,18 +140,13 @@ json Throughput::to_json() const {
 
 Throughput calibrate_throughput(int threads, int grains_per_side, int layers, int steps, int runs) {
   threads = std::max(1, threads);
-  if (threads > 1) layers *= 4;
   engine::Scene sc;  // the paper's model: contact law, friction, drag with the exact fraction
-  const double d = sc.grains.diameter, spacing = 0.998 * d;
-  sc.box.side = grains_per_side * spacing;
+  const double d = sc.grains.diameter;
+  sc.box.side = grains_per_side * d;
   sc.grains.count = grains_per_side * grains_per_side * layers;
   engine::Random rng(20061, 7);
   std::vector<engine::Vec3> floor = engine::make_rough_floor(sc.box.side, d, rng);
-  std::vector<engine::Vec3> x;
-  for (int k = 0; k < layers; ++k)
-    for (int j = 0; j < grains_per_side; ++j)
-      for (int i = 0; i < grains_per_side; ++i)
-        x.push_back({(i + 0.5) * spacing, (j + 0.5) * spacing, 1.5 * d + k * spacing});
+  std::vector<engine::Vec3> x = engine::make_dense_pack(sc.grains.count, sc.box.side, d, floor, rng);
   engine::Simulation sim(sc, std::move(floor), std::move(x));
   sim.set_threads(threads);
   sim.run(steps / 4);  // warm-up: the first neighbour list, caches
@@ -167,7 +162,7 @@ Throughput calibrate_throughput(int threads, int grains_per_side, int layers, in
   t.threads = threads;
   t.basis = "calibration";
   t.detail = "engine run at daemon start: " + std::to_string(sc.grains.count) +
-             " grains on a compressed simple cubic lattice over a rough floor, paper's effects, median of " +
+             " grains of a dense random pack on a rough floor, paper's effects, median of " +
              std::to_string(std::max(1, runs)) + " runs of " + std::to_string(steps) + " steps (" +
              number(s) + " s each" + (threads > 1 ? ", " + std::to_string(threads) + " threads" : "") + ")";
   return t;

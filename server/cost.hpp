@@ -29,16 +29,19 @@ struct Throughput {
 };
 
 // Times the engine on a small pack with the paper's effects and contact law (gravity, contact,
-// friction, fluid drag with the exact local fraction): `grains_per_side`^2 x `layers` grains on a
-// simple cubic lattice compressed by 0.2 % above a rough floor, `steps` steps per run, the median
-// of `runs` runs (after a warm-up run). A lattice is not a settled bed: the number is indicative,
-// and the store's own taps replace it as soon as there are any. About 0.1 s at the defaults.
-// `threads` step the pack, as a worker's threads step a realization; with more than one, the
-// pack is four times as deep (16 layers at the defaults, the depth of the paper's bed), so
-// that the threads share a pack of a job's size and shape: each thread keeps a slab of layers,
-// and on 4 layers the slabs' common face is a quarter of the pack (measured: no speed-up at
-// all from 2 threads on 16 x 16 x 4 grains, 1.1x on 8 x 8 x 16).
-Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 4, int steps = 1000,
+// friction, fluid drag with the exact local fraction): `grains_per_side`^2 x `layers` grains of a
+// dense random pack (engine::make_dense_pack, fraction 0.62, overlaps below 1e-3 d) on a rough
+// floor of side `grains_per_side` d, `steps` steps per run, the median of `runs` runs (after a
+// warm-up run). The number is indicative, and the store's own taps replace it as soon as there
+// are any. About 0.5 s at the defaults: 1024 grains in 16 layers, the depth of the paper's bed.
+// Measured side by side with real default-scene taps (1600 grains, one thread): taps 1.32-1.33e7
+// particle-steps/s, this calibration 1.34-1.35e7; 4 layers of the same pack said 1.6-1.7e7 (a
+// shallow pack's Phi_l cubes are half empty), and the compressed simple cubic lattice used before
+// 1.8-2.0e7 (its cubes have few edge and corner cuts): first predictions 25-45 % short.
+// `threads` step the pack, as a worker's threads step a realization: the slabs of a 16-layer
+// pack share its steps as a job's would (on 4 layers the slabs' common face is a quarter of the
+// pack: no speed-up at all from 2 threads on 16 x 16 x 4 grains of the lattice).
+Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 16, int steps = 1000,
                                 int runs = 3);
 
 // The throughput of this machine's most recent taps in the store: tasks whose worker starts with

@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
+#include <stdexcept>
 
 #include "engine/protocol.hpp"
 #include "engine/simulation.hpp"
@@ -96,6 +98,47 @@ TEST(Floor, RoughFloorHasNoHoleAGrainFitsThrough) {
         ASSERT_GE(std::hypot(dx, dy), 1.0 - 1e-3);
       }
   }
+}
+
+// The dense random pack: every pair (and every grain against the floor) checked by brute force
+// over the periodic images, at the density asked for, and the same bits from the same stream.
+TEST(DensePack, NoOverlapAboveToleranceAndDense) {
+  const double d = 1.0, side = 6.0;
+  const int count = 300;
+  engine::Random rng(5, 1);
+  const std::vector<engine::Vec3> floor = engine::make_rough_floor(side, d, rng);
+  engine::Random a(5, 2), b(5, 2);
+  const std::vector<engine::Vec3> x = engine::make_dense_pack(count, side, d, floor, a);
+  ASSERT_EQ(x.size(), static_cast<std::size_t>(count));
+  double worst = 0, top = 0;
+  auto overlap = [&](const engine::Vec3& p, const engine::Vec3& q) {
+    double best = 0;
+    for (int kx = -1; kx <= 1; ++kx)
+      for (int ky = -1; ky <= 1; ++ky) {
+        const engine::Vec3 e{q.x + kx * side - p.x, q.y + ky * side - p.y, q.z - p.z};
+        best = std::max(best, d - std::sqrt(engine::norm2(e)));
+      }
+    return best;
+  };
+  for (int i = 0; i < count; ++i) {
+    EXPECT_GE(x[i].z, d);
+    EXPECT_GE(x[i].x, 0.0);
+    EXPECT_LE(x[i].x, side);
+    EXPECT_GE(x[i].y, 0.0);
+    EXPECT_LE(x[i].y, side);
+    top = std::max(top, x[i].z);
+    for (int j = i + 1; j < count; ++j) worst = std::max(worst, overlap(x[i], x[j]));
+    for (const auto& f : floor) worst = std::max(worst, overlap(x[i], f));
+  }
+  EXPECT_LE(worst, 1e-3 * d);
+  // Dense: the grains' volume over the box they fill (from their lowest bottom, z = d/2, to the
+  // highest top, top + d/2) is well above a loose pour's.
+  const double fraction = count * (std::numbers::pi / 6) / (side * side * top);
+  EXPECT_GT(fraction, 0.5) << "top " << top;
+  const std::vector<engine::Vec3> y = engine::make_dense_pack(count, side, d, floor, b);
+  for (int i = 0; i < count; ++i) EXPECT_EQ(x[i], y[i]) << i;
+  EXPECT_THROW(engine::make_dense_pack(0, side, d, floor, b), std::invalid_argument);
+  EXPECT_THROW(engine::make_dense_pack(10, side, d, floor, b, 0.8), std::invalid_argument);
 }
 
 TEST(Floor, NothingFallsThroughWhenPoured) {
