@@ -203,55 +203,7 @@ Packing dense_pack(int count, double side, int relax_steps) {
 
   // Started at 0.62, the pack loosens to a bulk fraction of ~0.60 (the settled bed's ~0.59).
   constexpr double kFraction = 0.62, kTolerance = 1e-3;
-  const double z_bottom = d;  // lowest centre allowed: on top of the floor grains' centres + r
-  const double height = count * (std::numbers::pi / 6 * d * d * d) / (kFraction * side * side);
-  const double z_top = z_bottom + height;  // top of the random start (not a wall)
-  std::vector<Vec3> x;
-  x.reserve(count + nf);
-  for (int i = 0; i < count; ++i)
-    x.push_back({pack_rng.uniform(0, side), pack_rng.uniform(0, side),
-                 pack_rng.uniform(z_bottom, z_top)});
-  x.insert(x.end(), floor.begin(), floor.end());
-  // Mobile centres stay above the top of the floor grains (z = d): a grain pushed into the plane
-  // of the floor centres would only be pushed sideways there, and stay stuck in a hollow
-  // narrower than d. The top is free: the pack grows upwards as the overlaps are removed.
-  const double z_clamp_lo = z_bottom;
-  PairFinder pf(side, d, 0.0, z_top + d);
-  int sweeps = 0;
-  double worst = 1;
-  for (; sweeps < 20000 && worst > kTolerance; ++sweeps) {
-    pf.bin(x);
-    worst = 0;
-    // Gauss-Seidel: every correction is applied at once, so later pairs see it.
-    pf.for_each_pair(x, [&](int i, int j, const Vec3&, double) {
-      Vec3 delta = x[j] - x[i];
-      delta.x -= side * std::round(delta.x / side);
-      delta.y -= side * std::round(delta.y / side);
-      const double r = std::sqrt(eng::norm2(delta));
-      const double overlap = d - r;
-      if (overlap <= 0) return;
-      worst = std::max(worst, overlap);
-      if (r == 0) return;  // not with random doubles
-      const Vec3 u = delta * (1.0 / r);
-      const bool i_mobile = i < count, j_mobile = j < count;
-      const double push = 1.01 * overlap;  // a little more, so that it converges
-      if (i_mobile && j_mobile) {
-        x[i] = x[i] - u * (0.5 * push);
-        x[j] = x[j] + u * (0.5 * push);
-      } else if (i_mobile) {
-        x[i] = x[i] - u * push;
-      } else if (j_mobile) {
-        x[j] = x[j] + u * push;
-      }
-      for (int k : {i, j})
-        if (k < count) x[k].z = std::max(x[k].z, z_clamp_lo);
-    });
-    worst /= d;
-  }
-  if (worst > kTolerance)
-    throw std::runtime_error("dense_pack: overlaps did not go below tolerance");
-
-  std::vector<Vec3> mobile(x.begin(), x.begin() + count);
+  const std::vector<Vec3> mobile = eng::make_dense_pack(count, side, d, floor, pack_rng, kFraction, kTolerance);
   Packing p;
   if (relax_steps > 0) {
     eng::Simulation sim(sc, floor, mobile);
@@ -270,8 +222,9 @@ Packing dense_pack(int count, double side, int relax_steps) {
   char buf[300];
   std::snprintf(buf, sizeof buf,
                 "%d grains + %d floor, L = %g cm: random at fraction %.2f above the rough floor, "
-                "%d sweeps of pairwise overlap removal (to %.0e d), then %d engine steps",
-                count, nf, side, kFraction, sweeps, kTolerance, relax_steps);
+                "overlaps pushed apart pair by pair to %.0e d (engine::make_dense_pack), then %d "
+                "engine steps",
+                count, nf, side, kFraction, kTolerance, relax_steps);
   p.description = buf;
   p.n_mobile = count;
   p.side = side;
