@@ -39,8 +39,9 @@ struct Throughput {
 // shallow pack's Phi_l cubes are half empty), and the compressed simple cubic lattice used before
 // 1.8-2.0e7 (its cubes have few edge and corner cuts): first predictions 25-45 % short.
 // `threads` step the pack, as a worker's threads step a realization: the slabs of a 16-layer
-// pack share its steps as a job's would (on 4 layers the slabs' common face is a quarter of the
-// pack: no speed-up at all from 2 threads on 16 x 16 x 4 grains of the lattice).
+// pack share its steps as a job's would (2 threads: 1.38-1.52x on it, 1.29-1.56x on default taps
+// run in between; on 4 layers the slabs' common face is a quarter of the pack: no speed-up at
+// all from 2 threads on 16 x 16 x 4 grains of the lattice).
 Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int layers = 16, int steps = 1000,
                                 int runs = 3);
 
