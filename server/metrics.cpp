@@ -58,7 +58,7 @@ std::string Metrics::render() const {
          "Wall time spent making and encoding checkpoints.", checkpoint_seconds_);
   metric(out, "taplab_checkpoint_bytes_total", "counter", "Bytes of checkpoints written.", checkpoint_bytes_);
   metric(out, "taplab_wal_checkpoints_total", "counter",
-         "WAL checkpoints run by the daemon's checkpoint thread.", wal_checkpoints_);
+         "WAL checkpoints by the daemon's checkpoint thread that found new frames to copy.", wal_checkpoints_);
   metric(out, "taplab_wal_checkpoint_seconds_total", "counter",
          "Wall time of those checkpoints (off the workers' path).", wal_seconds_);
   metric(out, "taplab_wal_frames", "gauge", "Frames in the store's write-ahead log at the last checkpoint.",

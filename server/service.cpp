@@ -368,6 +368,7 @@ void Service::stop() {
 void Service::checkpoint_wal_loop() {
   std::unique_ptr<store::Store> db;
   std::string last_error;
+  store::Store::WalCheckpoint seen;  // the log as the last checkpoint left it
   const auto period = std::chrono::duration<double>(opt_.wal_checkpoint_seconds);
   for (bool last = false; !last;) {
     {
@@ -379,8 +380,13 @@ void Service::checkpoint_wal_loop() {
       if (!db) db = std::make_unique<store::Store>(opt_.db);
       const auto t0 = Clock::now();
       const store::Store::WalCheckpoint c = db->checkpoint_wal();
-      if (!c.busy && c.log_frames > 0)
+      // Counted when it found something to do: a log that grew or started again since the last
+      // one (an idle daemon's checkpoints find everything copied already and cost nothing).
+      if (!c.busy && c.log_frames > 0 &&
+          (c.log_frames != seen.log_frames || c.checkpointed != seen.checkpointed)) {
         metrics_.wal_checkpointed(std::chrono::duration<double>(Clock::now() - t0).count(), c.log_frames);
+        seen = c;
+      }
       last_error.clear();
     } catch (const std::exception& e) {
       if (last_error != e.what()) log_line(std::string("WAL checkpoint: ") + e.what());
