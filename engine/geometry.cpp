@@ -35,8 +35,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <vector>
 #include <numbers>
+#include <vector>
 
 namespace taplab::engine {
 namespace {
