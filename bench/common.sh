@@ -11,10 +11,10 @@ bench_build() {
   BIN=$BUILD/$target
 }
 
-# bench_results KIND: from here on, stdout also goes to
-# bench/results/<date>-<KIND><cpu>-<n>cores[-runN].txt (KIND "" or e.g. "store-"); sets OUT, cpu_model,
-# cores (from /proc/cpuinfo, not nproc: that follows OMP_NUM_THREADS).
-bench_results() {
+# bench_result_file KIND: sets OUT to bench/results/<date>-<KIND><cpu>-<n>cores[-runN].txt (KIND ""
+# or e.g. "store-"), a name no result file has yet, and cpu_model, cores (from /proc/cpuinfo, not
+# nproc: that follows OMP_NUM_THREADS).
+bench_result_file() {
   cpu_model=$(awk -F': *' '/^model name/ {print $2; exit}' /proc/cpuinfo)
   cores=$(grep -c '^processor' /proc/cpuinfo)
   local slug
@@ -25,6 +25,11 @@ bench_results() {
   # overwritten.
   local n=2 base=${OUT%.txt}
   while [ -e "$OUT" ]; do OUT="$base-run$n.txt"; n=$((n + 1)); done
+}
+
+# bench_results KIND: bench_result_file KIND, and from here on stdout also goes to $OUT.
+bench_results() {
+  bench_result_file "$1"
   exec > >(tee "$OUT")
 }
 
