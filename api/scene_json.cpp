@@ -202,6 +202,7 @@ void visit_scene(V& v, S& s) {
     w.field("local_fraction", s.fluid.local_fraction);
     w.field("max_local_fraction", s.fluid.max_local_fraction, open(0, 1));
     w.field("refresh_steps", s.fluid.refresh_steps, kAtLeastOne);
+    w.field("refresh_distance", s.fluid.refresh_distance, kNonNegative);
   });
   v.object("gravity", [&](V& w) { w.field("acceleration", s.gravity.acceleration, kNonNegative); });
   v.object("protocol", [&](V& w) {

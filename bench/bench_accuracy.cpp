@@ -13,7 +13,8 @@
 //   kn    k_n = 2e4, 2e5 (default), 2e6 m g / d (dt stays t_c / 50)      finest: 2e6
 //   rest  the base's criterion with KE < 1e-3 .. 1e-7 m g d (default 1e-5), and the other
 //         criterion (strict, or the energy bound alone)                  finest: 1e-7
-//   lf    Phi_l exact (default) or from centres; exact refreshed every 10, 100 (default), 1000 steps
+//   lf    Phi_l exact (default) or from centres; exact refreshed every 10, 100, 1000 steps, or as
+//         soon as a grain has moved 1e-4, 1e-3 (default), 1e-2 d
 //                                                                        finest: exact, every 10
 //   skin  0.05, 0.1 (default), 0.3 d: no physics; a listed pair that does not touch adds an exact
 //         0 to the sums, so not a bit changes either: a check, and its cost   reference: 0.05
@@ -103,16 +104,27 @@ std::vector<Setting> settings_for(const std::vector<std::string>& knobs, const e
                      [](eng::Scene& s) { s.protocol.rest_criterion = eng::RestCriterion::strict; }});
   }
   if (want("lf")) {
+    // On a fixed schedule (refresh_distance 0: every N steps) ...
     for (int every : {10, 100, 1000}) {
-      const bool d = every == 100;
       out.push_back({"lf", "Phi_l exact, every " + std::to_string(every) + " steps",
-                     d ? def : "lf" + std::to_string(every), d, every == 10,
-                     [every](eng::Scene& s) {
+                     "lf" + std::to_string(every), false, every == 10, [every](eng::Scene& s) {
                        s.fluid.local_fraction = eng::LocalFraction::exact;
                        s.fluid.refresh_steps = every;
+                       s.fluid.refresh_distance = 0.0;
                      }});
     }
-    out.push_back({"lf", "Phi_l from centres, every 100 steps", "centres", false, false,
+    // ... or by motion: as soon as a grain has moved this far since the last time (and after
+    // the default's 10^4 steps at the latest).
+    const double moved_default = eng::FluidSpec{}.refresh_distance;
+    for (double moved : {1e-4, 1e-3, 1e-2}) {
+      const bool d = moved == moved_default;
+      out.push_back({"lf", "Phi_l exact, a grain moved " + fmt("%.0e", moved) + " d",
+                     d ? def : "lfd" + fmt("%.0e", moved), d, false, [moved](eng::Scene& s) {
+                       s.fluid.local_fraction = eng::LocalFraction::exact;
+                       s.fluid.refresh_distance = moved;
+                     }});
+    }
+    out.push_back({"lf", "Phi_l from centres (refreshed as the default)", "centres", false, false,
                    [](eng::Scene& s) { s.fluid.local_fraction = eng::LocalFraction::centres; }});
   }
   if (want("skin"))

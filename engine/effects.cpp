@@ -28,7 +28,9 @@ constexpr ParamInfo kFluidParams[] = {
     {"/fluid/local_fraction", "-", "\"exact\"",
      "Phi_l method: exact sphere-cube volumes, centres counted, or none (A = gamma)"},
     {"/fluid/max_local_fraction", "1", "0.74", "cap on Phi_l so that A stays finite"},
-    {"/fluid/refresh_steps", "steps", "100", "Phi_l and A are recomputed every this many steps"},
+    {"/fluid/refresh_distance", "d", "0.001",
+     "Phi_l and A are recomputed as soon as a grain has moved this far since the last time (0: off)"},
+    {"/fluid/refresh_steps", "steps", "10000", "... and after this many steps at the latest"},
     {"/protocol/fluid_velocity", "cm/s", "0.2", "fluid velocity V during a pulse"},
 };
 

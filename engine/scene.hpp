@@ -49,7 +49,10 @@ struct FluidSpec {
   double local_cube = 3.0;    // side of the cube for Phi_l, in units of d
   LocalFraction local_fraction = LocalFraction::exact;
   double max_local_fraction = 0.74;  // cap on Phi_l so that A stays finite
-  int refresh_steps = 100;           // Phi_l (and A) recomputed every this many steps
+  // Phi_l (and A) are recomputed as soon as a grain has moved refresh_distance [d] since the last
+  // time (0: never for that reason), and after refresh_steps steps at the latest (docs/ACCURACY.md).
+  int refresh_steps = 10000;
+  double refresh_distance = 1e-3;
 };
 
 struct GravitySpec {

@@ -283,7 +283,7 @@ void Simulation::reorder_and_rebuild(std::span<const Spring> user_springs,
       std::vector<typename std::decay_t<decltype(a)>::value_type> old(a.begin(), a.begin() + nm);
       for (int k = 0; k < nm; ++k) a[k] = old[src[k]];
     };
-    for (auto* a : {&s_.x, &s_.v, &s_.w, &s_.f, &s_.t, &s_.wall_shear}) permute(*a);
+    for (auto* a : {&s_.x, &s_.v, &s_.w, &s_.f, &s_.t, &s_.wall_shear, &x_at_refresh_}) permute(*a);
     for (auto* a : {&phi_local_, &drag_a_, &c_decay_, &c_x_v_, &c_x_f_, &c_x_flow_, &c_v_f0_,
                     &c_v_f1_, &c_v_flow_, &fluid_row_sum_})
       permute(*a);
@@ -568,7 +568,15 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;
   }
   update_drag_coefficients(g0, g1);
-  if (member == 0) steps_since_refresh_ = 0;
+  if (scene_.fluid.refresh_distance > 0.0 && needs_.local_fraction) {
+    if (member == 0) x_at_refresh_.resize(static_cast<std::size_t>(nm));
+    barrier_if(members);
+    std::copy(s_.x.begin() + g0, s_.x.begin() + g1, x_at_refresh_.begin() + g0);
+  }
+  if (member == 0) {
+    steps_since_refresh_ = 0;
+    ++refreshes_;
+  }
   barrier_if(members);
 }
 
@@ -775,9 +783,15 @@ void Simulation::compute_forces(bool advance_springs) {
 // Integration: velocity Verlet, with the drag integrated exactly over the step.
 
 template <bool kDrag, bool kRotation>
-bool Simulation::integrate_first_half(int g0, int g1) {
+bool Simulation::integrate_first_half(int g0, int g1, bool& moved) {
   bool stale = false;  // some grain moved more than half the skin since the list was built
   const bool listed = needs_.neighbors;
+  // Phi_l's own staleness, when the scene bounds it by a distance (a grain not yet seen by a
+  // refresh counts as moved).
+  const double refresh_distance = scene_.fluid.refresh_distance * model_.diameter;
+  const bool watched = kDrag && refresh_distance > 0.0 && needs_.local_fraction;
+  const double refresh_d2 = refresh_distance * refresh_distance;
+  bool far = false;
   const double dt = model_.dt;
   const double half_dt_m = 0.5 * dt / model_.mass;
   const double half_dt_i = 0.5 * dt / model_.inertia;
@@ -797,7 +811,10 @@ bool Simulation::integrate_first_half(int g0, int g1) {
     }
     if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
     stale |= listed && nlist_.moved_too_far(static_cast<std::size_t>(i), x);
+    far |= watched && (static_cast<std::size_t>(i) >= x_at_refresh_.size() ||
+                       norm2(x - x_at_refresh_[static_cast<std::size_t>(i)]) > refresh_d2);
   }
+  moved |= far;
   return stale;
 }
 
@@ -850,12 +867,17 @@ void Simulation::run_steps(std::int64_t steps) {
       ThreadTeam::rebalance(sp.prefix, cut, busy, kBalanceStep, weight);
       ThreadTeam::cut_by_weight(sp.prefix, weight, kCutAlign, cut);
     };
-    me.stale = integrate_first_half<kDrag, kRotation>(gc[m], gc[m + 1]);
+    me.moved = false;
+    me.stale = integrate_first_half<kDrag, kRotation>(gc[m], gc[m + 1], me.moved);
     barrier();
     for (std::int64_t s = 0; s < steps; ++s) {
-      bool rebuild = false;
-      for (int q = 0; q < members; ++q) rebuild |= member_[q].stale;
-      const bool refresh = refreshes && ++since >= refresh_steps;
+      bool rebuild = false, moved = false;
+      for (int q = 0; q < members; ++q) {
+        rebuild |= member_[q].stale;
+        moved |= member_[q].moved;
+      }
+      // Phi_l every refresh_steps steps, and as soon as a grain has moved refresh_distance.
+      const bool refresh = refreshes && (++since >= refresh_steps || moved);
       if (rebuild || refresh) {
         // Rare (a rebuild every few tens of steps while the pack moves): by member 0 alone, who
         // also estimates the work anew and cuts it by the present weights. Phi_l (every
@@ -882,13 +904,14 @@ void Simulation::run_steps(std::int64_t steps) {
       barrier();
       if (timed) t0 = Clock::now();
       const bool last = s + 1 == steps;
-      bool stale = false;
+      bool stale = false, moved_now = false;
       for (int c0 = gc[m], g1 = gc[m + 1]; c0 < g1; c0 += kGrainChunk) {
         const int c1 = std::min(g1, c0 + kGrainChunk);
         grain_pass<kMode, true, kDrag, kRotation>(c0, c1, max_overlap);
-        if (!last) stale |= integrate_first_half<kDrag, kRotation>(c0, c1);
+        if (!last) stale |= integrate_first_half<kDrag, kRotation>(c0, c1, moved_now);
       }
       me.stale = stale;
+      me.moved = moved_now;
       if (m == 0) {
         s_.time += dt;
         ++steps_;

@@ -124,6 +124,9 @@ class Simulation {
   // Sets the velocity of mobile grain i (the caller's numbering) [cm/s].
   void set_velocity(int i, const Vec3& v);
   std::int64_t steps() const { return steps_; }
+  // How many times Phi_l and A have been computed (the constructor's, every tap's start and the
+  // refreshes of fluid.refresh_distance / refresh_steps).
+  std::int64_t local_fraction_refreshes() const { return refreshes_; }
   std::int64_t neighbor_builds() const { return nlist_.builds; }
   // The neighbour lists in the engine's own numbering: engine index k is the caller's grain
   // grain_order()[k] (mobile grains; floor grains keep their numbers).
@@ -218,8 +221,9 @@ class Simulation {
   void grain_pass(int g0, int g1, double& max_overlap);
   template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
   void grain_pass(int g0, int g1, double& max_overlap);
-  // Returns whether one of the grains moved more than half the skin since the list was built.
-  template <bool kDrag, bool kRotation> bool integrate_first_half(int g0, int g1);
+  // Returns whether one of the grains moved more than half the skin since the list was built;
+  // sets `moved` if one moved more than fluid.refresh_distance since Phi_l was refreshed.
+  template <bool kDrag, bool kRotation> bool integrate_first_half(int g0, int g1, bool& moved);
   template <bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   template <Kernel kMode, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   void barrier();
@@ -239,9 +243,11 @@ class Simulation {
   double max_overlap_ = 0;
   std::int64_t steps_ = 0;
   std::int64_t steps_since_refresh_ = 0;
+  std::int64_t refreshes_ = 0;
   double floor_min_z_ = 0;
   // Drag: A_i and the exact-integration coefficients per grain, refreshed with Phi_l.
   std::vector<double> phi_local_, drag_a_;
+  std::vector<Vec3> x_at_refresh_;  // the positions Phi_l was last taken at (refresh_distance > 0)
   std::vector<double> c_decay_, c_x_v_, c_x_f_, c_x_flow_, c_v_f0_, c_v_f1_, c_v_flow_;
   // Phi_l's work space: per member, the (j, volume) pairs of its rows; per grain, its row's sum.
   struct FluidPair {
@@ -264,7 +270,8 @@ class Simulation {
   std::unique_ptr<ThreadTeam> team_;
   Split pair_split_, grain_split_;
   struct alignas(64) MemberSlot {  // a cache line each: written by one member, read by all
-    bool stale = false;
+    bool stale = false;  // a grain of this member moved more than half the skin
+    bool moved = false;  // ... more than fluid.refresh_distance since Phi_l was refreshed
     double pair_busy = 0, grain_busy = 0;  // [s] this member's busy time in each phase, so far
   };
   std::vector<MemberSlot> member_;

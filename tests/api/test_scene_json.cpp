@@ -96,6 +96,7 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.fluid.local_fraction, b.fluid.local_fraction);
   EXPECT_EQ(a.fluid.max_local_fraction, b.fluid.max_local_fraction);
   EXPECT_EQ(a.fluid.refresh_steps, b.fluid.refresh_steps);
+  EXPECT_EQ(a.fluid.refresh_distance, b.fluid.refresh_distance);
   EXPECT_EQ(a.gravity.acceleration, b.gravity.acceleration);
   EXPECT_EQ(a.protocol.type, b.protocol.type);
   EXPECT_EQ(a.protocol.taps, b.protocol.taps);
@@ -462,6 +463,7 @@ TEST(SceneJson, EveryRangeIsChecked) {
       {"/fluid/max_local_fraction", 0.0},
       {"/fluid/max_local_fraction", 1.0},
       {"/fluid/refresh_steps", 0},
+      {"/fluid/refresh_distance", -1e-3},
       {"/gravity/acceleration", -981.0},
       {"/protocol/taps", 0},
       {"/protocol/taps", 1000001},
@@ -984,7 +986,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 41 + 22);
+  EXPECT_EQ(compared, 42 + 22);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.

@@ -127,3 +127,56 @@ TEST(Drag, LocalFractionsMatchABruteForceSumAcrossPeriodicImages) {
     }
   }
 }
+
+// fluid.refresh_distance: Phi_l is taken anew at exactly the steps where some grain has moved
+// farther than the distance since it was last taken (checked step by step from the outside: a
+// refresh shows as new local fractions, none as the very same bits), and a run of many steps,
+// on one thread or two, gives the bits of the same steps taken one at a time.
+TEST(Drag, RefreshDistanceRefreshesWhenAGrainHasMovedThatFar) {
+  test::StirredPack pack = test::stirred_pack(300, 11);
+  pack.scene.fluid.refresh_steps = 1'000'000;  // only the distance decides
+  pack.scene.fluid.refresh_distance = 2e-3;    // [d]
+  const double reach = pack.scene.fluid.refresh_distance * pack.scene.grains.diameter;
+  engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
+  sim.set_fluid_velocity(1.0);
+  const auto mobile = [](const engine::State& s) {
+    return std::vector<Vec3>(s.x.begin(), s.x.begin() + s.n_mobile);
+  };
+  const auto fractions = [&] {
+    const auto f = sim.local_fractions();
+    return std::vector<double>(f.begin(), f.end());
+  };
+  std::vector<Vec3> taken_at = mobile(sim.state());
+  std::vector<double> phi = fractions();
+  const std::int64_t refreshes_at_start = sim.local_fraction_refreshes();
+  int refreshes = 0, quiet = 0;
+  for (int step = 1; step <= 400; ++step) {
+    sim.step();
+    const std::vector<Vec3> x = mobile(sim.state());
+    bool far = false;
+    for (std::size_t i = 0; i < x.size(); ++i) far |= engine::norm2(x[i] - taken_at[i]) > reach * reach;
+    const std::vector<double> now = fractions();
+    const bool refreshed = now != phi;
+    ASSERT_EQ(refreshed, far) << "step " << step;
+    if (refreshed) {
+      ++refreshes;
+      taken_at = x;
+      phi = now;
+    } else {
+      ++quiet;
+    }
+  }
+  EXPECT_GT(refreshes, 5);
+  EXPECT_GT(quiet, 5);
+  EXPECT_EQ(sim.local_fraction_refreshes() - refreshes_at_start, refreshes);
+
+  for (int threads : {1, 2}) {
+    engine::Simulation many(pack.scene, pack.floor, pack.x, pack.v, pack.w);
+    many.set_fluid_velocity(1.0);
+    many.set_threads(threads);
+    many.run(400);
+    EXPECT_EQ(test::state_hash(many.state()), test::state_hash(sim.state())) << threads << " threads";
+    const auto f = many.local_fractions();
+    EXPECT_EQ(std::vector<double>(f.begin(), f.end()), phi) << threads << " threads";
+  }
+}
