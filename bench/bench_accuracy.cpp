@@ -124,7 +124,7 @@ std::vector<Setting> settings_for(const std::vector<std::string>& knobs, const e
                        s.fluid.refresh_distance = moved;
                      }});
     }
-    out.push_back({"lf", "Phi_l from centres (refreshed as the default)", "centres", false, false,
+    out.push_back({"lf", "Phi_l from centres, default refresh", "centres", false, false,
                    [](eng::Scene& s) { s.fluid.local_fraction = eng::LocalFraction::centres; }});
   }
   if (want("skin"))
