@@ -492,6 +492,7 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     fluid_rows_.resize(static_cast<std::size_t>(members));
     fluid_near_.resize(static_cast<std::size_t>(members));
     fluid_row_sum_.resize(nm);
+    if (scene_.fluid.refresh_distance > 0.0) x_at_refresh_.resize(nm);
   }
   const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
   const double r = model_.radius;
@@ -568,11 +569,8 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;
   }
   update_drag_coefficients(g0, g1);
-  if (scene_.fluid.refresh_distance > 0.0 && needs_.local_fraction) {
-    if (member == 0) x_at_refresh_.resize(static_cast<std::size_t>(nm));
-    barrier_if(members);
+  if (scene_.fluid.refresh_distance > 0.0 && needs_.local_fraction)  // sized with the arrays above
     std::copy(s_.x.begin() + g0, s_.x.begin() + g1, x_at_refresh_.begin() + g0);
-  }
   if (member == 0) {
     steps_since_refresh_ = 0;
     ++refreshes_;
