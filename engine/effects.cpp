@@ -30,7 +30,8 @@ constexpr ParamInfo kFluidParams[] = {
     {"/fluid/max_local_fraction", "1", "0.74", "cap on Phi_l so that A stays finite"},
     {"/fluid/refresh_distance", "d", "0.001",
      "Phi_l and A are recomputed as soon as a grain has moved this far since the last time (0: off)"},
-    {"/fluid/refresh_steps", "steps", "10000", "... and after this many steps at the latest"},
+    {"/fluid/refresh_steps", "steps", "10000",
+     "Phi_l and A are recomputed after this many steps at the latest (see refresh_distance)"},
     {"/protocol/fluid_velocity", "cm/s", "0.2", "fluid velocity V during a pulse"},
 };
 
