@@ -492,7 +492,7 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     fluid_rows_.resize(static_cast<std::size_t>(members));
     fluid_near_.resize(static_cast<std::size_t>(members));
     fluid_row_sum_.resize(nm);
-    if (scene_.fluid.refresh_distance > 0.0) x_at_refresh_.resize(nm);
+    if (refreshes_by_motion()) x_at_refresh_.resize(nm);
   }
   const double half = 0.5 * scene_.fluid.local_cube * model_.diameter;
   const double r = model_.radius;
@@ -569,7 +569,7 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     for (int g = g0; g < g1; ++g) phi_local_[g] = 0.0;
   }
   update_drag_coefficients(g0, g1);
-  if (scene_.fluid.refresh_distance > 0.0 && needs_.local_fraction)  // sized with the arrays above
+  if (refreshes_by_motion())  // x_at_refresh_ was sized with the arrays above
     std::copy(s_.x.begin() + g0, s_.x.begin() + g1, x_at_refresh_.begin() + g0);
   if (member == 0) {
     steps_since_refresh_ = 0;
@@ -787,7 +787,7 @@ bool Simulation::integrate_first_half(int g0, int g1, bool& moved) {
   // Phi_l's own staleness, when the scene bounds it by a distance (a grain not yet seen by a
   // refresh counts as moved).
   const double refresh_distance = scene_.fluid.refresh_distance * model_.diameter;
-  const bool watched = kDrag && refresh_distance > 0.0 && needs_.local_fraction;
+  const bool watched = kDrag && refreshes_by_motion();
   const double refresh_d2 = refresh_distance * refresh_distance;
   bool far = false;
   const double dt = model_.dt;

@@ -231,6 +231,10 @@ class Simulation {
   void refresh_drag();
   void refresh_drag(int member, int members, int g0, int g1);  // member m: rows [g0, g1)
   void update_drag_coefficients(int g0, int g1);
+  // Whether Phi_l is also refreshed by motion (fluid.refresh_distance), so positions are watched.
+  bool refreshes_by_motion() const {
+    return scene_.fluid.refresh_distance > 0.0 && needs_.local_fraction;
+  }
 
   Scene scene_;
   Model model_;
