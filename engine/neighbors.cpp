@@ -6,11 +6,14 @@
 
 namespace taplab::engine {
 
-void CellGrid::build(std::span<const Vec3> pos, double L, double cell_min) {
-  assert(L > 0 && cell_min > 0);
-  L_ = L;
-  nxy_ = std::max(1, static_cast<int>(std::floor(L / cell_min)));
-  cell_xy_ = L / nxy_;
+void CellGrid::build(std::span<const Vec3> pos, double Lx, double Ly, double cell_min) {
+  assert(Lx > 0 && Ly > 0 && cell_min > 0);
+  Lx_ = Lx;
+  Ly_ = Ly;
+  nx_ = std::max(1, static_cast<int>(std::floor(Lx / cell_min)));
+  ny_ = std::max(1, static_cast<int>(std::floor(Ly / cell_min)));
+  cell_x_ = Lx / nx_;
+  cell_y_ = Ly / ny_;
   double zmin = 0, zmax = 0;
   if (!pos.empty()) {
     zmin = zmax = pos[0].z;
@@ -19,19 +22,19 @@ void CellGrid::build(std::span<const Vec3> pos, double L, double cell_min) {
   zmin_ = zmin;
   cell_z_ = cell_min;
   nz_ = std::max(1, static_cast<int>(std::floor((zmax - zmin) / cell_min)) + 1);
-  const std::size_t ncell = static_cast<std::size_t>(nxy_) * nxy_ * nz_;
+  const std::size_t ncell = static_cast<std::size_t>(nx_) * ny_ * nz_;
   cell_start_.assign(ncell + 1, 0);
   items_.resize(pos.size());
   wrap_x_.resize(pos.size());
   wrap_y_.resize(pos.size());
   std::vector<int> cell_of(pos.size());
   for (std::size_t i = 0; i < pos.size(); ++i) {
-    const double fx = std::floor(pos[i].x / L), fy = std::floor(pos[i].y / L);
+    const double fx = std::floor(pos[i].x / Lx), fy = std::floor(pos[i].y / Ly);
     wrap_x_[i] = static_cast<std::int32_t>(fx);
     wrap_y_[i] = static_cast<std::int32_t>(fy);
-    const double wx = pos[i].x - L * fx, wy = pos[i].y - L * fy;
-    const int cx = std::min(nxy_ - 1, static_cast<int>(wx / cell_xy_));
-    const int cy = std::min(nxy_ - 1, static_cast<int>(wy / cell_xy_));
+    const double wx = pos[i].x - Lx * fx, wy = pos[i].y - Ly * fy;
+    const int cx = std::min(nx_ - 1, static_cast<int>(wx / cell_x_));
+    const int cy = std::min(ny_ - 1, static_cast<int>(wy / cell_y_));
     const int cz = std::min(nz_ - 1, static_cast<int>((pos[i].z - zmin) / cell_z_));
     cell_of[i] = cell_index(cx, cy, cz);
     ++cell_start_[cell_of[i] + 1];

@@ -11,20 +11,22 @@
 
 namespace taplab::engine {
 
-// Bins points into cells of side >= cell_min; x and y periodic with period L, z bounded.
-// Positions need not lie in [0, L): they are wrapped for binning only.
+// Bins points into cells of side >= cell_min; x and y periodic with periods Lx and Ly (the
+// engine's bases are square: one L for both), z bounded. Positions need not lie in [0, Lx) x
+// [0, Ly): they are wrapped for binning only.
 class CellGrid {
  public:
-  void build(std::span<const Vec3> pos, double L, double cell_min);
+  void build(std::span<const Vec3> pos, double Lx, double Ly, double cell_min);
+  void build(std::span<const Vec3> pos, double L, double cell_min) { build(pos, L, L, cell_min); }
 
   // Calls f(j, kx, ky) for every grain j and every periodic image of it (j's stored position plus
-  // (kx L, ky L)) that may lie within `reach` of p along every axis. Candidates only: the caller
+  // (kx Lx, ky Ly)) that may lie within `reach` of p along every axis. Candidates only: the caller
   // tests the distance. Each (j, image) is visited at most once.
   template <class F>
   void for_each_near(const Vec3& p, double reach, F&& f) const;
   // The same candidates cell by cell, in the same order: f(k0, k1, ox, oy) for each cell and
   // image, where the slots k in [k0, k1) hold grain item(k) at item_pos(k) (its stored position),
-  // whose image is item_pos(k) + ((ox - item_wrap_x(k)) L, (oy - item_wrap_y(k)) L). For loops
+  // whose image is item_pos(k) + ((ox - item_wrap_x(k)) Lx, (oy - item_wrap_y(k)) Ly). For loops
   // that test every candidate without a branch (the slots are contiguous arrays).
   template <class F>
   void for_each_cell_near(const Vec3& p, double reach, F&& f) const;
@@ -33,19 +35,20 @@ class CellGrid {
   std::int32_t item_wrap_x(int k) const { return item_wrap_x_[static_cast<std::size_t>(k)]; }
   std::int32_t item_wrap_y(int k) const { return item_wrap_y_[static_cast<std::size_t>(k)]; }
 
-  double period() const { return L_; }
+  double period_x() const { return Lx_; }
+  double period_y() const { return Ly_; }
 
  private:
-  double L_ = 0, cell_xy_ = 0, cell_z_ = 0, zmin_ = 0;
-  int nxy_ = 1, nz_ = 1;
+  double Lx_ = 0, Ly_ = 0, cell_x_ = 0, cell_y_ = 0, cell_z_ = 0, zmin_ = 0;
+  int nx_ = 1, ny_ = 1, nz_ = 1;
   std::vector<int> cell_start_;  // CSR over cells
   std::vector<int> items_;       // grain indices, by cell
-  std::vector<std::int32_t> wrap_x_, wrap_y_;  // floor(x / L) of each grain's stored position
+  std::vector<std::int32_t> wrap_x_, wrap_y_;  // floor(x / Lx), floor(y / Ly) of each grain
   // The same per slot of items_ (in cell order), with the stored positions.
   std::vector<Vec3> item_pos_;
   std::vector<std::int32_t> item_wrap_x_, item_wrap_y_;
 
-  int cell_index(int cx, int cy, int cz) const { return (cz * nxy_ + cy) * nxy_ + cx; }
+  int cell_index(int cx, int cy, int cz) const { return (cz * ny_ + cy) * nx_ + cx; }
 };
 
 template <class F>
@@ -60,25 +63,26 @@ void CellGrid::for_each_near(const Vec3& p, double reach, F&& f) const {
 
 template <class F>
 void CellGrid::for_each_cell_near(const Vec3& p, double reach, F&& f) const {
-  const double px = p.x - L_ * std::floor(p.x / L_);
-  const double py = p.y - L_ * std::floor(p.y / L_);
-  const int pwx = static_cast<int>(std::floor(p.x / L_));
-  const int pwy = static_cast<int>(std::floor(p.y / L_));
-  int cx = std::min(nxy_ - 1, static_cast<int>(px / cell_xy_));
-  int cy = std::min(nxy_ - 1, static_cast<int>(py / cell_xy_));
-  const int mxy = static_cast<int>(std::ceil(reach / cell_xy_));
+  const double px = p.x - Lx_ * std::floor(p.x / Lx_);
+  const double py = p.y - Ly_ * std::floor(p.y / Ly_);
+  const int pwx = static_cast<int>(std::floor(p.x / Lx_));
+  const int pwy = static_cast<int>(std::floor(p.y / Ly_));
+  int cx = std::min(nx_ - 1, static_cast<int>(px / cell_x_));
+  int cy = std::min(ny_ - 1, static_cast<int>(py / cell_y_));
+  const int mx = static_cast<int>(std::ceil(reach / cell_x_));
+  const int my = static_cast<int>(std::ceil(reach / cell_y_));
   const int czlo = std::max(0, static_cast<int>(std::floor((p.z - reach - zmin_) / cell_z_)));
   const int czhi = std::min(nz_ - 1, static_cast<int>(std::floor((p.z + reach - zmin_) / cell_z_)));
   if (czlo > czhi) return;
   // When the reach spans the whole period, every image offset is enumerated explicitly.
-  for (int dy = -mxy; dy <= mxy; ++dy) {
+  for (int dy = -my; dy <= my; ++dy) {
     const int ry = cy + dy;
-    const int wy = static_cast<int>(std::floor(static_cast<double>(ry) / nxy_));
-    const int ccy = ry - wy * nxy_;
-    for (int dx = -mxy; dx <= mxy; ++dx) {
+    const int wy = static_cast<int>(std::floor(static_cast<double>(ry) / ny_));
+    const int ccy = ry - wy * ny_;
+    for (int dx = -mx; dx <= mx; ++dx) {
       const int rx = cx + dx;
-      const int wx = static_cast<int>(std::floor(static_cast<double>(rx) / nxy_));
-      const int ccx = rx - wx * nxy_;
+      const int wx = static_cast<int>(std::floor(static_cast<double>(rx) / nx_));
+      const int ccx = rx - wx * nx_;
       for (int cz = czlo; cz <= czhi; ++cz) {
         const int c = cell_index(ccx, ccy, cz);
         f(cell_start_[c], cell_start_[c + 1], wx + pwx, wy + pwy);

@@ -8,16 +8,16 @@
 
 namespace taplab::observables {
 
-std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile, double side,
-                                     double diameter, double kn) {
+std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile, double side_x,
+                                     double side_y, double diameter, double kn) {
   if (!(diameter > 0.0)) throw std::invalid_argument("normal_contacts: diameter must be > 0");
-  if (!(side >= 2.0 * diameter))
-    throw std::invalid_argument("normal_contacts: side must be at least 2 diameters");
+  if (!(side_x >= 2.0 * diameter) || !(side_y >= 2.0 * diameter))
+    throw std::invalid_argument("normal_contacts: each side of the base must be at least 2 diameters");
   if (n_mobile < 0 || static_cast<std::size_t>(n_mobile) > all.size())
     throw std::invalid_argument("normal_contacts: n_mobile outside [0, all.size()]");
   std::vector<Contact> out;
   if (all.empty()) return out;
-  const detail::PeriodicNeighbors near(all, side, diameter, "normal_contacts");
+  const detail::PeriodicNeighbors near(all, side_x, side_y, diameter, "normal_contacts");
   std::vector<Contact> mine;
   for (int i = 0; i < n_mobile; ++i) {
     mine.clear();

@@ -34,7 +34,7 @@ Heterogeneity heterogeneity(std::span<const engine::Vec3> positions,
   std::vector<char> fast(n, 0);
   for (std::size_t k = 0; k < h.n_p; ++k) fast[order[k]] = 1;
 
-  const detail::PeriodicNeighbors near(positions, side, cutoff, "xi_p");
+  const detail::PeriodicNeighbors near(positions, side, side, cutoff, "xi_p");
   for (std::size_t i = 0; i < n; ++i)
     near.within(positions[i], [&](int j, const engine::Vec3&, double) {
       if (static_cast<std::size_t>(j) <= i) return;

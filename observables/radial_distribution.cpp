@@ -10,14 +10,14 @@
 namespace taplab::observables {
 
 RadialDistribution radial_distribution(std::span<const engine::Vec3> all,
-                                       std::span<const int> bulk, double side, double z_lo,
-                                       double z_hi, double r_max, int bins) {
+                                       std::span<const int> bulk, double side_x, double side_y,
+                                       double z_lo, double z_hi, double r_max, int bins) {
   if (bins < 1) throw std::invalid_argument("radial_distribution: bins must be at least 1");
   if (!(z_hi > z_lo)) throw std::invalid_argument("radial_distribution: need z_lo < z_hi");
   for (int i : bulk)
     if (i < 0 || static_cast<std::size_t>(i) >= all.size())
       throw std::invalid_argument("radial_distribution: bulk index out of range");
-  const detail::PeriodicNeighbors near(all, side, r_max, "radial_distribution", 2);
+  const detail::PeriodicNeighbors near(all, side_x, side_y, r_max, "radial_distribution", 2);
 
   RadialDistribution out;
   out.edges.resize(bins + 1);
@@ -32,7 +32,7 @@ RadialDistribution radial_distribution(std::span<const engine::Vec3> all,
 
   const auto in_range = [&](double z) { return z >= z_lo && z <= z_hi; };
   for (const auto& p : all) out.partners += in_range(p.z);
-  const double slab_volume = side * side * (z_hi - z_lo);
+  const double slab_volume = side_x * side_y * (z_hi - z_lo);
   out.density = out.partners / slab_volume;
 
   std::vector<double> ball(bins + 1);

@@ -88,8 +88,10 @@ struct RecyclingAllocator {
 
 #include <algorithm>
 #include <cmath>
+#include <iomanip>
 #include <iterator>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -119,16 +121,19 @@ using Tds = CGAL::Triangulation_data_structure_3<Vb, Cb>;
 using Delaunay = CGAL::Delaunay_triangulation_3<K, Tds>;
 
 constexpr int kImage = -1;
+// The sparsest set voronoi_cells() takes: mean spacing / the box's smallest extent.
+constexpr double kMaxSpacingOverExtent = 4.0;
 
-// The generators as the tessellation sees them: x and y wrapped into [0, L), z wrapped into
+// The generators as the tessellation sees them: x and y wrapped into [0, Lx) x [0, Ly), z wrapped into
 // [z_lo, z_hi) when periodic, and the group of isometries that makes the infinite point set.
 struct Generators {
-  double L = 0, z_lo = 0, z_hi = 0;
+  double Lx = 0, Ly = 0, z_lo = 0, z_hi = 0;
   bool periodic_z = false;
   std::vector<Vec3> at;
   std::vector<char> on_wall;  // exactly on a wall: its own mirror image
 
   double H() const { return z_hi - z_lo; }
+  double longer_side() const { return std::max(Lx, Ly); }
   // The height of image k of a generator at z: translated by k periods (mirror false), or
   // reflected across z_lo and then translated by k periods (walls only). The period is 2H between
   // walls (the two reflections compose to a translation by 2H), H when periodic; the reflection
@@ -144,11 +149,11 @@ struct Generators {
   int mirrors(std::size_t i) const { return !periodic_z && !on_wall[i]; }
   Point image(int i, int kx, int ky, bool mirror, int k) const {
     const Vec3& p = at[i];
-    return Point(p.x + kx * L, p.y + ky * L, image_z(p.z, mirror, k));
+    return Point(p.x + kx * Lx, p.y + ky * Ly, image_z(p.z, mirror, k));
   }
 };
 
-// One point of the infinite set: generator i moved by (kx L, ky L) and image (mirror, k) in z.
+// One point of the infinite set: generator i moved by (kx Lx, ky Ly) and image (mirror, k) in z.
 struct ImageKey {
   int i, kx, ky, k;
   bool mirror;
@@ -171,10 +176,12 @@ class ImageIndex {
  public:
   explicit ImageIndex(const Generators& g) : g_(g) {
     const std::size_t n = g.at.size();
-    const double spacing = std::cbrt(g.L * g.L * g.H() / static_cast<double>(n));
-    n_[0] = n_[1] = std::clamp(static_cast<int>(g.L / spacing), 1, 1 << 10);
+    const double spacing = std::cbrt(g.Lx * g.Ly * g.H() / static_cast<double>(n));
+    n_[0] = std::clamp(static_cast<int>(g.Lx / spacing), 1, 1 << 10);
+    n_[1] = std::clamp(static_cast<int>(g.Ly / spacing), 1, 1 << 10);
     n_[2] = std::clamp(static_cast<int>(g.H() / spacing), 1, 1 << 10);
-    h_[0] = h_[1] = g.L / n_[0];
+    h_[0] = g.Lx / n_[0];
+    h_[1] = g.Ly / n_[1];
     h_[2] = g.H() / n_[2];
     start_.assign(static_cast<std::size_t>(n_[0]) * n_[1] * n_[2] + 1, 0);
     std::vector<int> bin(n);
@@ -197,12 +204,12 @@ class ImageIndex {
   std::optional<ImageKey> nearest_inside(const Point& c, double R, const Point* on) const {
     double best = R * R * (1.0 - 1e-10);
     std::optional<ImageKey> out;
-    const double L = g_.L, P = g_.period_z();
-    const double pad = 1e-9 * (L + g_.H() + R);
-    for (int kx = static_cast<int>(std::floor((c.x() - R) / L));
-         kx <= static_cast<int>(std::floor((c.x() + R) / L)); ++kx)
-      for (int ky = static_cast<int>(std::floor((c.y() - R) / L));
-           ky <= static_cast<int>(std::floor((c.y() + R) / L)); ++ky)
+    const double Lx = g_.Lx, Ly = g_.Ly, P = g_.period_z();
+    const double pad = 1e-9 * (g_.longer_side() + g_.H() + R);
+    for (int kx = static_cast<int>(std::floor((c.x() - R) / Lx));
+         kx <= static_cast<int>(std::floor((c.x() + R) / Lx)); ++kx)
+      for (int ky = static_cast<int>(std::floor((c.y() - R) / Ly));
+           ky <= static_cast<int>(std::floor((c.y() + R) / Ly)); ++ky)
         for (int mirror = 0; mirror <= (g_.periodic_z ? 0 : 1); ++mirror) {
           // Image k of z is z + k P (translation) or 2 z_lo - z + k P (mirror): the generators
           // whose image k lies within [c.z - R, c.z + R] have z in [z0, z1].
@@ -213,11 +220,11 @@ class ImageIndex {
           const int k_hi = static_cast<int>(std::floor((mirror ? g_.z_hi - a : b - g_.z_lo) / P));
           for (int k = k_lo - 1; k <= k_hi + 1; ++k) {
             const double z0 = mirror ? a + k * P : a - k * P, z1 = mirror ? b + k * P : b - k * P;
-            const double lo[3] = {c.x() - R - kx * L - pad, c.y() - R - ky * L - pad,
+            const double lo[3] = {c.x() - R - kx * Lx - pad, c.y() - R - ky * Ly - pad,
                                   std::max(z0, g_.z_lo) - pad};
-            const double hi[3] = {c.x() + R - kx * L + pad, c.y() + R - ky * L + pad,
+            const double hi[3] = {c.x() + R - kx * Lx + pad, c.y() + R - ky * Ly + pad,
                                   std::min(z1, g_.z_hi) + pad};
-            if (lo[2] > hi[2] || lo[0] > L || hi[0] < 0 || lo[1] > L || hi[1] < 0) continue;
+            if (lo[2] > hi[2] || lo[0] > Lx || hi[0] < 0 || lo[1] > Ly || hi[1] < 0) continue;
             int b0[3], b1[3];
             for (int d = 0; d < 3; ++d) {
               const double origin = d == 2 ? g_.z_lo : 0.0;
@@ -269,18 +276,18 @@ struct Attempt {
 // further image that a circumsphere around a generator turns out to contain.
 Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIndex& index) {
   const std::size_t n = gen.at.size();
-  const double L = gen.L;
-  const Region reg{{-m_xy, -m_xy, gen.z_lo - m_z}, {L + m_xy, L + m_xy, gen.z_hi + m_z}};
+  const double Lx = gen.Lx, Ly = gen.Ly;
+  const Region reg{{-m_xy, -m_xy, gen.z_lo - m_z}, {Lx + m_xy, Ly + m_xy, gen.z_hi + m_z}};
   std::vector<std::pair<Point, int>> pts;
   pts.reserve(n * 2);
   const double P = gen.period_z();
   std::vector<double> zs;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3& g = gen.at[i];
-    const int kx0 = static_cast<int>(std::ceil((reg.lo[0] - g.x) / L));
-    const int kx1 = static_cast<int>(std::floor((reg.hi[0] - g.x) / L));
-    const int ky0 = static_cast<int>(std::ceil((reg.lo[1] - g.y) / L));
-    const int ky1 = static_cast<int>(std::floor((reg.hi[1] - g.y) / L));
+    const int kx0 = static_cast<int>(std::ceil((reg.lo[0] - g.x) / Lx));
+    const int kx1 = static_cast<int>(std::floor((reg.hi[0] - g.x) / Lx));
+    const int ky0 = static_cast<int>(std::ceil((reg.lo[1] - g.y) / Ly));
+    const int ky1 = static_cast<int>(std::floor((reg.hi[1] - g.y) / Ly));
     const int kz = static_cast<int>(std::ceil((reg.hi[2] - reg.lo[2]) / P)) + 1;
     // The heights of the images within the region.
     zs.assign(1, g.z);
@@ -294,7 +301,7 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
       for (int kx = kx0; kx <= kx1; ++kx)
         for (std::size_t t = 0; t < zs.size(); ++t) {
           const bool self = kx == 0 && ky == 0 && t == 0;
-          pts.emplace_back(Point(g.x + kx * L, g.y + ky * L, zs[t]),
+          pts.emplace_back(Point(g.x + kx * Lx, g.y + ky * Ly, zs[t]),
                            self ? static_cast<int>(i) : kImage);
         }
   }
@@ -313,7 +320,7 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
       throw std::invalid_argument("voronoi: generator " + std::to_string(i) +
                                   " coincides with another generator or a periodic image of one");
 
-  const double slack = 1e-9 * (L + gen.H() + m_xy + m_z);
+  const double slack = 1e-9 * (gen.longer_side() + gen.H() + m_xy + m_z);
   const auto info = [&](Delaunay::Cell_handle c) -> CellInfo& {
     CellInfo& d = c->info();
     if (!d.known) {
@@ -352,7 +359,7 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
   // gives, in every cell, the neighbour that follows it in one and the same sense around the
   // oriented edge (v_i, v_j), so the cell volume is the sum over the cells c incident to p and
   // the three edges (p, q) of c of det(C(c) - M, C(next) - M, M - p) / 6, up to one global sign.
-  const double huge = L + gen.H();
+  const double huge = gen.longer_side() + gen.H();
   std::vector<int> work(n);
   for (std::size_t i = 0; i < n; ++i) work[i] = static_cast<int>(i);
   std::vector<Delaunay::Cell_handle> cells;
@@ -419,17 +426,17 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
 
 }  // namespace
 
-double default_voronoi_margin(std::size_t n, double side, double z_lo, double z_hi,
-                              double at_least) {
+double default_voronoi_margin(std::size_t n, double side_x, double side_y, double z_lo,
+                              double z_hi, double at_least) {
   if (n == 0) return at_least;
-  const double spacing = std::cbrt(side * side * (z_hi - z_lo) / static_cast<double>(n));
+  const double spacing = std::cbrt(side_x * side_y * (z_hi - z_lo) / static_cast<double>(n));
   return std::max(1.5 * spacing, at_least);
 }
 
-VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double z_lo, double z_hi,
-                           const VoronoiOptions& options) {
-  if (!(side > 0.0) || !std::isfinite(side))
-    throw std::invalid_argument("voronoi: side must be positive");
+VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, double side_y,
+                           double z_lo, double z_hi, const VoronoiOptions& options) {
+  if (!(side_x > 0.0) || !std::isfinite(side_x) || !(side_y > 0.0) || !std::isfinite(side_y))
+    throw std::invalid_argument("voronoi: the base's sides must be positive");
   if (!(z_hi > z_lo) || !std::isfinite(z_lo) || !std::isfinite(z_hi))
     throw std::invalid_argument("voronoi: need finite z_lo < z_hi");
   for (std::size_t i = 0; i < generators.size(); ++i) {
@@ -442,11 +449,28 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double
   }
   VoronoiCells out;
   if (generators.empty()) return out;
+  // A set much sparser than its box is thin: its cells reach across many periods (or between the
+  // walls many times), and the images they need grow as the cube of the ratio (a grain in a
+  // 1 x 1 x 128 box: 4 s and 200 MB). Refused beyond 4 times the smallest extent (1 s at 4).
+  {
+    const double extent = std::min({side_x, side_y, z_hi - z_lo});
+    const double volume = side_x * side_y * (z_hi - z_lo);
+    const double spacing = std::cbrt(volume / static_cast<double>(generators.size()));
+    if (spacing > kMaxSpacingOverExtent * extent) {
+      std::ostringstream m;
+      m << std::setprecision(4) << "voronoi: " << generators.size()
+        << " generator(s) are too sparse for the box: their mean spacing " << spacing
+        << " is more than " << kMaxSpacingOverExtent << " times its smallest extent " << extent
+        << " (x period, y period or height), so every cell would reach across many periods";
+      throw std::invalid_argument(m.str());
+    }
+  }
   const double m = options.margin.value_or(
-      default_voronoi_margin(generators.size(), side, z_lo, z_hi, options.margin_at_least));
+      default_voronoi_margin(generators.size(), side_x, side_y, z_lo, z_hi, options.margin_at_least));
   if (!(m > 0.0) || !std::isfinite(m)) throw std::invalid_argument("voronoi: margin must be > 0");
   Generators gen;
-  gen.L = side;
+  gen.Lx = side_x;
+  gen.Ly = side_y;
   gen.z_lo = z_lo;
   gen.z_hi = z_hi;
   gen.periodic_z = options.periodic_z;
@@ -455,13 +479,13 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double
   for (std::size_t i = 0; i < generators.size(); ++i) {
     const Vec3& g = generators[i];
     const double z = gen.periodic_z ? z_lo + wrap(g.z - z_lo, z_hi - z_lo) : g.z;
-    gen.at[i] = {wrap(g.x, side), wrap(g.y, side), z};
+    gen.at[i] = {wrap(g.x, side_x), wrap(g.y, side_y), z};
     gen.on_wall[i] = !gen.periodic_z && (z == z_lo || z == z_hi);
   }
   const ImageIndex index(gen);
   double margin = m;
   // A generator on the hull of T (no image around it on some side) needs a wider start.
-  const double cap = 4.0 * (side + (z_hi - z_lo)) + m;
+  const double cap = 4.0 * (gen.longer_side() + (z_hi - z_lo)) + m;
   for (;;) {
     ++out.attempts;
     Attempt a = tessellate(gen, margin, margin, index);
@@ -476,11 +500,6 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double
     if (margin > cap) throw std::runtime_error("voronoi: no margin makes the cells exact (bug)");
     margin *= 1.5;
   }
-}
-
-std::vector<double> voronoi_volumes(std::span<const Vec3> generators, double side, double z_lo,
-                                    double z_hi, const VoronoiOptions& options) {
-  return voronoi_cells(generators, side, z_lo, z_hi, options).volumes;
 }
 
 }  // namespace taplab::observables

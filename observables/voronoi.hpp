@@ -15,18 +15,24 @@ namespace taplab::observables {
 
 using Vec3 = engine::Vec3;
 
-// The image margin when the caller gives none: 1.5 mean spacings (side^2 (z_hi - z_lo) / n)^(1/3),
+// The image margin when the caller gives none: 1.5 mean spacings (side_x side_y (z_hi - z_lo) /
+// n)^(1/3),
 // and never less than `at_least` (in the caller's length unit; the default 1.0 is d for the
 // paper's d = 1 cm). It only sets the cost: voronoi_cells() verifies every cell and adds the
 // images a thin margin left out. Of the starts tried on a settled bed and a 50 000-grain pack
 // (1.0-2.5 spacings, bench/run_voronoi.sh), 1.5 was as fast as any.
-double default_voronoi_margin(std::size_t n, double side, double z_lo, double z_hi,
-                              double at_least = 1.0);
+double default_voronoi_margin(std::size_t n, double side_x, double side_y, double z_lo,
+                              double z_hi, double at_least);
+// A square base.
+inline double default_voronoi_margin(std::size_t n, double side, double z_lo, double z_hi,
+                                     double at_least = 1.0) {
+  return default_voronoi_margin(n, side, side, z_lo, z_hi, at_least);
+}
 
 struct VoronoiOptions {
   // Width of the layer of periodic and mirror images inserted around the box from the start
   // [length] (images beyond it are added where a cell needs them); absent:
-  // default_voronoi_margin(n, side, z_lo, z_hi, margin_at_least).
+  // default_voronoi_margin(n, side_x, side_y, z_lo, z_hi, margin_at_least).
   std::optional<double> margin;
   double margin_at_least = 1.0;
   // z periodic with period z_hi - z_lo instead of flat walls (bulk lattices, tests).
@@ -43,8 +49,9 @@ struct VoronoiCells {
   std::size_t points = 0;        // generators + images in the last tessellation
 };
 
-// Volume of the Voronoi cell of every generator in the box [0, side)^2 x [z_lo, z_hi], x and y
-// periodic with period `side` (generators' x, y are wrapped; unwrapped positions are fine), z
+// Volume of the Voronoi cell of every generator in the box [0, side_x) x [0, side_y) x [z_lo, z_hi],
+// x and y periodic with periods side_x and side_y (generators' x, y are wrapped; unwrapped
+// positions are fine), z
 // bounded by flat walls at z_lo and z_hi: the cells are those of the points plus their mirror
 // images across both walls, which is the Voronoi tessellation clipped by the walls (PHYSICS.md §5:
 // floor grains are generators too; keep only the bulk grains' volumes for statistics).
@@ -67,15 +74,30 @@ struct VoronoiCells {
 // first call of a thread takes ~20-30 % more: later calls reuse CGAL's memory (voronoi.cpp).
 //
 // A generator exactly on a wall is its own mirror image: its cell is symmetric about the wall and
-// the half inside the box is reported. The cells of all generators add up to side^2 (z_hi - z_lo).
-// Throws std::invalid_argument for side <= 0, z_hi <= z_lo, a non-finite generator, one outside
-// [z_lo, z_hi] (walls), or two generators that coincide (also through a periodic image).
-VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double z_lo, double z_hi,
-                           const VoronoiOptions& options = {});
+// the half inside the box is reported. The cells of all generators add up to
+// side_x side_y (z_hi - z_lo). Throws std::invalid_argument for a side <= 0, z_hi <= z_lo, a
+// non-finite generator, one outside [z_lo, z_hi] (walls), two generators that coincide (also
+// through a periodic image), or a set so sparse that its mean spacing (V/n)^(1/3) exceeds 4 times
+// the box's smallest extent (the cells would span many periods; the cost grows as its cube).
+VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, double side_y,
+                           double z_lo, double z_hi, const VoronoiOptions& options = {});
+// A square base.
+inline VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side, double z_lo,
+                                  double z_hi, const VoronoiOptions& options = {}) {
+  return voronoi_cells(generators, side, side, z_lo, z_hi, options);
+}
 
 // voronoi_cells(...).volumes.
-std::vector<double> voronoi_volumes(std::span<const Vec3> generators, double side, double z_lo,
-                                    double z_hi, const VoronoiOptions& options = {});
+inline std::vector<double> voronoi_volumes(std::span<const Vec3> generators, double side_x,
+                                           double side_y, double z_lo, double z_hi,
+                                           const VoronoiOptions& options = {}) {
+  return voronoi_cells(generators, side_x, side_y, z_lo, z_hi, options).volumes;
+}
+inline std::vector<double> voronoi_volumes(std::span<const Vec3> generators, double side,
+                                           double z_lo, double z_hi,
+                                           const VoronoiOptions& options = {}) {
+  return voronoi_cells(generators, side, side, z_lo, z_hi, options).volumes;
+}
 
 struct VoronoiStats {
   std::size_t samples = 0;

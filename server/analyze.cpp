@@ -356,8 +356,8 @@ Moments moments(const std::vector<double>& v) {
 }
 
 // Coincident generators always; with a known diameter also pairs closer than d/2, which no
-// packing at rest has (DEM overlaps are ~1e-3 d). `pos` is wrapped into [0, side) in x and y.
-void check_separations(const Packing& p, const std::vector<Vec3>& pos, double side,
+// packing at rest has (DEM overlaps are ~1e-3 d). `pos` is wrapped into [0, lx) x [0, ly).
+void check_separations(const Packing& p, const std::vector<Vec3>& pos, double lx, double ly,
                        double coincident, std::optional<double> too_close, double diameter) {
   const double reach = std::max(coincident, too_close.value_or(0.0));
   if (pos.size() < 2 || !(reach > 0)) return;
@@ -366,14 +366,14 @@ void check_separations(const Packing& p, const std::vector<Vec3>& pos, double si
     for (const auto& x : pos) lo = std::min(lo, x.z), hi = std::max(hi, x.z);
     return std::max(hi - lo, reach);
   }();
-  const double spacing = std::cbrt(side * side * height / pos.size());
+  const double spacing = std::cbrt(lx * ly * height / pos.size());
   engine::CellGrid grid;
-  grid.build(pos, side, std::max(reach, std::min(spacing, side)));
+  grid.build(pos, lx, ly, std::max(reach, std::min({spacing, lx, ly})));
   const double reach2 = reach * reach;
   for (std::size_t i = 0; i < pos.size(); ++i) {
     grid.for_each_near(pos[i], reach, [&](int j, int kx, int ky) {
       if (static_cast<std::size_t>(j) <= i) return;
-      const Vec3 d{pos[j].x + kx * side - pos[i].x, pos[j].y + ky * side - pos[i].y,
+      const Vec3 d{pos[j].x + kx * lx - pos[i].x, pos[j].y + ky * ly - pos[i].y,
                    pos[j].z - pos[i].z};
       const double r2 = engine::norm2(d);
       if (r2 >= reach2) return;
@@ -516,13 +516,9 @@ Result analyze(const Packing& packing, const Options& options) {
     if (!(std::isfinite(lo) && std::isfinite(hi) && lo < hi))
       throw InputError(0, std::string("the box is empty in ") + axis + ": [" + number(lo) + ", " +
                               number(hi) + "]");
+  // The base: periods lx and ly (a rectangle; a square one is the case lx = ly).
   const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo;
-  if (std::abs(lx - ly) > 1e-9 * std::max(lx, ly))
-    throw InputError(0, "the base is " + number(lx) + " x " + number(ly) +
-                            ": the observables library takes one period for x and y, so the base "
-                            "must be square (x_hi - x_lo = y_hi - y_lo); non-square bases are not "
-                            "supported yet");
-  const double side = lx, z_lo = box.z_lo, z_hi = box.z_hi;
+  const double shorter = std::min(lx, ly), z_lo = box.z_lo, z_hi = box.z_hi;
 
   if (options.slab) {
     const auto [lo, hi] = *options.slab;
@@ -574,15 +570,15 @@ Result analyze(const Packing& packing, const Options& options) {
                                             ", outside the box's walls [" + number(z_lo) + ", " +
                                             number(z_hi) + "]");
     if (x.x < box.x_lo || x.x >= box.x_hi || x.y < box.y_lo || x.y >= box.y_hi) ++wrapped;
-    wrapped_in[i] = {wrap(x.x, box.x_lo, side), wrap(x.y, box.y_lo, side), x.z};
+    wrapped_in[i] = {wrap(x.x, box.x_lo, lx), wrap(x.y, box.y_lo, ly), x.z};
   }
   for (std::size_t k = 0; k < n; ++k) all[k] = wrapped_in[order[k]];
   if (wrapped)
     notes.push_back(std::to_string(wrapped) + " grain" + (wrapped == 1 ? " lies" : "s lie") +
                     " outside the box in x or y: wrapped into it (x and y are periodic)");
 
-  const double spacing = std::cbrt(side * side * (z_hi - z_lo) / n);
-  check_separations(packing, wrapped_in, side, 1e-9 * spacing,
+  const double spacing = std::cbrt(lx * ly * (z_hi - z_lo) / n);
+  check_separations(packing, wrapped_in, lx, ly, 1e-9 * spacing,
                     d_known ? std::optional<double>(0.5 * d) : std::nullopt, d);
 
   // The bulk: mobile grains, within the slab when one is given.
@@ -607,9 +603,10 @@ Result analyze(const Packing& packing, const Options& options) {
                 {"frozen", n - n_mobile},
                 {"radius_column", !packing.radius.empty()}};
   r["box"] = {{"x_lo", box.x_lo}, {"x_hi", box.x_hi}, {"y_lo", box.y_lo}, {"y_hi", box.y_hi},
-              {"z_lo", z_lo},     {"z_hi", z_hi},     {"side", side},
+              {"z_lo", z_lo},     {"z_hi", z_hi},     {"side_x", lx},     {"side_y", ly},
               {"source", options.box ? "--box" : "Lattice="},
               {"periodic", "x y"}, {"walls", "z"}};
+  if (lx == ly) r["box"]["side"] = lx;  // a square base's one period
   r["diameter"] = {{"value", d}, {"source", d_source}};
   r["bulk"] = {{"grains", bulk.size()}, {"rule", bulk_rule}};
   if (options.slab) r["bulk"]["slab"] = {{"z_lo", options.slab->first}, {"z_hi", options.slab->second}};
@@ -625,14 +622,18 @@ Result analyze(const Packing& packing, const Options& options) {
     try {
       f();
     } catch (const std::invalid_argument& e) {
-      throw InputError(0, std::string(name) + ": " + e.what());
+      // The library's messages may already start with the observable's name.
+      std::string what = e.what();
+      const std::string prefix = std::string(name) + ": ";
+      if (what.rfind(prefix, 0) == 0) what.erase(0, prefix.size());
+      throw InputError(0, prefix + what);
     }
   };
 
   if (wants("voronoi")) guarded("voronoi", [&] {
     observables::VoronoiOptions vo;
     vo.margin_at_least = 1.0 * d;  // the library's floor (1 d), in this packing's length unit
-    const auto cells = observables::voronoi_cells(all, side, z_lo, z_hi, vo);
+    const auto cells = observables::voronoi_cells(all, lx, ly, z_lo, z_hi, vo);
     std::vector<double> bulk_v;
     for (int k : bulk) bulk_v.push_back(cells.volumes[k]);
     double sum = 0;
@@ -640,7 +641,7 @@ Result analyze(const Packing& packing, const Options& options) {
     json j = {{"grains", bulk_v.size()},
               {"generators", n},
               {"sum_of_cells", sum},
-              {"box_volume", side * side * (z_hi - z_lo)},
+              {"box_volume", lx * ly * (z_hi - z_lo)},
               {"tessellation",
                {{"attempts", cells.attempts}, {"margin_xy", cells.margin_xy},
                 {"margin_z", cells.margin_z}, {"points", cells.points}}}};
@@ -669,9 +670,9 @@ Result analyze(const Packing& packing, const Options& options) {
   });
 
   if (wants("gr")) guarded("gr", [&] {
-    const double r_max = std::min(4.0 * d, 0.5 * side);
+    const double r_max = std::min(4.0 * d, 0.5 * shorter);
     const int bins = static_cast<int>(std::clamp(std::lround(r_max / (0.05 * d)), 20L, 2000L));
-    const auto g = observables::radial_distribution(all, bulk, side, z_lo, z_hi, r_max, bins);
+    const auto g = observables::radial_distribution(all, bulk, lx, ly, z_lo, z_hi, r_max, bins);
     r["gr"] = {{"r", g.r},
                {"g", g.g},
                {"edges", g.edges},
@@ -689,10 +690,10 @@ Result analyze(const Packing& packing, const Options& options) {
     if (!(kn > 0 && std::isfinite(kn))) throw InputError(0, "--stiffness must be positive");
     if (!options.stiffness)
       notes.push_back("forces: k_n = " + number(kn) + " assumed (the scene's; --stiffness KN)");
-    if (side < 2 * d)
-      throw InputError(0, "forces: the base side " + number(side) + " is less than 2 diameters (d = " +
+    if (shorter < 2 * d)
+      throw InputError(0, "forces: the base side " + number(shorter) + " is less than 2 diameters (d = " +
                               number(d) + "): a pair could touch through two images");
-    const auto contacts = observables::normal_contacts(all, static_cast<int>(n_mobile), side, d, kn);
+    const auto contacts = observables::normal_contacts(all, static_cast<int>(n_mobile), lx, ly, d, kn);
     const double lo = options.slab ? options.slab->first : -INFINITY;
     const double hi = options.slab ? options.slab->second : INFINITY;
     const auto fd = observables::forces_in_slab(contacts, lo, hi, options.bins);

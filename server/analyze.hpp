@@ -1,9 +1,8 @@
 // `taplab analyze`: the service's analyses (PHYSICS.md §5: Voronoi volumes, g(r), normal contact
 // forces) on a packing the user brings, as plain `x y z` rows or extended XYZ.
 //
-// The box: periodic in x and y, flat walls at z_lo and z_hi, every grain a Voronoi generator.
-// The observables library takes one period for x and y, so the base must be square
-// (x_hi - x_lo = y_hi - y_lo); other boxes are refused with a message, not silently squared.
+// The box: periodic in x and y with periods x_hi - x_lo and y_hi - y_lo (a rectangular base; the
+// service's scenes are square), flat walls at z_lo and z_hi, every grain a Voronoi generator.
 #pragma once
 
 #include <optional>
@@ -78,8 +77,8 @@ struct Result {
 
 // Runs the observables on the packing. Throws InputError for grains outside the box in z (x and
 // y are periodic: they are wrapped), coincident generators, grains overlapping by more than half
-// a diameter (when the diameter is known: --diameter or a radius column), a non-square base,
-// a box or slab that is empty, or what an observable cannot do with this packing.
+// a diameter (when the diameter is known: --diameter or a radius column), a box or slab that is
+// empty, or what an observable cannot do with this packing.
 Result analyze(const Packing& packing, const Options& options);
 
 // The per-grain table: header `id,x,y,z,<columns>`, one row per grain in input order, id 0-based,

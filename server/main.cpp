@@ -24,7 +24,7 @@ const char* kUsage =
     "               [--slab ZLO ZHI] [--per-grain OUT.csv] [--diameter D] [--stiffness KN]\n"
     "               [--bins N]\n"
     "      the service's analyses on a packing you bring: `x y z` rows or extended XYZ (its\n"
-    "      Lattice= is the box unless --box is given); x and y periodic on a square base, flat\n"
+    "      Lattice= is the box unless --box is given); x and y periodic (any rectangular base), flat\n"
     "      walls at ZMIN and ZMAX; JSON on stdout, exit 2 for a bad file (with its line)\n"
     "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"

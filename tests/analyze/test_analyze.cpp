@@ -15,6 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/random.hpp"
 #include "server/analyze.hpp"
 
 using namespace taplab::server::analyze;
@@ -272,6 +273,72 @@ TEST(Analyze, SimpleCubicCellsAreACubeEachInTheCsv) {
   EXPECT_EQ(r.report.at("box").at("side").get<double>(), n * a);
 }
 
+TEST(Analyze, ARectangularBaseHoldingTheSquareOneTwiceGivesTheSameGrains) {
+  // A jittered 4 x 4 x 4 packing on a square base of side 4, and the same packing twice over on a
+  // 4 x 8 (or 8 x 4) base: a periodic copy side by side is the same infinite packing, so every
+  // grain's Voronoi cell, contacts and compression are its original's; the contacts double, and
+  // g(r) only moves by the finite-N density of its partners: rho = (P - 1)/V against (2P - 1)/(2V).
+  taplab::engine::Random rng(11);
+  std::vector<Vec3> x;
+  for (int k = 0; k < 4; ++k)
+    for (int j = 0; j < 4; ++j)
+      for (int i = 0; i < 4; ++i)
+        x.push_back({i + 0.5 + rng.uniform(-0.08, 0.08), j + 0.5 + rng.uniform(-0.08, 0.08),
+                     k + 0.5 + rng.uniform(-0.08, 0.08)});
+  const std::size_t n = x.size();
+  Options o = observe({"voronoi", "gr", "forces"}, Box{0, 4, 0, 4, 0, 4});
+  o.diameter = 1.02;  // some lattice neighbours touch
+  o.slab = std::pair{0.8, 3.2};
+  const Result one = analyze(read_packing(plain_text(x)), o);
+  EXPECT_EQ(one.report.at("box").at("side").get<double>(), 4.0);
+  for (int axis : {0, 1}) {
+    std::vector<Vec3> twice;
+    for (const Vec3& p : x) {
+      twice.push_back(p);
+      twice.push_back(axis == 0 ? Vec3{p.x + 4, p.y, p.z} : Vec3{p.x, p.y + 4, p.z});
+    }
+    Options o2 = o;
+    o2.box = axis == 0 ? Box{0, 8, 0, 4, 0, 4} : Box{0, 4, 0, 8, 0, 4};
+    const Result two = analyze(read_packing(plain_text(twice)), o2);
+    const auto& box = two.report.at("box");
+    EXPECT_EQ(box.at("side_x").get<double>(), axis == 0 ? 8.0 : 4.0);
+    EXPECT_EQ(box.at("side_y").get<double>(), axis == 0 ? 4.0 : 8.0);
+    EXPECT_FALSE(box.contains("side"));
+    ASSERT_EQ(two.columns, one.columns);
+    for (std::size_t c = 0; c < one.columns.size(); ++c)
+      for (std::size_t i = 0; i < n; ++i)
+        for (std::size_t copy : {2 * i, 2 * i + 1})
+          ASSERT_NEAR(two.values[c][copy], one.values[c][i], 1e-9 * std::abs(one.values[c][i]))
+              << one.columns[c] << " grain " << i << " copy " << copy << " axis " << axis;
+    const auto& v1 = one.report.at("voronoi");
+    const auto& v2 = two.report.at("voronoi");
+    EXPECT_NEAR(v2.at("mean").get<double>(), v1.at("mean").get<double>(), 1e-12);
+    EXPECT_NEAR(v2.at("sum_of_cells").get<double>(), 2 * 64.0, 1e-9);
+    EXPECT_EQ(v2.at("box_volume").get<double>(), 2 * 64.0);
+    const auto& f1 = one.report.at("forces");
+    const auto& f2 = two.report.at("forces");
+    EXPECT_GT(f1.at("contacts").get<int>(), 20);
+    EXPECT_EQ(f2.at("contacts").get<int>(), 2 * f1.at("contacts").get<int>());
+    const auto& g1 = one.report.at("gr");
+    const auto& g2 = two.report.at("gr");
+    ASSERT_EQ(g1.at("r_max").get<double>(), 2.0);  // half the shorter side
+    ASSERT_EQ(g2.at("r_max").get<double>(), 2.0);
+    const double P = g1.at("partners").get<double>();
+    ASSERT_EQ(g2.at("partners").get<double>(), 2 * P);
+    const auto a1 = g1.at("g").get<std::vector<double>>(), a2 = g2.at("g").get<std::vector<double>>();
+    const auto p1 = g1.at("pairs").get<std::vector<double>>(), p2 = g2.at("pairs").get<std::vector<double>>();
+    ASSERT_EQ(a1.size(), a2.size());
+    int compared = 0;
+    for (std::size_t b = 0; b < a1.size(); ++b) {
+      EXPECT_EQ(p2[b], 2 * p1[b]) << "bin " << b;
+      if (!std::isfinite(a1[b]) || a1[b] == 0) continue;
+      EXPECT_NEAR(a2[b] / a1[b], 2 * (P - 1) / (2 * P - 1), 1e-12) << "bin " << b;
+      ++compared;
+    }
+    EXPECT_GT(compared, 10);
+  }
+}
+
 TEST(Analyze, UnwrappedCoordinatesAreWrappedAndReportedAsRead) {
   const double a = 1.0;
   auto x = simple_cubic(3, 2, a, {0, 0, 0});
@@ -375,10 +442,6 @@ TEST(Analyze, ErrorsAboutThePacking) {
   // No box.
   EXPECT_NE(std::string(input_error([&] { analyze(p, observe({"voronoi"})); }).what()).find("no box"),
             std::string::npos);
-  // A non-square base is refused, naming both sides.
-  const std::string square = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 3, 0, 2})); }).what();
-  EXPECT_NE(square.find("the base is 2 x 3"), std::string::npos) << square;
-  EXPECT_NE(square.find("square"), std::string::npos) << square;
   // A grain outside the walls: its line (the comment is line 1, grain i is line i + 2).
   const InputError z = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1.4})); });
   std::size_t high = 0;

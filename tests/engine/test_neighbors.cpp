@@ -46,6 +46,34 @@ TEST(Neighbors, MatchBruteForceAcrossPeriodicFaces) {
   }
 }
 
+TEST(CellGrid, FindsEveryImageWithinReachOnARectangularBase) {
+  // Periods 1.7 and 6.1: a reach of 1.2 spans the shorter one (images of a grain one period apart
+  // are both in reach), and the cells differ in x and y.
+  const double lx = 1.7, ly = 6.1, reach = 1.2;
+  engine::Random rng(7);
+  std::vector<Vec3> pos;
+  for (int k = 0; k < 120; ++k)
+    pos.push_back({rng.uniform(-lx, 2 * lx), rng.uniform(-ly, 2 * ly), rng.uniform(0, 3)});
+  engine::CellGrid grid;
+  grid.build(pos, lx, ly, 0.5);
+  for (std::size_t i = 0; i < pos.size(); ++i) {
+    std::multiset<std::tuple<int, int, int>> found;
+    grid.for_each_near(pos[i], reach, [&](int j, std::int32_t kx, std::int32_t ky) {
+      const Vec3 d{pos[j].x + kx * lx - pos[i].x, pos[j].y + ky * ly - pos[i].y, pos[j].z - pos[i].z};
+      if (norm2(d) < reach * reach) found.insert({j, kx, ky});
+    });
+    std::multiset<std::tuple<int, int, int>> brute;
+    for (std::size_t j = 0; j < pos.size(); ++j)
+      for (int kx = -8; kx <= 8; ++kx)
+        for (int ky = -4; ky <= 4; ++ky) {
+          const Vec3 d{pos[j].x + kx * lx - pos[i].x, pos[j].y + ky * ly - pos[i].y,
+                       pos[j].z - pos[i].z};
+          if (norm2(d) < reach * reach) brute.insert({static_cast<int>(j), kx, ky});
+        }
+    ASSERT_EQ(found, brute) << "grain " << i;  // every image once, none missed
+  }
+}
+
 TEST(Neighbors, ShearHistorySurvivesRebuildAndVanishesOnSeparation) {
   engine::Scene sc = test::bare_scene({"contact", "friction"});
   sc.grains.count = 2;

@@ -21,26 +21,37 @@ inline std::vector<Vec3> simple_cubic(int n, int layers, double a) {
   return x;
 }
 
-// Face-centred cubic of touching spheres of diameter d (cubic cell a = sqrt(2) d), n x n cells in
-// x and y and `cells_z` cells in z, origin shifted by `offset` (in units of a) so that no site
-// lies on a face of the box [0, n a)^2 x [0, cells_z a).
-inline std::vector<Vec3> fcc(int n, int cells_z, double d, double offset = 0.25) {
+// Face-centred cubic of touching spheres of diameter d (cubic cell a = sqrt(2) d), nx x ny cells
+// in x and y and `cells_z` cells in z, origin shifted by `offset` (in units of a) so that no site
+// lies on a face of the box [0, nx a) x [0, ny a) x [0, cells_z a).
+inline std::vector<Vec3> fcc(int nx, int ny, int cells_z, double d, double offset = 0.25) {
   const double a = std::sqrt(2.0) * d;
   const Vec3 basis[4] = {{0, 0, 0}, {0.5, 0.5, 0}, {0.5, 0, 0.5}, {0, 0.5, 0.5}};
   std::vector<Vec3> x;
   for (int k = 0; k < cells_z; ++k)
-    for (int j = 0; j < n; ++j)
-      for (int i = 0; i < n; ++i)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i)
         for (const auto& b : basis)
           x.push_back({(i + b.x + offset) * a, (j + b.y + offset) * a, (k + b.z + offset) * a});
   return x;
 }
 
-inline std::vector<Vec3> uniform_points(int count, double side, double z_lo, double z_hi,
+// n x n cells in x and y.
+inline std::vector<Vec3> fcc(int n, int cells_z, double d, double offset = 0.25) {
+  return fcc(n, n, cells_z, d, offset);
+}
+
+// Uniform in [0, lx) x [0, ly) x [z_lo, z_hi).
+inline std::vector<Vec3> uniform_points(int count, double lx, double ly, double z_lo, double z_hi,
                                         engine::Random& rng) {
   std::vector<Vec3> x(count);
-  for (auto& p : x) p = {rng.uniform(0, side), rng.uniform(0, side), rng.uniform(z_lo, z_hi)};
+  for (auto& p : x) p = {rng.uniform(0, lx), rng.uniform(0, ly), rng.uniform(z_lo, z_hi)};
   return x;
+}
+
+inline std::vector<Vec3> uniform_points(int count, double side, double z_lo, double z_hi,
+                                        engine::Random& rng) {
+  return uniform_points(count, side, side, z_lo, z_hi, rng);
 }
 
 // Standard normal by Box-Muller.

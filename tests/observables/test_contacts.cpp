@@ -86,6 +86,28 @@ TEST(Contacts, AgreeWithABruteForceSearch) {
   EXPECT_THROW(normal_contacts(x, n_mobile, 1.5, d, 1.0), std::invalid_argument);
 }
 
+TEST(Contacts, AgreeWithABruteForceSearchOnARectangularBase) {
+  engine::Random rng(5);
+  const double lx = 2.5, ly = 9.0, d = 1.0;
+  const auto x = test::uniform_points(250, lx, ly, 0.0, 6.0, rng);
+  const int n_mobile = 200;
+  std::set<std::pair<int, int>> expected;
+  for (int i = 0; i < n_mobile; ++i)
+    for (int j = i + 1; j < static_cast<int>(x.size()); ++j) {
+      double dx = x[i].x - x[j].x, dy = x[i].y - x[j].y;
+      dx -= lx * std::round(dx / lx);
+      dy -= ly * std::round(dy / ly);
+      const double dz = x[i].z - x[j].z;
+      if (dx * dx + dy * dy + dz * dz < d * d) expected.insert({i, j});
+    }
+  std::set<std::pair<int, int>> got;
+  for (const auto& k : normal_contacts(x, n_mobile, lx, ly, d, 1.0)) got.insert({k.i, k.j});
+  EXPECT_GT(expected.size(), 100u);
+  EXPECT_EQ(got, expected);
+  EXPECT_THROW(normal_contacts(x, n_mobile, lx, 1.9, d, 1.0), std::invalid_argument);
+  EXPECT_THROW(normal_contacts(x, n_mobile, 1.9, ly, d, 1.0), std::invalid_argument);
+}
+
 TEST(Contacts, ForceDistributionInASlab) {
   std::vector<Contact> c(6);
   const double z[6] = {7.5, 8.5, 9.0, 9.5, 10.0, 11.0};

@@ -50,6 +50,19 @@ TEST(RadialDistribution, UniformPointsGiveOneEverywhere) {
   }
 }
 
+TEST(RadialDistribution, UniformPointsOnARectangularBaseGiveOne) {
+  const double lx = 5.0, ly = 12.0, z_lo = 0.0, z_hi = 7.0;
+  engine::Random rng(3);
+  const auto x = test::uniform_points(3000, lx, ly, z_lo, z_hi, rng);
+  std::vector<int> bulk(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) bulk[i] = static_cast<int>(i);
+  // Up to half the shorter period: pairs across both periodic faces are counted.
+  const auto g = radial_distribution(x, bulk, lx, ly, z_lo, z_hi, 2.5, 25);
+  EXPECT_NEAR(g.density, 3000 / (lx * ly * (z_hi - z_lo)), 1e-12);
+  expect_ideal_gas(g, "rectangular base");
+  EXPECT_THROW(radial_distribution(x, bulk, lx, ly, z_lo, z_hi, 2.6, 25), std::invalid_argument);
+}
+
 TEST(RadialDistribution, SlabNormalisationHoldsRightAtTheWalls) {
   // Centres within 0.5 of the bottom wall: their shells of radius up to 3 are mostly outside the
   // slab. A bulk normalisation 4 pi r^2 dr would give g ~ 0.5 there; the exact shell-in-slab

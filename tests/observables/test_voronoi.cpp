@@ -85,6 +85,36 @@ TEST(Voronoi, CellsOfRandomPointsFillTheBox) {
   }
 }
 
+TEST(Voronoi, FccOnARectangularBaseHasCellsOfOneOverRootTwo) {
+  // 2 x 5 cubic cells in x and y: the two periods differ by a factor 2.5.
+  const double d = 1.0, a = std::sqrt(2.0) * d;
+  const auto x = test::fcc(2, 5, 3, d);
+  for (const auto& [lx, ly] : {std::pair{2 * a, 5 * a}, std::pair{5 * a, 2 * a}}) {
+    // The same lattice turned by 90 degrees about z for the second base.
+    std::vector<Vec3> turned = x;
+    if (lx > ly)
+      for (auto& p : turned) p = {p.y, p.x, p.z};
+    const auto v = voronoi_volumes(turned, lx, ly, 0.0, 3 * a, periodic_z());
+    ASSERT_EQ(v.size(), x.size());
+    for (double c : v) ASSERT_NEAR(c / (d * d * d / std::sqrt(2.0)), 1.0, 1e-10) << lx << " x " << ly;
+  }
+}
+
+TEST(Voronoi, CellsOfRandomPointsFillARectangularBox) {
+  for (std::uint64_t seed : {1u, 2u}) {
+    engine::Random rng(seed);
+    const double lx = 3.0, ly = 9.0, z_lo = 0.0, z_hi = 6.0;
+    auto x = test::uniform_points(500, lx, ly, z_lo, z_hi, rng);
+    x[0].z = z_lo;  // one generator on each wall
+    x[1].z = z_hi;
+    x[2].x += 2 * lx;  // and unwrapped ones
+    x[3].y -= ly;
+    const auto cells = voronoi_cells(x, lx, ly, z_lo, z_hi);
+    EXPECT_NEAR(total(cells.volumes) / (lx * ly * (z_hi - z_lo)), 1.0, 1e-10) << seed;
+    for (double c : cells.volumes) EXPECT_GT(c, 0.0);
+  }
+}
+
 TEST(Voronoi, AgreesWithAMonteCarloEstimateOfEveryCell) {
   // Independent reference: the fraction of random probe points nearest to each generator
   // (minimum image in x and y; the walls only clip, a mirror image is never nearer).
@@ -184,6 +214,13 @@ TEST(Voronoi, RejectsGeneratorsOutsideTheWallsOrCoincident) {
   EXPECT_THROW(voronoi_volumes(y, 4.0, 0.0, 3.0), std::invalid_argument);
   EXPECT_THROW(voronoi_volumes(x, 0.0, 0.0, 3.0), std::invalid_argument);
   EXPECT_TRUE(voronoi_volumes(std::vector<Vec3>{}, 4.0, 0.0, 3.0).empty());
+  // Too sparse for the box: one generator in a long thin box (spacing 4.3 > 4 x 1), not in a
+  // shorter one (spacing 3.1, its cell the whole box).
+  const std::vector<Vec3> one{{0.5, 0.5, 0.5}};
+  EXPECT_THROW(voronoi_volumes(one, 80.0, 1.0, 0.0, 1.0), std::invalid_argument);
+  const auto whole = voronoi_volumes(one, 30.0, 1.0, 0.0, 1.0);
+  ASSERT_EQ(whole.size(), 1u);
+  EXPECT_NEAR(whole[0], 30.0, 1e-9);
 }
 
 TEST(VoronoiStats, MomentsAndKOfASmallSample) {
