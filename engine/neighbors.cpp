@@ -10,18 +10,28 @@ void CellGrid::build(std::span<const Vec3> pos, double Lx, double Ly, double cel
   assert(Lx > 0 && Ly > 0 && cell_min > 0);
   Lx_ = Lx;
   Ly_ = Ly;
-  nx_ = std::max(1, static_cast<int>(std::floor(Lx / cell_min)));
-  ny_ = std::max(1, static_cast<int>(std::floor(Ly / cell_min)));
-  cell_x_ = Lx / nx_;
-  cell_y_ = Ly / ny_;
   double zmin = 0, zmax = 0;
   if (!pos.empty()) {
     zmin = zmax = pos[0].z;
     for (const auto& p : pos) { zmin = std::min(zmin, p.z); zmax = std::max(zmax, p.z); }
   }
   zmin_ = zmin;
-  cell_z_ = cell_min;
-  nz_ = std::max(1, static_cast<int>(std::floor((zmax - zmin) / cell_min)) + 1);
+  // Cells of cell_min, unless that makes more than kMaxCellsPerPoint cells a point (a long thin
+  // base, a short reach in a sparse set: a user's packing, never a scene): then larger cells,
+  // which find the same candidates (the search reaches as many cells out as it needs).
+  double cell = cell_min;
+  const double limit = std::max(4096.0, kMaxCellsPerPoint * static_cast<double>(pos.size()));
+  auto cells_of = [&](double c) {
+    return std::max(1.0, std::floor(Lx / c)) * std::max(1.0, std::floor(Ly / c)) *
+           (std::floor((zmax - zmin) / c) + 1);
+  };
+  while (!(cells_of(cell) <= limit)) cell *= 2;
+  nx_ = std::max(1, static_cast<int>(std::floor(Lx / cell)));
+  ny_ = std::max(1, static_cast<int>(std::floor(Ly / cell)));
+  cell_x_ = Lx / nx_;
+  cell_y_ = Ly / ny_;
+  cell_z_ = cell;
+  nz_ = std::max(1, static_cast<int>(std::floor((zmax - zmin) / cell)) + 1);
   const std::size_t ncell = static_cast<std::size_t>(nx_) * ny_ * nz_;
   cell_start_.assign(ncell + 1, 0);
   items_.resize(pos.size());

@@ -35,6 +35,9 @@ class CellGrid {
   std::int32_t item_wrap_x(int k) const { return item_wrap_x_[static_cast<std::size_t>(k)]; }
   std::int32_t item_wrap_y(int k) const { return item_wrap_y_[static_cast<std::size_t>(k)]; }
 
+  // The grid never has more cells than this many per point (and 4096).
+  static constexpr double kMaxCellsPerPoint = 64;
+
   double period_x() const { return Lx_; }
   double period_y() const { return Ly_; }
 

@@ -274,7 +274,17 @@ struct Attempt {
 
 // The tessellation of the generators, their images within the margins (the region), and every
 // further image that a circumsphere around a generator turns out to contain.
-Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIndex& index) {
+[[noreturn]] void too_sparse(std::size_t n, std::size_t points) {
+  throw std::invalid_argument("voronoi: the " + std::to_string(n) +
+                              " generator(s) leave so much of the box empty that their cells need more "
+                              "than " + std::to_string(points) +
+                              " periodic and mirror images: a packing should fill its box (check "
+                              "the box: its height above the grains, its periods)");
+}
+
+// `budget`: the most points (generators and images) the tessellation may hold.
+Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIndex& index,
+                   std::size_t budget) {
   const std::size_t n = gen.at.size();
   const double Lx = gen.Lx, Ly = gen.Ly;
   const Region reg{{-m_xy, -m_xy, gen.z_lo - m_z}, {Lx + m_xy, Ly + m_xy, gen.z_hi + m_z}};
@@ -306,6 +316,7 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
         }
   }
 
+  if (pts.size() > budget) too_sparse(n, budget);
   Delaunay T;
   T.insert(pts.begin(), pts.end());  // spatially sorted by CGAL, each insertion hinted
   std::vector<Delaunay::Vertex_handle> vertex_of(n);
@@ -409,6 +420,7 @@ Attempt tessellate(const Generators& gen, double m_xy, double m_z, const ImageIn
       if (T.number_of_vertices() == before) return out;  // it was there: not a missing point
       v->info() = kImage;
       ++out.images_added;
+      if (T.number_of_vertices() > budget) too_sparse(n, budget);
       adjacent.clear();
       T.finite_adjacent_vertices(v, std::back_inserter(adjacent));
       for (auto a : adjacent)
@@ -483,12 +495,15 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, doub
     gen.on_wall[i] = !gen.periodic_z && (z == z_lo || z == z_hi);
   }
   const ImageIndex index(gen);
+  // A packing's tessellation holds about twice its generators (the settled bed: 3173 points for
+  // 1883 grains); a set that leaves most of its box empty needs images without end.
+  const std::size_t budget = std::max<std::size_t>(100000, 100 * generators.size());
   double margin = m;
   // A generator on the hull of T (no image around it on some side) needs a wider start.
   const double cap = 4.0 * (gen.longer_side() + (z_hi - z_lo)) + m;
   for (;;) {
     ++out.attempts;
-    Attempt a = tessellate(gen, margin, margin, index);
+    Attempt a = tessellate(gen, margin, margin, index, budget);
     out.points = a.points;
     out.images_added = a.images_added;
     out.rounds = a.rounds;

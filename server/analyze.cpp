@@ -519,6 +519,9 @@ Result analyze(const Packing& packing, const Options& options) {
   // The base: periods lx and ly (a rectangle; a square one is the case lx = ly).
   const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo;
   const double shorter = std::min(lx, ly), z_lo = box.z_lo, z_hi = box.z_hi;
+  if (!std::isfinite(lx) || !std::isfinite(ly) || !std::isfinite(z_hi - z_lo))
+    throw InputError(0, "the box's extents overflow: " + number(lx) + " x " + number(ly) + " x " +
+                            number(z_hi - z_lo));
 
   if (options.slab) {
     const auto [lo, hi] = *options.slab;
@@ -569,6 +572,13 @@ Result analyze(const Packing& packing, const Options& options) {
       throw InputError(packing.line[i], "grain " + std::to_string(i) + " has z = " + number(x.z) +
                                             ", outside the box's walls [" + number(z_lo) + ", " +
                                             number(z_hi) + "]");
+    // Unwrapped positions a few periods out are normal (trajectories); 2^20 periods out, the
+    // wrapped position has lost 20 bits: most likely a wrong box or column.
+    for (auto [v, lo, period, axis] : {std::tuple{x.x, box.x_lo, lx, "x"}, std::tuple{x.y, box.y_lo, ly, "y"}})
+      if (std::abs(v - lo) > 0x1p20 * period)
+        throw InputError(packing.line[i], "grain " + std::to_string(i) + " has " + axis + " = " + number(v) +
+                                              ", more than 2^20 periods (" + number(period) +
+                                              ") from the box: check the box and the columns");
     if (x.x < box.x_lo || x.x >= box.x_hi || x.y < box.y_lo || x.y >= box.y_hi) ++wrapped;
     wrapped_in[i] = {wrap(x.x, box.x_lo, lx), wrap(x.y, box.y_lo, ly), x.z};
   }
@@ -577,8 +587,14 @@ Result analyze(const Packing& packing, const Options& options) {
     notes.push_back(std::to_string(wrapped) + " grain" + (wrapped == 1 ? " lies" : "s lie") +
                     " outside the box in x or y: wrapped into it (x and y are periodic)");
 
+  if (d_known && d > shorter)
+    throw InputError(0, "grains of diameter " + number(d) + " overlap their own periodic images: the base is " +
+                            number(lx) + " x " + number(ly) + " (check --box, --diameter and the units)");
+  // Coincident: closer than 1e-9 of the mean spacing, or of the box's smallest extent when the
+  // grains are sparse in it.
   const double spacing = std::cbrt(lx * ly * (z_hi - z_lo) / n);
-  check_separations(packing, wrapped_in, lx, ly, 1e-9 * spacing,
+  const double scale = std::min({spacing, shorter, z_hi - z_lo});
+  check_separations(packing, wrapped_in, lx, ly, 1e-9 * scale,
                     d_known ? std::optional<double>(0.5 * d) : std::nullopt, d);
 
   // The bulk: mobile grains, within the slab when one is given.

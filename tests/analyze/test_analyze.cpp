@@ -442,6 +442,26 @@ TEST(Analyze, ErrorsAboutThePacking) {
   // No box.
   EXPECT_NE(std::string(input_error([&] { analyze(p, observe({"voronoi"})); }).what()).find("no box"),
             std::string::npos);
+  // Boxes and grains that cannot make a periodic packing, each refused with a reason.
+  auto refused = [&](const Packing& q, const Options& o, const char* because) {
+    const std::string what = input_error([&] { analyze(q, o); }).what();
+    EXPECT_NE(what.find(because), std::string::npos) << what;
+  };
+  refused(p, observe({"gr"}, Box{-1e308, 1e308, 0, 2, 0, 2}), "the box's extents overflow");
+  {
+    Options o = observe({"voronoi"}, Box{0, 2, 0, 2, 0, 2});
+    o.diameter = 2.5;  // wider than the base: each grain would overlap its own image
+    refused(p, o, "overlap their own periodic images");
+  }
+  {
+    auto far = x;
+    far[3].x = 1e300;
+    refused(read_packing(plain_text(far)), observe({"voronoi"}, Box{0, 2, 0, 2, 0, 2}), "more than 2^20 periods");
+  }
+  // Grains that leave most of the box empty: too sparse on average (mean spacing 17 > 4 x 2), or
+  // not on average but with 998 empty above them (the cells would need images without end).
+  refused(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1e4}), "voronoi: 8 generator(s) are too sparse");
+  refused(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1e3}), "voronoi: the 8 generator(s) leave so much of the box empty");
   // A grain outside the walls: its line (the comment is line 1, grain i is line i + 2).
   const InputError z = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1.4})); });
   std::size_t high = 0;

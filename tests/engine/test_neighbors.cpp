@@ -54,8 +54,10 @@ TEST(CellGrid, FindsEveryImageWithinReachOnARectangularBase) {
   std::vector<Vec3> pos;
   for (int k = 0; k < 120; ++k)
     pos.push_back({rng.uniform(-lx, 2 * lx), rng.uniform(-ly, 2 * ly), rng.uniform(0, 3)});
+  // Cells of 0.5, and cells asked of 1e-6 (2e19 of them: the grid takes larger ones instead).
+  for (double cell : {0.5, 1e-6}) {
   engine::CellGrid grid;
-  grid.build(pos, lx, ly, 0.5);
+  grid.build(pos, lx, ly, cell);
   for (std::size_t i = 0; i < pos.size(); ++i) {
     std::multiset<std::tuple<int, int, int>> found;
     grid.for_each_near(pos[i], reach, [&](int j, std::int32_t kx, std::int32_t ky) {
@@ -70,7 +72,8 @@ TEST(CellGrid, FindsEveryImageWithinReachOnARectangularBase) {
                        pos[j].z - pos[i].z};
           if (norm2(d) < reach * reach) brute.insert({static_cast<int>(j), kx, ky});
         }
-    ASSERT_EQ(found, brute) << "grain " << i;  // every image once, none missed
+    ASSERT_EQ(found, brute) << "grain " << i << " cell " << cell;  // every image once, none missed
+  }
   }
 }
 
