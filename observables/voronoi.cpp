@@ -123,6 +123,8 @@ using Delaunay = CGAL::Delaunay_triangulation_3<K, Tds>;
 constexpr int kImage = -1;
 // The sparsest set voronoi_cells() takes: mean spacing / the box's smallest extent.
 constexpr double kMaxSpacingOverExtent = 4.0;
+// The most periodic images of the base (columns kx, ky) one circumsphere's search may visit.
+constexpr double kMaxImageColumns = 4096;
 
 // The generators as the tessellation sees them: x and y wrapped into [0, Lx) x [0, Ly), z wrapped into
 // [z_lo, z_hi) when periodic, and the group of isometries that makes the infinite point set.
@@ -206,6 +208,15 @@ class ImageIndex {
     std::optional<ImageKey> out;
     const double Lx = g_.Lx, Ly = g_.Ly, P = g_.period_z();
     const double pad = 1e-9 * (g_.longer_side() + g_.H() + R);
+    // A sphere across thousands of periods (a box far emptier than a packing; a wall ~100 periods
+    // above the grains): its search alone would take seconds.
+    const double columns = (2.0 * R / Lx + 2.0) * (2.0 * R / Ly + 2.0);
+    if (columns > kMaxImageColumns)
+      throw std::invalid_argument(
+          "voronoi: the generators leave so much of the box empty that a cell reaches across more "
+          "than " + std::to_string(static_cast<int>(kMaxImageColumns)) +
+          " periodic images of the base: a packing should fill its box (check the box: its height "
+          "above the grains, its periods)");
     for (int kx = static_cast<int>(std::floor((c.x() - R) / Lx));
          kx <= static_cast<int>(std::floor((c.x() + R) / Lx)); ++kx)
       for (int ky = static_cast<int>(std::floor((c.y() - R) / Ly));
@@ -499,21 +510,33 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, doub
   // 1883 grains); a set that leaves most of its box empty needs images without end.
   const std::size_t budget = std::max<std::size_t>(100000, 100 * generators.size());
   double margin = m;
+  // Between walls, the mirror images of the lowest and highest generators close the hull of T
+  // below and above them: the margin in z starts wide enough to hold them (a box far higher than
+  // its pack would otherwise grow both margins until it did, and the one in x and y with it).
+  double margin_z = m;
+  if (!gen.periodic_z) {
+    double lowest = gen.at[0].z, highest = gen.at[0].z;
+    for (const Vec3& g : gen.at) lowest = std::min(lowest, g.z), highest = std::max(highest, g.z);
+    margin_z = std::max({m, 1.01 * (highest > z_hi - m ? 0.0 : z_hi - highest),
+                         1.01 * (lowest < z_lo + m ? 0.0 : lowest - z_lo)});
+  }
   // A generator on the hull of T (no image around it on some side) needs a wider start.
   const double cap = 4.0 * (gen.longer_side() + (z_hi - z_lo)) + m;
   for (;;) {
     ++out.attempts;
-    Attempt a = tessellate(gen, margin, margin, index, budget);
+    Attempt a = tessellate(gen, margin, margin_z, index, budget);
     out.points = a.points;
     out.images_added = a.images_added;
     out.rounds = a.rounds;
     if (a.exact) {
       out.volumes = std::move(a.volumes);
-      out.margin_xy = out.margin_z = margin;
+      out.margin_xy = margin;
+      out.margin_z = margin_z;
       return out;
     }
     if (margin > cap) throw std::runtime_error("voronoi: no margin makes the cells exact (bug)");
     margin *= 1.5;
+    margin_z *= 1.5;
   }
 }
 

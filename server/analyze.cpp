@@ -1,6 +1,7 @@
 #include "server/analyze.hpp"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -321,6 +322,141 @@ void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols
   }
 }
 
+// --- LAMMPS text dumps -------------------------------------------------------------------------
+
+bool starts_with_item(std::string_view l) {
+  const std::size_t k = l.find_first_not_of(" \t");
+  return k != std::string_view::npos && l.substr(k, 5) == "ITEM:";
+}
+
+// The text after "ITEM:", trimmed.
+std::string_view item_of(std::string_view l) {
+  l.remove_prefix(l.find("ITEM:") + 5);
+  const std::size_t b = l.find_first_not_of(" \t");
+  if (b == std::string_view::npos) return {};
+  l.remove_prefix(b);
+  return l.substr(0, l.find_last_not_of(" \t") + 1);
+}
+
+// One frame of a LAMMPS text dump (dump atom or custom; the LAMMPS manual, `dump` command): the
+// items TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS (orthogonal, x and y periodic: pp pp) and ATOMS with
+// x y z, xu yu zu (unwrapped) or xs ys zs / xsu ysu zsu (scaled by the box), and radius or
+// diameter when written; other items and columns are skipped.
+void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p) {
+  p.format = "lammps-dump";
+  std::optional<long long> count;
+  std::optional<long long> timestep;
+  int count_line = 0;
+  auto next_value_line = [&](std::size_t& i, const char* item) -> const Line& {
+    ++i;
+    if (i >= lines.size() || starts_with_item(lines[i].text))
+      throw InputError(i < lines.size() ? lines[i].number : lines.back().number,
+                       std::string("ITEM: ") + item + " has no value line");
+    return lines[i];
+  };
+  for (; k < lines.size(); ++k) {
+    const Line& l = lines[k];
+    if (blank_or_comment(l.text)) continue;
+    if (!starts_with_item(l.text))
+      throw InputError(l.number, "expected an ITEM: line of a LAMMPS dump, got " + quoted(l.text));
+    const std::string_view item = item_of(l.text);
+    if (item == "TIMESTEP") {
+      if (timestep)
+        throw InputError(l.number, "a second frame starts here (the file's frame at timestep " +
+                                       std::to_string(*timestep) +
+                                       " came first); analyze reads one packing (keep one frame "
+                                       "of the dump)");
+      const Line& v = next_value_line(k, "TIMESTEP");
+      timestep = to_integer(fields(v.text).empty() ? std::string_view{} : fields(v.text)[0]);
+      if (!timestep) throw InputError(v.number, "the TIMESTEP is not an integer: " + quoted(v.text));
+    } else if (item == "NUMBER OF ATOMS") {
+      const Line& v = next_value_line(k, "NUMBER OF ATOMS");
+      const auto f = fields(v.text);
+      count = f.size() == 1 ? to_integer(f[0]) : std::nullopt;
+      count_line = v.number;
+      if (!count || *count < 1 || *count > 100'000'000)
+        throw InputError(v.number, "the number of atoms must be between 1 and 10^8, got " + quoted(v.text));
+    } else if (item.substr(0, 10) == "BOX BOUNDS") {
+      const auto flags = fields(item.substr(10));
+      for (auto f : flags)
+        if (f == "xy" || f == "xz" || f == "yz")
+          throw InputError(l.number, "a triclinic box (" + std::string(item) +
+                                         "); analyze takes an orthogonal one: pass --box");
+      if (flags.size() == 3 && (flags[0] != "pp" || flags[1] != "pp"))
+        throw InputError(l.number, "the box is " + std::string(item.substr(11)) +
+                                       ": analyze needs x and y periodic (pp pp) and puts flat walls in z");
+      if (flags.size() == 3 && flags[2] == "pp")
+        p.notes.push_back("the dump says z is periodic; analyze puts flat walls at z_lo and z_hi");
+      double b[6];
+      for (int a = 0; a < 3; ++a) {
+        const Line& v = next_value_line(k, "BOX BOUNDS");
+        const auto f = fields(v.text);
+        if (f.size() != 2)
+          throw InputError(v.number, "BOX BOUNDS: expected `lo hi`, got " + std::to_string(f.size()) + " fields");
+        b[2 * a] = coordinate(f[0], v.number, 1, "lo");
+        b[2 * a + 1] = coordinate(f[1], v.number, 2, "hi");
+      }
+      p.lattice = Box{b[0], b[1], b[2], b[3], b[4], b[5]};
+    } else if (item.substr(0, 5) == "ATOMS") {
+      if (!count) throw InputError(l.number, "ITEM: ATOMS before ITEM: NUMBER OF ATOMS");
+      const auto names = fields(item.substr(5));
+      int cx = -1, cy = -1, cz = -1, cr = -1;
+      bool scaled = false, diameter = false;
+      static constexpr std::array<std::array<const char*, 3>, 4> kSets{
+          {{"x", "y", "z"}, {"xu", "yu", "zu"}, {"xs", "ys", "zs"}, {"xsu", "ysu", "zsu"}}};
+      for (const auto& set : kSets) {
+        int c[3] = {-1, -1, -1};
+        for (std::size_t i = 0; i < names.size(); ++i)
+          for (int a = 0; a < 3; ++a)
+            if (names[i] == set[a]) c[a] = static_cast<int>(i);
+        if (c[0] >= 0 && c[1] >= 0 && c[2] >= 0) {
+          cx = c[0], cy = c[1], cz = c[2];
+          scaled = set[0][1] == 's';  // xs, xsu
+          break;
+        }
+      }
+      if (cx < 0)
+        throw InputError(l.number, "ITEM: ATOMS has no x y z columns (nor xu yu zu, xs ys zs, xsu ysu zsu)");
+      if (scaled && !p.lattice) throw InputError(l.number, "scaled coordinates without ITEM: BOX BOUNDS");
+      for (std::size_t i = 0; i < names.size(); ++i) {
+        if (names[i] == "radius") cr = static_cast<int>(i), diameter = false;
+        else if (names[i] == "diameter" && cr < 0) cr = static_cast<int>(i), diameter = true;
+      }
+      const Box box = p.lattice.value_or(Box{});
+      for (long long row = 0; row < *count; ++row) {
+        ++k;
+        while (k < lines.size() && blank_or_comment(lines[k].text)) ++k;
+        if (k >= lines.size() || starts_with_item(lines[k].text))
+          throw InputError(count_line, "the number of atoms is " + std::to_string(*count) + " but " +
+                                           std::to_string(row) + " row" + (row == 1 ? " follows" : "s follow"));
+        const Line& r = lines[k];
+        const auto f = fields(r.text);
+        if (f.size() != names.size())
+          throw InputError(r.number, "ITEM: ATOMS names " + std::to_string(names.size()) +
+                                         " columns, the row has " + std::to_string(f.size()));
+        Vec3 x{coordinate(f[cx], r.number, cx + 1, "x"), coordinate(f[cy], r.number, cy + 1, "y"),
+               coordinate(f[cz], r.number, cz + 1, "z")};
+        if (scaled)
+          x = {box.x_lo + x.x * (box.x_hi - box.x_lo), box.y_lo + x.y * (box.y_hi - box.y_lo),
+               box.z_lo + x.z * (box.z_hi - box.z_lo)};
+        p.positions.push_back(x);
+        p.line.push_back(r.number);
+        if (cr >= 0) {
+          const double v = coordinate(f[cr], r.number, cr + 1, diameter ? "diameter" : "radius");
+          if (!(v > 0)) throw InputError(r.number, std::string("the ") + (diameter ? "diameter" : "radius") +
+                                                       " must be positive, got " + number(v));
+          p.radius.push_back(diameter ? 0.5 * v : v);
+        }
+      }
+    } else {
+      // Another item (UNITS, TIME, ...): its value lines are skipped.
+      while (k + 1 < lines.size() && !starts_with_item(lines[k + 1].text)) ++k;
+    }
+  }
+  if (p.positions.empty()) throw InputError(0, "the dump holds no ITEM: ATOMS section");
+  if (timestep) p.notes.push_back("LAMMPS dump, the frame at timestep " + std::to_string(*timestep));
+}
+
 // --- the packing's geometry --------------------------------------------------------------------
 
 double wrap(double v, double lo, double period) {
@@ -403,6 +539,10 @@ Packing read_packing(std::string_view text) {
   std::size_t k = 0;
   while (k < lines.size() && blank_or_comment(lines[k].text)) ++k;
   if (k == lines.size()) throw InputError(0, "the file holds no grains");
+  if (starts_with_item(lines[k].text)) {
+    read_lammps_dump(lines, k, p);
+    return p;
+  }
 
   const auto first = fields(lines[k].text);
   std::optional<long long> count;
@@ -507,8 +647,9 @@ Result analyze(const Packing& packing, const Options& options) {
 
   // The box.
   if (!options.box && !packing.lattice)
-    throw InputError(0, "no box: " + std::string(packing.format == "extxyz" ? "the header has no Lattice=, "
-                                                                            : "plain files carry none, ") +
+    throw InputError(0, "no box: " + std::string(packing.format == "extxyz"        ? "the header has no Lattice=, "
+                                                 : packing.format == "lammps-dump" ? "the dump has no ITEM: BOX BOUNDS, "
+                                                                                   : "plain files carry none, ") +
                             "pass --box XMIN XMAX YMIN YMAX ZMIN ZMAX");
   const Box box = options.box ? *options.box : *packing.lattice;
   for (auto [lo, hi, axis] : {std::tuple{box.x_lo, box.x_hi, "x"}, std::tuple{box.y_lo, box.y_hi, "y"},
@@ -620,7 +761,7 @@ Result analyze(const Packing& packing, const Options& options) {
                 {"radius_column", !packing.radius.empty()}};
   r["box"] = {{"x_lo", box.x_lo}, {"x_hi", box.x_hi}, {"y_lo", box.y_lo}, {"y_hi", box.y_hi},
               {"z_lo", z_lo},     {"z_hi", z_hi},     {"side_x", lx},     {"side_y", ly},
-              {"source", options.box ? "--box" : "Lattice="},
+              {"source", options.box ? "--box" : packing.format == "lammps-dump" ? "BOX BOUNDS" : "Lattice="},
               {"periodic", "x y"}, {"walls", "z"}};
   if (lx == ly) r["box"]["side"] = lx;  // a square base's one period
   r["diameter"] = {{"value", d}, {"source", d_source}};

@@ -33,12 +33,12 @@ struct Box {
 };
 
 struct Packing {
-  std::string format;                   // "plain", "xyz" (count + comment line) or "extxyz"
+  std::string format;                   // "plain", "xyz" (count + comment line), "extxyz" or "lammps-dump"
   std::vector<engine::Vec3> positions;  // input order, as written (x and y may be unwrapped)
   std::vector<int> line;                // the line each grain was read from
   std::vector<bool> frozen;             // per grain; empty without a `frozen` column
   std::vector<double> radius;           // per grain; empty without a `radius` column
-  std::optional<Box> lattice;           // extended XYZ Lattice= (+ Origin=), axis-aligned
+  std::optional<Box> lattice;           // extended XYZ Lattice= (+ Origin=), axis-aligned; a dump's BOX BOUNDS
   std::vector<std::string> notes;       // things the reader assumed, for the report
 };
 
@@ -46,7 +46,9 @@ struct Packing {
 // optionally a first line holding the count (then a second line that is not a row is taken as
 // the XYZ comment line). Extended XYZ: count, then a header with Properties= (pos:R:3 required;
 // radius:R:1 and frozen:I:1 or frozen:L:1 honoured), Lattice= (a diagonal cell) with an optional
-// Origin=, pbc= (x and y must be periodic). One frame only. Throws InputError naming the line.
+// Origin=, pbc= (x and y must be periodic). A LAMMPS text dump (first line `ITEM: ...`): BOX
+// BOUNDS (orthogonal, pp pp in x and y), ATOMS with x y z, xu yu zu, xs ys zs or xsu ysu zsu and
+// radius or diameter if present. One frame only. Throws InputError naming the line.
 Packing read_packing(std::string_view text);
 
 // The observables `analyze` knows, in the order they are reported.

@@ -191,6 +191,80 @@ TEST(ReadPacking, ExtendedXyzColumnsInAnyOrderWithOriginAndLogicalFrozen) {
   EXPECT_EQ(p.lattice->z_hi, 1);
 }
 
+// A LAMMPS text dump as `dump custom ... id type x y z radius` writes it (items in the manual's
+// order, with an optional UNITS item, which is skipped).
+TEST(ReadPacking, LammpsDumpWithItsBoxAndRadii) {
+  const Packing p = read_packing(
+      "ITEM: UNITS\n"
+      "cgs\n"
+      "ITEM: TIMESTEP\n"
+      "1000\n"
+      "ITEM: NUMBER OF ATOMS\n"
+      "3\n"
+      "ITEM: BOX BOUNDS pp pp ff\n"
+      "0.0000000000000000e+00 5.0000000000000000e+00\n"
+      "-1.0 7.0\n"
+      "0 20\n"
+      "ITEM: ATOMS id type x y z radius vx\n"
+      "3 1 3.1 0.9 1.6 0.5 0.1\n"
+      "1 1 -0.2 5.6 7.9 0.5 0\n"
+      "2 2 1 1 0.5 0.5 -2\n");
+  EXPECT_EQ(p.format, "lammps-dump");
+  ASSERT_EQ(p.positions.size(), 3u);
+  EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));  // file order, not id order
+  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
+  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
+  EXPECT_EQ(p.line, (std::vector<int>{12, 13, 14}));
+  ASSERT_TRUE(p.lattice);
+  EXPECT_EQ(p.lattice->x_hi, 5);
+  EXPECT_EQ(p.lattice->y_lo, -1);
+  EXPECT_EQ(p.lattice->y_hi, 7);
+  EXPECT_EQ(p.lattice->z_hi, 20);
+}
+
+TEST(ReadPacking, LammpsDumpScaledOrUnwrappedCoordinatesAndDiameters) {
+  // dump atom's default: scaled coordinates (x = lo + xs (hi - lo)).
+  const Packing s = read_packing(
+      "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp pp fm\n"
+      "-2 2\n0 8\n1 3\nITEM: ATOMS id type xs ys zs\n1 1 0.25 0.5 0.5\n2 1 1 0 0\n");
+  ASSERT_EQ(s.positions.size(), 2u);
+  EXPECT_EQ(s.positions[0], (Vec3{-1, 4, 2}));
+  EXPECT_EQ(s.positions[1], (Vec3{2, 0, 1}));
+  EXPECT_TRUE(s.radius.empty());
+  // Unwrapped ones (xu yu zu) are taken over wrapped ones, a diameter column is halved.
+  const Packing u = read_packing(
+      "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp ff\n"
+      "0 2\n0 2\n0 2\nITEM: ATOMS id xu yu zu diameter\n1 5.5 -0.5 1 0.8\n");
+  EXPECT_EQ(u.positions[0], (Vec3{5.5, -0.5, 1}));
+  EXPECT_EQ(u.radius, (std::vector<double>{0.4}));
+}
+
+TEST(ReadPacking, LammpsDumpErrorsNameTheLine) {
+  const std::string head = "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n2\n";
+  const std::string box = "ITEM: BOX BOUNDS pp pp ff\n0 2\n0 2\n0 2\n";
+  const std::string atoms = "ITEM: ATOMS id x y z\n1 0.5 0.5 0.5\n2 1.5 1.5 1.5\n";
+  struct Case {
+    std::string text;
+    int line;
+    const char* says;
+  };
+  const Case cases[] = {
+      {head + box + atoms + head + box + atoms, 12, "a second frame starts here"},
+      {head + "ITEM: BOX BOUNDS xy xz yz pp pp ff\n0 2 0\n0 2 0\n0 2 0\n" + atoms, 5, "triclinic"},
+      {head + "ITEM: BOX BOUNDS ff pp ff\n0 2\n0 2\n0 2\n" + atoms, 5, "x and y periodic"},
+      {head + box + "ITEM: ATOMS id type q\n1 1 0\n2 1 0\n", 9, "no x y z columns"},
+      {head + box + "ITEM: ATOMS id x y z\n1 0.5 0.5 0.5\n", 4, "but 1 row follows"},
+      {head + box + "ITEM: ATOMS id x y z\n1 0.5 0.5\n2 1 1 1\n", 10, "the row has 3"},
+      {head + box + "ITEM: ATOMS id x y z\n1 0.5 nan 0.5\n2 1 1 1\n", 10, "not finite"},
+      {"ITEM: TIMESTEP\n5\n" + box + atoms, 7, "ATOMS before ITEM: NUMBER OF ATOMS"},
+  };
+  for (const auto& c : cases) {
+    const InputError e = input_error([&] { read_packing(c.text); });
+    EXPECT_EQ(e.line(), c.line) << c.says << ": " << e.what();
+    EXPECT_NE(std::string(e.what()).find(c.says), std::string::npos) << e.what();
+  }
+}
+
 TEST(ReadPacking, ErrorsNameTheLine) {
   struct Case {
     const char* text;
@@ -339,6 +413,19 @@ TEST(Analyze, ARectangularBaseHoldingTheSquareOneTwiceGivesTheSameGrains) {
   }
 }
 
+TEST(Analyze, ALammpsDumpGivesTheCellsOfTheSamePackingAsPlainRows) {
+  const auto x = simple_cubic(3, 3, 1.0, {0, 0, 0});
+  std::string dump = "ITEM: TIMESTEP\n42\nITEM: NUMBER OF ATOMS\n" + std::to_string(x.size()) +
+                     "\nITEM: BOX BOUNDS pp pp ff\n0 3\n0 3\n0 3\nITEM: ATOMS id type x y z\n";
+  for (std::size_t i = 0; i < x.size(); ++i)
+    dump += std::to_string(i + 1) + " 1 " + shortest(x[i].x) + " " + shortest(x[i].y) + " " + shortest(x[i].z) + "\n";
+  const Result from_dump = analyze(read_packing(dump), observe({"voronoi"}));  // the dump's box
+  const Result from_rows = analyze(read_packing(plain_text(x)), observe({"voronoi"}, Box{0, 3, 0, 3, 0, 3}));
+  EXPECT_EQ(from_dump.values, from_rows.values);
+  for (double v : from_dump.values.at(0)) EXPECT_NEAR(v, 1.0, 1e-12);
+  EXPECT_EQ(from_dump.report.at("input").at("format"), "lammps-dump");
+}
+
 TEST(Analyze, UnwrappedCoordinatesAreWrappedAndReportedAsRead) {
   const double a = 1.0;
   auto x = simple_cubic(3, 2, a, {0, 0, 0});
@@ -461,7 +548,7 @@ TEST(Analyze, ErrorsAboutThePacking) {
   // Grains that leave most of the box empty: too sparse on average (mean spacing 17 > 4 x 2), or
   // not on average but with 998 empty above them (the cells would need images without end).
   refused(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1e4}), "voronoi: 8 generator(s) are too sparse");
-  refused(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1e3}), "voronoi: the 8 generator(s) leave so much of the box empty");
+  refused(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1e3}), "leave so much of the box empty");
   // A grain outside the walls: its line (the comment is line 1, grain i is line i + 2).
   const InputError z = input_error([&] { analyze(p, observe({"voronoi"}, Box{0, 2, 0, 2, 0, 1.4})); });
   std::size_t high = 0;

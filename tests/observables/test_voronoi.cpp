@@ -115,6 +115,25 @@ TEST(Voronoi, CellsOfRandomPointsFillARectangularBox) {
   }
 }
 
+TEST(Voronoi, AWallFarAboveThePackMakesTheTopCellsColumns) {
+  // Simple cubic, 4 layers of spacing a, walls at 0 and far above (as a simulation box's top): the
+  // cells of the lower layers stay cubes, those of the top layer reach from 3a to the wall; one
+  // tessellation, with no more points than a few per generator (the margin in z starts at the gap,
+  // not the one in x and y with it).
+  const double a = 1.0;
+  const int n = 4, layers = 4;
+  const auto x = test::simple_cubic(n, layers, a);
+  for (double top : {4.0, 40.0, 100.0}) {
+    const auto cells = voronoi_cells(x, n * a, 0.0, top);
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const double expected = x[i].z < (layers - 1) * a ? a * a * a : a * a * (top - (layers - 1) * a);
+      ASSERT_NEAR(cells.volumes[i], expected, 1e-10 * expected) << "top " << top << " grain " << i;
+    }
+    EXPECT_EQ(cells.attempts, 1) << top;
+    EXPECT_LT(cells.points, 40 * x.size()) << top;
+  }
+}
+
 TEST(Voronoi, AgreesWithAMonteCarloEstimateOfEveryCell) {
   // Independent reference: the fraction of random probe points nearest to each generator
   // (minimum image in x and y; the walls only clip, a mirror image is never nearer).
