@@ -65,20 +65,31 @@ TEST(Contacts, CompressedSimpleCubicLatticeOnAFrozenLayer) {
   EXPECT_THROW(compression(c, 3), std::invalid_argument);
 }
 
+namespace {
+
+// Every pair (i mobile, j > i) closer than d, minimum image in x and y, by trying them all.
+std::set<std::pair<int, int>> brute_force_contacts(const std::vector<Vec3>& x, int n_mobile,
+                                                   double lx, double ly, double d) {
+  std::set<std::pair<int, int>> out;
+  for (int i = 0; i < n_mobile; ++i)
+    for (int j = i + 1; j < static_cast<int>(x.size()); ++j) {
+      double dx = x[i].x - x[j].x, dy = x[i].y - x[j].y;
+      dx -= lx * std::round(dx / lx);
+      dy -= ly * std::round(dy / ly);
+      const double dz = x[i].z - x[j].z;
+      if (dx * dx + dy * dy + dz * dz < d * d) out.insert({i, j});
+    }
+  return out;
+}
+
+}  // namespace
+
 TEST(Contacts, AgreeWithABruteForceSearch) {
   engine::Random rng(4);
   const double side = 6.0, d = 1.0;
   const auto x = test::uniform_points(300, side, 0.0, 6.0, rng);
   const int n_mobile = 250;
-  std::set<std::pair<int, int>> expected;
-  for (int i = 0; i < n_mobile; ++i)
-    for (int j = i + 1; j < static_cast<int>(x.size()); ++j) {
-      double dx = x[i].x - x[j].x, dy = x[i].y - x[j].y;
-      dx -= side * std::round(dx / side);
-      dy -= side * std::round(dy / side);
-      const double dz = x[i].z - x[j].z;
-      if (dx * dx + dy * dy + dz * dz < d * d) expected.insert({i, j});
-    }
+  const auto expected = brute_force_contacts(x, n_mobile, side, side, d);
   std::set<std::pair<int, int>> got;
   for (const auto& k : normal_contacts(x, n_mobile, side, d, 1.0)) got.insert({k.i, k.j});
   EXPECT_GT(expected.size(), 100u);
@@ -91,15 +102,7 @@ TEST(Contacts, AgreeWithABruteForceSearchOnARectangularBase) {
   const double lx = 2.5, ly = 9.0, d = 1.0;
   const auto x = test::uniform_points(250, lx, ly, 0.0, 6.0, rng);
   const int n_mobile = 200;
-  std::set<std::pair<int, int>> expected;
-  for (int i = 0; i < n_mobile; ++i)
-    for (int j = i + 1; j < static_cast<int>(x.size()); ++j) {
-      double dx = x[i].x - x[j].x, dy = x[i].y - x[j].y;
-      dx -= lx * std::round(dx / lx);
-      dy -= ly * std::round(dy / ly);
-      const double dz = x[i].z - x[j].z;
-      if (dx * dx + dy * dy + dz * dz < d * d) expected.insert({i, j});
-    }
+  const auto expected = brute_force_contacts(x, n_mobile, lx, ly, d);
   std::set<std::pair<int, int>> got;
   for (const auto& k : normal_contacts(x, n_mobile, lx, ly, d, 1.0)) got.insert({k.i, k.j});
   EXPECT_GT(expected.size(), 100u);
