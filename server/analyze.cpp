@@ -457,6 +457,134 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p)
   if (timestep) p.notes.push_back("LAMMPS dump, the frame at timestep " + std::to_string(*timestep));
 }
 
+// --- LAMMPS data files -------------------------------------------------------------------------
+
+// "N atoms" (the header line a data file cannot do without).
+std::optional<long long> atoms_count(std::string_view l) {
+  const std::size_t hash = l.find('#');
+  const auto f = fields(l.substr(0, hash));
+  if (f.size() == 2 && f[1] == "atoms") return to_integer(f[0]);
+  return std::nullopt;
+}
+
+// Whether `lines` read as a LAMMPS data file: a first line of free text, then a header with
+// "N atoms" before the first section.
+bool is_lammps_data(const std::vector<Line>& lines) {
+  for (std::size_t k = 1; k < lines.size() && k < 64; ++k) {
+    if (atoms_count(lines[k].text)) return true;
+    const auto f = fields(lines[k].text);
+    if (!f.empty() && !to_double(f[0]) && f[0].front() != '#') return false;  // a section: too late
+  }
+  return false;
+}
+
+// A data file as `write_data` writes it (the LAMMPS manual, `read_data`): the header's atom
+// count and xlo xhi / ylo yhi / zlo zhi (an orthogonal box; tilt factors refused), then the
+// Atoms section, whose columns follow its atom style (`Atoms # sphere`; without the comment,
+// 5 or 8 columns are read as atomic). Other sections are skipped.
+void read_lammps_data(const std::vector<Line>& lines, Packing& p) {
+  p.format = "lammps-data";
+  std::optional<long long> count;
+  int count_line = 0;
+  double b[6];
+  bool bounds[3] = {false, false, false};
+  std::size_t k = 1;
+  for (; k < lines.size(); ++k) {
+    const Line& l = lines[k];
+    if (blank_or_comment(l.text)) continue;
+    const auto f = fields(l.text.substr(0, l.text.find('#')));
+    if (f.empty()) continue;
+    if (!to_double(f[0])) break;  // the first section
+    if (const auto n = atoms_count(l.text)) {
+      count = n;
+      count_line = l.number;
+    } else if (f.size() == 4) {
+      for (int a = 0; a < 3; ++a) {
+        const std::string lo = std::string(1, "xyz"[a]) + "lo", hi = std::string(1, "xyz"[a]) + "hi";
+        if (f[2] == lo && f[3] == hi) {
+          b[2 * a] = coordinate(f[0], l.number, 1, lo.c_str());
+          b[2 * a + 1] = coordinate(f[1], l.number, 2, hi.c_str());
+          bounds[a] = true;
+        }
+      }
+    } else if (f.size() == 6 && f[3] == "xy" && f[4] == "xz" && f[5] == "yz") {
+      for (int t = 0; t < 3; ++t)
+        if (coordinate(f[t], l.number, t + 1, "tilt") != 0)
+          throw InputError(l.number, "a triclinic box (tilt factors); analyze takes an orthogonal one: pass --box");
+    }
+  }
+  if (!count || *count < 1 || *count > 100'000'000)
+    throw InputError(count_line, "the header's atom count must be between 1 and 10^8");
+  if (bounds[0] && bounds[1] && bounds[2]) p.lattice = Box{b[0], b[1], b[2], b[3], b[4], b[5]};
+  p.notes.push_back("LAMMPS data file: x and y taken as periodic, flat walls at the box's z bounds");
+  bool atoms = false;
+  while (k < lines.size()) {
+    const Line& head = lines[k];
+    const std::size_t hash = head.text.find('#');
+    const auto name = fields(head.text.substr(0, hash));
+    std::string section;
+    for (auto w : name) section += (section.empty() ? "" : " ") + std::string(w);
+    ++k;
+    // The section's rows: every following line that starts with a number.
+    std::vector<const Line*> rows;
+    for (; k < lines.size(); ++k) {
+      if (blank_or_comment(lines[k].text)) continue;
+      const auto f = fields(lines[k].text);
+      if (!to_double(f[0])) break;
+      rows.push_back(&lines[k]);
+    }
+    if (section != "Atoms") continue;
+    if (atoms) throw InputError(head.number, "a second Atoms section");
+    atoms = true;
+    std::string style;
+    if (hash != std::string_view::npos) {
+      const auto f = fields(head.text.substr(hash + 1));
+      if (!f.empty()) style = std::string(f[0]);
+    }
+    // Columns before x y z, and the diameter's, per atom style.
+    int x0 = -1, width = 0, diameter = -1;
+    if (style == "atomic" || style == "hybrid") x0 = 2, width = 5;
+    else if (style == "sphere") x0 = 4, width = 7, diameter = 2;
+    else if (style == "charge") x0 = 3, width = 6;
+    else if (style == "bond" || style == "angle" || style == "molecular") x0 = 3, width = 6;
+    else if (style == "full") x0 = 4, width = 7;
+    else if (style == "ellipsoid") x0 = 4, width = 7;
+    else if (style.empty()) {
+      const std::size_t nf = rows.empty() ? 0 : fields(rows[0]->text.substr(0, rows[0]->text.find('#'))).size();
+      if (nf != 5 && nf != 8)
+        throw InputError(head.number, "the Atoms section names no atom style and its rows have " +
+                                          std::to_string(nf) +
+                                          " columns: write it as `Atoms # sphere` (or atomic, charge, "
+                                          "bond, molecular, full)");
+      x0 = 2, width = 5;
+    } else {
+      throw InputError(head.number, "atom style '" + style +
+                                        "': analyze reads atomic, sphere, charge, bond, angle, "
+                                        "molecular, full, ellipsoid and hybrid (x y z after id type)");
+    }
+    if (static_cast<long long>(rows.size()) != *count)
+      throw InputError(head.number, "the header says " + std::to_string(*count) + " atoms, the Atoms section has " +
+                                        std::to_string(rows.size()) + " row" + (rows.size() == 1 ? "" : "s"));
+    for (const Line* r : rows) {
+      const auto f = fields(r->text.substr(0, r->text.find('#')));
+      if (static_cast<int>(f.size()) != width && static_cast<int>(f.size()) != width + 3)
+        throw InputError(r->number, "atom style " + (style.empty() ? std::string("atomic") : style) + " has " +
+                                        std::to_string(width) + " columns (+3 image flags), the row has " +
+                                        std::to_string(f.size()));
+      p.positions.push_back({coordinate(f[x0], r->number, x0 + 1, "x"),
+                             coordinate(f[x0 + 1], r->number, x0 + 2, "y"),
+                             coordinate(f[x0 + 2], r->number, x0 + 3, "z")});
+      p.line.push_back(r->number);
+      if (diameter >= 0) {
+        const double dm = coordinate(f[diameter], r->number, diameter + 1, "diameter");
+        if (!(dm > 0)) throw InputError(r->number, "the diameter must be positive, got " + number(dm));
+        p.radius.push_back(0.5 * dm);
+      }
+    }
+  }
+  if (!atoms) throw InputError(0, "the data file has no Atoms section");
+}
+
 // --- the packing's geometry --------------------------------------------------------------------
 
 double wrap(double v, double lo, double period) {
@@ -541,6 +669,10 @@ Packing read_packing(std::string_view text) {
   if (k == lines.size()) throw InputError(0, "the file holds no grains");
   if (starts_with_item(lines[k].text)) {
     read_lammps_dump(lines, k, p);
+    return p;
+  }
+  if (is_lammps_data(lines)) {
+    read_lammps_data(lines, p);
     return p;
   }
 
@@ -649,6 +781,7 @@ Result analyze(const Packing& packing, const Options& options) {
   if (!options.box && !packing.lattice)
     throw InputError(0, "no box: " + std::string(packing.format == "extxyz"        ? "the header has no Lattice=, "
                                                  : packing.format == "lammps-dump" ? "the dump has no ITEM: BOX BOUNDS, "
+                                                 : packing.format == "lammps-data" ? "the data file's header has no xlo xhi ylo yhi zlo zhi, "
                                                                                    : "plain files carry none, ") +
                             "pass --box XMIN XMAX YMIN YMAX ZMIN ZMAX");
   const Box box = options.box ? *options.box : *packing.lattice;
@@ -761,7 +894,10 @@ Result analyze(const Packing& packing, const Options& options) {
                 {"radius_column", !packing.radius.empty()}};
   r["box"] = {{"x_lo", box.x_lo}, {"x_hi", box.x_hi}, {"y_lo", box.y_lo}, {"y_hi", box.y_hi},
               {"z_lo", z_lo},     {"z_hi", z_hi},     {"side_x", lx},     {"side_y", ly},
-              {"source", options.box ? "--box" : packing.format == "lammps-dump" ? "BOX BOUNDS" : "Lattice="},
+              {"source", options.box                        ? "--box"
+                         : packing.format == "lammps-dump" ? "BOX BOUNDS"
+                         : packing.format == "lammps-data" ? "the data file's header"
+                                                           : "Lattice="},
               {"periodic", "x y"}, {"walls", "z"}};
   if (lx == ly) r["box"]["side"] = lx;  // a square base's one period
   r["diameter"] = {{"value", d}, {"source", d_source}};

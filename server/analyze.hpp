@@ -1,5 +1,6 @@
 // `taplab analyze`: the service's analyses (PHYSICS.md §5: Voronoi volumes, g(r), normal contact
-// forces) on a packing the user brings, as plain `x y z` rows or extended XYZ.
+// forces) on a packing the user brings, as plain `x y z` rows, extended XYZ, or a LAMMPS text
+// dump or data file.
 //
 // The box: periodic in x and y with periods x_hi - x_lo and y_hi - y_lo (a rectangular base; the
 // service's scenes are square), flat walls at z_lo and z_hi, every grain a Voronoi generator.
@@ -33,7 +34,8 @@ struct Box {
 };
 
 struct Packing {
-  std::string format;                   // "plain", "xyz" (count + comment line), "extxyz" or "lammps-dump"
+  std::string format;                   // "plain", "xyz" (count + comment line), "extxyz",
+                                        // "lammps-dump" or "lammps-data"
   std::vector<engine::Vec3> positions;  // input order, as written (x and y may be unwrapped)
   std::vector<int> line;                // the line each grain was read from
   std::vector<bool> frozen;             // per grain; empty without a `frozen` column
@@ -48,7 +50,9 @@ struct Packing {
 // radius:R:1 and frozen:I:1 or frozen:L:1 honoured), Lattice= (a diagonal cell) with an optional
 // Origin=, pbc= (x and y must be periodic). A LAMMPS text dump (first line `ITEM: ...`): BOX
 // BOUNDS (orthogonal, pp pp in x and y), ATOMS with x y z, xu yu zu, xs ys zs or xsu ysu zsu and
-// radius or diameter if present. One frame only. Throws InputError naming the line.
+// radius or diameter if present. One frame only. A LAMMPS data file (a header with `N atoms`):
+// the header's xlo xhi ylo yhi zlo zhi and the Atoms section's x y z by its atom style (sphere:
+// the diameter too). Throws InputError naming the line.
 Packing read_packing(std::string_view text);
 
 // The observables `analyze` knows, in the order they are reported.

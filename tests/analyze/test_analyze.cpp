@@ -265,6 +265,56 @@ TEST(ReadPacking, LammpsDumpErrorsNameTheLine) {
   }
 }
 
+// A LAMMPS data file as write_data writes it, atom style sphere (id type diameter density x y z)
+// with image flags, and the sections around Atoms skipped.
+TEST(ReadPacking, LammpsDataFileWithItsBoxAndDiameters) {
+  const Packing p = read_packing(
+      "LAMMPS data file via write_data, timestep = 0\n"
+      "\n"
+      "3 atoms\n"
+      "2 atom types\n"
+      "\n"
+      "0 5 xlo xhi\n"
+      "-1 7 ylo yhi\n"
+      "0 20 zlo zhi\n"
+      "\n"
+      "Masses\n"
+      "\n"
+      "1 1\n"
+      "2 1\n"
+      "\n"
+      "Atoms # sphere\n"
+      "\n"
+      "3 1 1 1.9 3.1 0.9 1.6 0 0 0\n"
+      "1 1 1 1.9 -0.2 5.6 7.9 -1 0 0\n"
+      "2 2 1 1.9 1 1 0.5 0 0 0\n"
+      "\n"
+      "Velocities\n"
+      "\n"
+      "3 0 0 0 0 0 0\n1 0 0 0 0 0 0\n2 0 0 0 0 0 0\n");
+  EXPECT_EQ(p.format, "lammps-data");
+  ASSERT_EQ(p.positions.size(), 3u);
+  EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));
+  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
+  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
+  EXPECT_EQ(p.line, (std::vector<int>{17, 18, 19}));
+  ASSERT_TRUE(p.lattice);
+  EXPECT_EQ(p.lattice->y_lo, -1);
+  EXPECT_EQ(p.lattice->z_hi, 20);
+  // Atomic rows without the style comment; an unknown style and a wrong count are refused.
+  const std::string head = "comment\n2 atoms\n0 2 xlo xhi\n0 2 ylo yhi\n0 2 zlo zhi\n";
+  const Packing a = read_packing(head + "Atoms\n\n1 1 0.5 0.5 0.5\n2 1 1.5 1.5 1.5\n");
+  EXPECT_EQ(a.positions[1], (Vec3{1.5, 1.5, 1.5}));
+  EXPECT_TRUE(a.radius.empty());
+  const std::string style = input_error([&] { read_packing(head + "Atoms # dipole\n\n1 1 0 0.5 0.5 0.5 0 0 1\n"); }).what();
+  EXPECT_NE(style.find("atom style 'dipole'"), std::string::npos) << style;
+  const InputError rows = input_error([&] { read_packing(head + "Atoms # atomic\n\n1 1 0.5 0.5 0.5\n"); });
+  EXPECT_EQ(rows.line(), 6);
+  EXPECT_NE(std::string(rows.what()).find("the header says 2 atoms"), std::string::npos) << rows.what();
+  const std::string tilt = input_error([&] { read_packing(head + "0.5 0 0 xy xz yz\nAtoms\n\n1 1 0 0 0\n2 1 1 1 1\n"); }).what();
+  EXPECT_NE(tilt.find("triclinic"), std::string::npos) << tilt;
+}
+
 TEST(ReadPacking, ErrorsNameTheLine) {
   struct Case {
     const char* text;
@@ -413,7 +463,7 @@ TEST(Analyze, ARectangularBaseHoldingTheSquareOneTwiceGivesTheSameGrains) {
   }
 }
 
-TEST(Analyze, ALammpsDumpGivesTheCellsOfTheSamePackingAsPlainRows) {
+TEST(Analyze, ALammpsDumpOrDataFileGivesTheCellsOfTheSamePackingAsPlainRows) {
   const auto x = simple_cubic(3, 3, 1.0, {0, 0, 0});
   std::string dump = "ITEM: TIMESTEP\n42\nITEM: NUMBER OF ATOMS\n" + std::to_string(x.size()) +
                      "\nITEM: BOX BOUNDS pp pp ff\n0 3\n0 3\n0 3\nITEM: ATOMS id type x y z\n";
@@ -424,6 +474,12 @@ TEST(Analyze, ALammpsDumpGivesTheCellsOfTheSamePackingAsPlainRows) {
   EXPECT_EQ(from_dump.values, from_rows.values);
   for (double v : from_dump.values.at(0)) EXPECT_NEAR(v, 1.0, 1e-12);
   EXPECT_EQ(from_dump.report.at("input").at("format"), "lammps-dump");
+  std::string data = "LAMMPS data file\n\n" + std::to_string(x.size()) +
+                     " atoms\n\n0 3 xlo xhi\n0 3 ylo yhi\n0 3 zlo zhi\n\nAtoms # atomic\n\n";
+  for (std::size_t i = 0; i < x.size(); ++i)
+    data += std::to_string(i + 1) + " 1 " + shortest(x[i].x) + " " + shortest(x[i].y) + " " + shortest(x[i].z) + " 0 0 0\n";
+  const Result from_data = analyze(read_packing(data), observe({"voronoi"}));  // the header's box
+  EXPECT_EQ(from_data.values, from_rows.values);
 }
 
 TEST(Analyze, UnwrappedCoordinatesAreWrappedAndReportedAsRead) {
