@@ -470,6 +470,10 @@ std::optional<long long> atoms_count(std::string_view l) {
 // Whether `lines` read as a LAMMPS data file: a first line of free text, then a header with
 // "N atoms" before the first section.
 bool is_lammps_data(const std::vector<Line>& lines) {
+  if (lines.empty()) return false;
+  // An XYZ file's first line is its count (and its comment line may well say "N atoms").
+  const auto first = fields(lines[0].text);
+  if (first.size() == 1 && to_integer(first[0])) return false;
   for (std::size_t k = 1; k < lines.size() && k < 64; ++k) {
     if (atoms_count(lines[k].text)) return true;
     const auto f = fields(lines[k].text);

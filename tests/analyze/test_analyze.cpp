@@ -149,6 +149,8 @@ TEST(ReadPacking, PlainRowsWithCommentsAndCount) {
 TEST(ReadPacking, XyzWithACommentLine) {
   const Packing p = read_packing("2\nsome comment, not a row\nC 0 0 1\nC 0 1 1\n");
   EXPECT_EQ(p.format, "xyz");
+  // A comment that reads like a LAMMPS data header is still a comment.
+  EXPECT_EQ(read_packing("2\n2 atoms\nC 0 0 1\nC 0 1 1\n").format, "xyz");
   ASSERT_EQ(p.positions.size(), 2u);
   EXPECT_EQ(p.positions[1], (Vec3{0, 1, 1}));
   EXPECT_EQ(p.line, (std::vector<int>{3, 4}));
