@@ -358,7 +358,9 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p)
     const Line& l = lines[k];
     if (blank_or_comment(l.text)) continue;
     if (!starts_with_item(l.text))
-      throw InputError(l.number, "expected an ITEM: line of a LAMMPS dump, got " + quoted(l.text));
+      throw InputError(l.number, !p.positions.empty()
+                                     ? "more rows than the NUMBER OF ATOMS, " + std::to_string(p.positions.size())
+                                     : "expected an ITEM: line of a LAMMPS dump, got " + quoted(l.text));
     const std::string_view item = item_of(l.text);
     if (item == "TIMESTEP") {
       if (timestep)

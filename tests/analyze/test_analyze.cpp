@@ -259,6 +259,7 @@ TEST(ReadPacking, LammpsDumpErrorsNameTheLine) {
       {head + box + "ITEM: ATOMS id x y z\n1 0.5 0.5\n2 1 1 1\n", 10, "the row has 3"},
       {head + box + "ITEM: ATOMS id x y z\n1 0.5 nan 0.5\n2 1 1 1\n", 10, "not finite"},
       {"ITEM: TIMESTEP\n5\n" + box + atoms, 7, "ATOMS before ITEM: NUMBER OF ATOMS"},
+      {head + box + atoms + "3 1 1 1\n", 12, "more rows than the NUMBER OF ATOMS, 2"},
   };
   for (const auto& c : cases) {
     const InputError e = input_error([&] { read_packing(c.text); });
