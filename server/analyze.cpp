@@ -122,12 +122,14 @@ double coordinate(std::string_view token, int line, int field, const char* what)
 
 // --- plain and XYZ rows ------------------------------------------------------------------------
 
-// `x y z` or `species x y z`; false when the line is not a row at all (an XYZ comment line).
-bool plain_row(std::string_view text, int line, Packing& p, bool throw_if_not) {
+// `x y z` or `species x y z`; false when the line is not a row at all (an XYZ comment line). In
+// an XYZ file (`xyz`: after its count and comment lines) the species may be a number too, as
+// LAMMPS's `dump xyz` writes the atom type; in plain rows four numbers are refused (ambiguous).
+bool plain_row(std::string_view text, int line, Packing& p, bool throw_if_not, bool xyz = false) {
   const std::size_t hash = text.find('#');
   if (hash != std::string_view::npos) text = text.substr(0, hash);
   const auto f = fields(text);
-  const bool species = f.size() == 4 && !to_double(f[0]);
+  const bool species = f.size() == 4 && (xyz || !to_double(f[0]));
   if (f.size() != 3 && !species) {
     if (!throw_if_not) return false;
     throw InputError(line, "expected `x y z` (three numbers) or `species x y z`, got " +
@@ -728,7 +730,7 @@ Packing read_packing(std::string_view text) {
                                      " on line " + std::to_string(count_line));
     }
     if (extended) extxyz_row(l.text, l.number, cols, *pos, radius, frozen, p);
-    else plain_row(l.text, l.number, p, true);
+    else plain_row(l.text, l.number, p, true, p.format == "xyz");
   }
   if (static_cast<long long>(p.positions.size()) != *count)
     throw InputError(count_line, "the count says " + std::to_string(*count) + " grains but " +

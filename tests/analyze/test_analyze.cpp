@@ -149,6 +149,11 @@ TEST(ReadPacking, PlainRowsWithCommentsAndCount) {
 TEST(ReadPacking, XyzWithACommentLine) {
   const Packing p = read_packing("2\nsome comment, not a row\nC 0 0 1\nC 0 1 1\n");
   EXPECT_EQ(p.format, "xyz");
+  // LAMMPS's dump xyz: the atom type, a number, in the species column.
+  const Packing l = read_packing("2\n Atoms. Timestep: 1000\n1 0 0 1\n2 0 1 1.5\n");
+  EXPECT_EQ(l.format, "xyz");
+  ASSERT_EQ(l.positions.size(), 2u);
+  EXPECT_EQ(l.positions[1], (Vec3{0, 1, 1.5}));
   // A comment that reads like a LAMMPS data header is still a comment.
   EXPECT_EQ(read_packing("2\n2 atoms\nC 0 0 1\nC 0 1 1\n").format, "xyz");
   ASSERT_EQ(p.positions.size(), 2u);
