@@ -145,6 +145,7 @@ bool plain_row(std::string_view text, int line, Packing& p, bool throw_if_not, b
   for (int k = 0; k < 3; ++k) *c[k] = coordinate(f[o + k], line, static_cast<int>(o + k + 1), names[k]);
   p.positions.push_back(x);
   p.line.push_back(line);
+  if (species) p.type.emplace_back(f[0]);
   return true;
 }
 
@@ -295,6 +296,9 @@ void read_extxyz_header(std::string_view header, int line, Packing& p, std::vect
 void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols, const Column& pos,
                 const Column* radius, const Column* frozen, Packing& p) {
   const auto f = fields(text);
+  const Column* species = nullptr;
+  for (const auto& c : cols)
+    if (c.name == "species" && c.count == 1) species = &c;
   const int want = cols.back().offset + cols.back().count;
   if (static_cast<int>(f.size()) != want)
     throw InputError(line, "Properties= describes " + std::to_string(want) + " fields, the row has " +
@@ -304,6 +308,7 @@ void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols
          coordinate(f[pos.offset + 2], line, pos.offset + 3, "pos z")};
   p.positions.push_back(x);
   p.line.push_back(line);
+  if (species && static_cast<int>(f.size()) > species->offset) p.type.emplace_back(f[species->offset]);
   if (radius) {
     const double r = coordinate(f[radius->offset], line, radius->offset + 1, "radius");
     if (!(r > 0)) throw InputError(line, "the radius must be positive, got " + number(r));
@@ -422,7 +427,9 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p)
       if (cx < 0)
         throw InputError(l.number, "ITEM: ATOMS has no x y z columns (nor xu yu zu, xs ys zs, xsu ysu zsu)");
       if (scaled && !p.lattice) throw InputError(l.number, "scaled coordinates without ITEM: BOX BOUNDS");
+      int ct = -1;
       for (std::size_t i = 0; i < names.size(); ++i) {
+        if (names[i] == "type") ct = static_cast<int>(i);
         if (names[i] == "radius") cr = static_cast<int>(i), diameter = false;
         else if (names[i] == "diameter" && cr < 0) cr = static_cast<int>(i), diameter = true;
       }
@@ -445,6 +452,7 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p)
                box.z_lo + x.z * (box.z_hi - box.z_lo)};
         p.positions.push_back(x);
         p.line.push_back(r.number);
+        if (ct >= 0) p.type.emplace_back(f[ct]);
         if (cr >= 0) {
           const double v = coordinate(f[cr], r.number, cr + 1, diameter ? "diameter" : "radius");
           if (!(v > 0)) throw InputError(r.number, std::string("the ") + (diameter ? "diameter" : "radius") +
@@ -550,12 +558,12 @@ void read_lammps_data(const std::vector<Line>& lines, Packing& p) {
       if (!f.empty()) style = std::string(f[0]);
     }
     // Columns before x y z, and the diameter's, per atom style.
-    int x0 = -1, width = 0, diameter = -1;
+    int x0 = -1, width = 0, diameter = -1, type = 1;
     if (style == "atomic" || style == "hybrid") x0 = 2, width = 5;
     else if (style == "sphere") x0 = 4, width = 7, diameter = 2;
     else if (style == "charge") x0 = 3, width = 6;
-    else if (style == "bond" || style == "angle" || style == "molecular") x0 = 3, width = 6;
-    else if (style == "full") x0 = 4, width = 7;
+    else if (style == "bond" || style == "angle" || style == "molecular") x0 = 3, width = 6, type = 2;
+    else if (style == "full") x0 = 4, width = 7, type = 2;
     else if (style == "ellipsoid") x0 = 4, width = 7;
     else if (style.empty()) {
       const std::size_t nf = rows.empty() ? 0 : fields(rows[0]->text.substr(0, rows[0]->text.find('#'))).size();
@@ -583,6 +591,7 @@ void read_lammps_data(const std::vector<Line>& lines, Packing& p) {
                              coordinate(f[x0 + 1], r->number, x0 + 2, "y"),
                              coordinate(f[x0 + 2], r->number, x0 + 3, "z")});
       p.line.push_back(r->number);
+      p.type.emplace_back(f[type]);
       if (diameter >= 0) {
         const double dm = coordinate(f[diameter], r->number, diameter + 1, "diameter");
         if (!(dm > 0)) throw InputError(r->number, "the diameter must be positive, got " + number(dm));
@@ -838,13 +847,28 @@ Result analyze(const Packing& packing, const Options& options) {
   }
   if (!d_known) notes.push_back("no diameter given: d = " + number(d) + " assumed (--diameter D)");
 
+  // Frozen grains: the file's frozen column, and the grains of the --frozen-type species/types.
+  std::vector<bool> frozen = packing.frozen;
+  if (!options.frozen_types.empty()) {
+    if (packing.type.size() != n)
+      throw InputError(0, "--frozen-type: the file has no species or type column to match");
+    if (frozen.empty()) frozen.assign(n, false);
+    std::size_t matched = 0;
+    for (std::size_t i = 0; i < n; ++i)
+      if (std::find(options.frozen_types.begin(), options.frozen_types.end(), packing.type[i]) !=
+          options.frozen_types.end()) {
+        frozen[i] = true;
+        ++matched;
+      }
+    if (matched == 0) throw InputError(0, "--frozen-type: no grain has any of the types given");
+  }
   // Mobile grains first, then frozen ones (the layout normal_contacts() expects), x and y wrapped.
   std::vector<std::size_t> order;
   for (std::size_t i = 0; i < n; ++i)
-    if (packing.frozen.empty() || !packing.frozen[i]) order.push_back(i);
+    if (frozen.empty() || !frozen[i]) order.push_back(i);
   const std::size_t n_mobile = order.size();
   for (std::size_t i = 0; i < n; ++i)
-    if (!packing.frozen.empty() && packing.frozen[i]) order.push_back(i);
+    if (!frozen.empty() && frozen[i]) order.push_back(i);
   std::vector<Vec3> all(n);
   std::vector<Vec3> wrapped_in(n);  // input order
   std::size_t wrapped = 0;
@@ -885,11 +909,11 @@ Result analyze(const Packing& packing, const Options& options) {
     if (!options.slab || (all[k].z >= options.slab->first && all[k].z <= options.slab->second))
       bulk.push_back(static_cast<int>(k));
   const std::string bulk_rule =
-      std::string(packing.frozen.empty() ? "all grains" : "grains not frozen") +
+      std::string(frozen.empty() ? "all grains" : "grains not frozen") +
       (options.slab ? " with " + number(options.slab->first) + " <= z <= " + number(options.slab->second)
                     : "");
   if (!options.slab)
-    notes.push_back("statistics over all " + std::string(packing.frozen.empty() ? "" : "mobile ") +
+    notes.push_back("statistics over all " + std::string(frozen.empty() ? "" : "mobile ") +
                     "grains: pass --slab ZLO ZHI to keep only the bulk (the paper leaves out 2 d at "
                     "the floor and at the top)");
 
@@ -1096,6 +1120,16 @@ int analyze_command(const std::vector<std::string>& args) {
       const double v = flag_number(a, values(k, a, 1, a == "--diameter" ? "D" : "KN")[0]);
       if (!(v > 0)) throw std::invalid_argument(a + " must be positive");
       (a == "--diameter" ? opt.diameter : opt.stiffness) = v;
+    } else if (a == "--frozen-type") {
+      const std::string list = values(k, a, 1, "T[,T...]")[0];
+      for (std::size_t i = 0;;) {
+        const std::size_t c = list.find(',', i);
+        std::string t = list.substr(i, c == std::string::npos ? std::string::npos : c - i);
+        if (t.empty()) throw std::invalid_argument("--frozen-type: an empty type in '" + list + "'");
+        opt.frozen_types.push_back(std::move(t));
+        if (c == std::string::npos) break;
+        i = c + 1;
+      }
     } else if (a == "--bins") {
       const auto v = to_integer(values(k, a, 1, "N")[0]);
       if (!v || *v < 1 || *v > 100000) throw std::invalid_argument("--bins needs a whole number in [1, 100000]");

@@ -39,6 +39,7 @@ struct Packing {
   std::vector<engine::Vec3> positions;  // input order, as written (x and y may be unwrapped)
   std::vector<int> line;                // the line each grain was read from
   std::vector<bool> frozen;             // per grain; empty without a `frozen` column
+  std::vector<std::string> type;        // per grain: species or atom type; empty without one
   std::vector<double> radius;           // per grain; empty without a `radius` column
   std::optional<Box> lattice;           // extended XYZ Lattice= (+ Origin=), axis-aligned; a dump's BOX BOUNDS
   std::vector<std::string> notes;       // things the reader assumed, for the report
@@ -73,6 +74,7 @@ struct Options {
   std::optional<double> diameter;                    // d [length]; absent: radius column, or 1
   std::optional<double> stiffness;                   // k_n [force/length]; absent: the scene's
   int bins = 30;                                     // histogram bins
+  std::vector<std::string> frozen_types;             // these species/types are frozen (floor)
 };
 
 struct Result {

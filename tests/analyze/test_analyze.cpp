@@ -217,6 +217,7 @@ TEST(ReadPacking, LammpsDumpWithItsBoxAndRadii) {
       "1 1 -0.2 5.6 7.9 0.5 0\n"
       "2 2 1 1 0.5 0.5 -2\n");
   EXPECT_EQ(p.format, "lammps-dump");
+  EXPECT_EQ(p.type, (std::vector<std::string>{"1", "1", "2"}));
   ASSERT_EQ(p.positions.size(), 3u);
   EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));  // file order, not id order
   EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
@@ -301,6 +302,7 @@ TEST(ReadPacking, LammpsDataFileWithItsBoxAndDiameters) {
       "\n"
       "3 0 0 0 0 0 0\n1 0 0 0 0 0 0\n2 0 0 0 0 0 0\n");
   EXPECT_EQ(p.format, "lammps-data");
+  EXPECT_EQ(p.type, (std::vector<std::string>{"1", "1", "2"}));
   ASSERT_EQ(p.positions.size(), 3u);
   EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));
   EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
@@ -488,6 +490,35 @@ TEST(Analyze, ALammpsDumpOrDataFileGivesTheCellsOfTheSamePackingAsPlainRows) {
     data += std::to_string(i + 1) + " 1 " + shortest(x[i].x) + " " + shortest(x[i].y) + " " + shortest(x[i].z) + " 0 0 0\n";
   const Result from_data = analyze(read_packing(data), observe({"voronoi"}));  // the header's box
   EXPECT_EQ(from_data.values, from_rows.values);
+}
+
+TEST(Analyze, FrozenTypesAreGeneratorsButNeitherBulkNorContacts) {
+  // A LAMMPS floor: the bottom layer of a simple-cubic pack of touching grains as type 2.
+  const auto x = simple_cubic(3, 3, 1.0, {0, 0, 0});
+  std::string data = "LAMMPS data file\n\n" + std::to_string(x.size()) +
+                     " atoms\n\n0 3 xlo xhi\n0 3 ylo yhi\n0 3 zlo zhi\n\nAtoms # atomic\n\n";
+  for (std::size_t i = 0; i < x.size(); ++i)
+    data += std::to_string(i + 1) + (x[i].z < 1 ? " 2 " : " 1 ") + shortest(x[i].x) + " " + shortest(x[i].y) +
+            " " + shortest(x[i].z) + "\n";
+  const Packing p = read_packing(data);
+  Options o = observe({"voronoi", "forces"});
+  o.diameter = 1.01;
+  const Result all = analyze(p, o);
+  o.frozen_types = {"2"};
+  const Result floor = analyze(p, o);
+  EXPECT_EQ(floor.report.at("input").at("frozen").get<int>(), 9);
+  EXPECT_EQ(floor.report.at("bulk").at("grains").get<int>(), 18);
+  EXPECT_EQ(floor.values.at(0), all.values.at(0));  // every grain still a generator
+  // 3 x 3 x 3 touching grains, periodic in x and y: 2 x 27 in-plane contacts and 2 x 9 vertical
+  // ones; frozen-frozen pairs (the floor's own 18 in-plane) are none.
+  EXPECT_EQ(all.report.at("forces").at("contacts").get<int>(), 54 + 18);
+  EXPECT_EQ(floor.report.at("forces").at("contacts").get<int>(), 54 + 18 - 18);
+  o.frozen_types = {"3"};
+  EXPECT_NE(std::string(input_error([&] { analyze(p, o); }).what()).find("no grain has any of the types"),
+            std::string::npos);
+  o.box = Box{0, 3, 0, 3, 0, 3};
+  EXPECT_NE(std::string(input_error([&] { analyze(read_packing(plain_text(x)), o); }).what()).find("no species or type column"),
+            std::string::npos);
 }
 
 TEST(Analyze, UnwrappedCoordinatesAreWrappedAndReportedAsRead) {
