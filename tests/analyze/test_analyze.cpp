@@ -198,6 +198,26 @@ TEST(ReadPacking, ExtendedXyzColumnsInAnyOrderWithOriginAndLogicalFrozen) {
   EXPECT_EQ(p.lattice->z_hi, 1);
 }
 
+// The three grains (ids 3, 1, 2; types 1, 1, 2; radius 0.5) and the box [0, 5] x [-1, 7] x
+// [0, 20] that the LAMMPS dump and data file tests below both write, read in file order.
+static void expect_the_three_lammps_grains(const Packing& p, const char* format, std::vector<int> lines) {
+  EXPECT_EQ(p.format, format);
+  EXPECT_EQ(p.type, (std::vector<std::string>{"1", "1", "2"}));
+  ASSERT_EQ(p.positions.size(), 3u);
+  EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));  // file order, not id order
+  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
+  EXPECT_EQ(p.positions[2], (Vec3{1, 1, 0.5}));
+  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
+  EXPECT_EQ(p.line, lines);
+  ASSERT_TRUE(p.lattice);
+  EXPECT_EQ(p.lattice->x_lo, 0);
+  EXPECT_EQ(p.lattice->x_hi, 5);
+  EXPECT_EQ(p.lattice->y_lo, -1);
+  EXPECT_EQ(p.lattice->y_hi, 7);
+  EXPECT_EQ(p.lattice->z_lo, 0);
+  EXPECT_EQ(p.lattice->z_hi, 20);
+}
+
 // A LAMMPS text dump as `dump custom ... id type x y z radius` writes it (items in the manual's
 // order, with an optional UNITS item, which is skipped).
 TEST(ReadPacking, LammpsDumpWithItsBoxAndRadii) {
@@ -216,18 +236,7 @@ TEST(ReadPacking, LammpsDumpWithItsBoxAndRadii) {
       "3 1 3.1 0.9 1.6 0.5 0.1\n"
       "1 1 -0.2 5.6 7.9 0.5 0\n"
       "2 2 1 1 0.5 0.5 -2\n");
-  EXPECT_EQ(p.format, "lammps-dump");
-  EXPECT_EQ(p.type, (std::vector<std::string>{"1", "1", "2"}));
-  ASSERT_EQ(p.positions.size(), 3u);
-  EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));  // file order, not id order
-  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
-  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
-  EXPECT_EQ(p.line, (std::vector<int>{12, 13, 14}));
-  ASSERT_TRUE(p.lattice);
-  EXPECT_EQ(p.lattice->x_hi, 5);
-  EXPECT_EQ(p.lattice->y_lo, -1);
-  EXPECT_EQ(p.lattice->y_hi, 7);
-  EXPECT_EQ(p.lattice->z_hi, 20);
+  expect_the_three_lammps_grains(p, "lammps-dump", {12, 13, 14});
 }
 
 TEST(ReadPacking, LammpsDumpScaledOrUnwrappedCoordinatesAndDiameters) {
@@ -301,16 +310,7 @@ TEST(ReadPacking, LammpsDataFileWithItsBoxAndDiameters) {
       "Velocities\n"
       "\n"
       "3 0 0 0 0 0 0\n1 0 0 0 0 0 0\n2 0 0 0 0 0 0\n");
-  EXPECT_EQ(p.format, "lammps-data");
-  EXPECT_EQ(p.type, (std::vector<std::string>{"1", "1", "2"}));
-  ASSERT_EQ(p.positions.size(), 3u);
-  EXPECT_EQ(p.positions[0], (Vec3{3.1, 0.9, 1.6}));
-  EXPECT_EQ(p.positions[1], (Vec3{-0.2, 5.6, 7.9}));
-  EXPECT_EQ(p.radius, (std::vector<double>{0.5, 0.5, 0.5}));
-  EXPECT_EQ(p.line, (std::vector<int>{17, 18, 19}));
-  ASSERT_TRUE(p.lattice);
-  EXPECT_EQ(p.lattice->y_lo, -1);
-  EXPECT_EQ(p.lattice->z_hi, 20);
+  expect_the_three_lammps_grains(p, "lammps-data", {17, 18, 19});
   // Atomic rows without the style comment; an unknown style and a wrong count are refused.
   const std::string head = "comment\n2 atoms\n0 2 xlo xhi\n0 2 ylo yhi\n0 2 zlo zhi\n";
   const Packing a = read_packing(head + "Atoms\n\n1 1 0.5 0.5 0.5\n2 1 1.5 1.5 1.5\n");
