@@ -22,10 +22,10 @@ struct Contact {
   engine::Vec3 point;      // contact point: the midpoint of the centres, in i's (unwrapped) frame
 };
 
-// Every pair of grains closer than `diameter` (minimum image in x and y, periods side_x and side_y),
-// between
-// two mobile grains ([0, n_mobile)) or a mobile and a frozen one ([n_mobile, all.size())); pairs
-// of frozen grains carry no force that the pack feels and are left out. Ordered by (i, j).
+// Every pair of grains closer than `diameter` (minimum image in x and y, periods side_x and
+// side_y), between two mobile grains ([0, n_mobile)) or a mobile and a frozen one ([n_mobile,
+// all.size())); pairs of frozen grains carry no force that the pack feels and are left out.
+// Ordered by (i, j).
 // The force is the elastic normal part k_n delta of the contact law (PHYSICS.md §2): at rest the
 // dashpot term -m_eff gamma_n v_n vanishes with the velocities, and the tangential (friction)
 // force is not a normal force. Throws std::invalid_argument for a side < 2 diameter (a pair could

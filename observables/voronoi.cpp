@@ -472,9 +472,9 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, doub
   }
   VoronoiCells out;
   if (generators.empty()) return out;
-  // A set much sparser than its box is thin: its cells reach across many periods (or between the
-  // walls many times), and the images they need grow as the cube of the ratio (a grain in a
-  // 1 x 1 x 128 box: 4 s and 200 MB). Refused beyond 4 times the smallest extent (1 s at 4).
+  // A set much sparser than its box: its cells reach across many periods (or between the walls
+  // many times), and the images they need grow as the cube of the ratio. Refused beyond 4 times
+  // the smallest extent, before any work (the budgets below bound what gets past).
   {
     const double extent = std::min({side_x, side_y, z_hi - z_lo});
     const double volume = side_x * side_y * (z_hi - z_lo);
@@ -506,8 +506,8 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, doub
     gen.on_wall[i] = !gen.periodic_z && (z == z_lo || z == z_hi);
   }
   const ImageIndex index(gen);
-  // A packing's tessellation holds about twice its generators (the settled bed: 3173 points for
-  // 1883 grains); a set that leaves most of its box empty needs images without end.
+  // A packing's tessellation holds about twice its generators (the settled bed: 3166 points for
+  // 1671 generators); a set that leaves most of its box empty needs images without end.
   const std::size_t budget = std::max<std::size_t>(100000, 100 * generators.size());
   double margin = m;
   // Between walls, the mirror images of the lowest and highest generators close the hull of T
@@ -517,6 +517,8 @@ VoronoiCells voronoi_cells(std::span<const Vec3> generators, double side_x, doub
   if (!gen.periodic_z) {
     double lowest = gen.at[0].z, highest = gen.at[0].z;
     for (const Vec3& g : gen.at) lowest = std::min(lowest, g.z), highest = std::max(highest, g.z);
+    // Only gaps wider than the usual margin widen it (a little more than the gap: the mirror
+    // image lies 2 gaps from its generator, 1 gap beyond the wall).
     margin_z = std::max({m, 1.01 * (highest > z_hi - m ? 0.0 : z_hi - highest),
                          1.01 * (lowest < z_lo + m ? 0.0 : lowest - z_lo)});
   }
