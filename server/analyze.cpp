@@ -349,11 +349,33 @@ std::string_view item_of(std::string_view l) {
 // items TIMESTEP, NUMBER OF ATOMS, BOX BOUNDS (orthogonal, x and y periodic: pp pp) and ATOMS with
 // x y z, xu yu zu (unwrapped) or xs ys zs / xsu ysu zsu (scaled by the box), and radius or
 // diameter when written; other items and columns are skipped.
-void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p) {
+void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p,
+                      std::string_view want) {
   p.format = "lammps-dump";
   std::optional<long long> count;
   std::optional<long long> timestep;
   int count_line = 0;
+  // A chosen frame of several: its TIMESTEP item is where the reading starts, the next one ends it.
+  const bool chosen = !want.empty();
+  if (chosen) {
+    const std::optional<long long> step = want == "last" ? std::nullopt : to_integer(want);
+    if (want != "last" && !step)
+      throw std::invalid_argument("--timestep needs a whole number or 'last', got '" + std::string(want) + "'");
+    std::optional<std::size_t> start;
+    std::string seen;
+    for (std::size_t i = k; i + 1 < lines.size(); ++i) {
+      if (!starts_with_item(lines[i].text) || item_of(lines[i].text) != "TIMESTEP") continue;
+      const auto f = fields(lines[i + 1].text);
+      const auto t = f.size() == 1 ? to_integer(f[0]) : std::nullopt;
+      if (!t) continue;  // reported when that frame is read
+      if (!step || *t == *step) start = i;
+      if (seen.size() < 200) seen += (seen.empty() ? "" : ", ") + std::to_string(*t);
+    }
+    if (!start)
+      throw InputError(0, "no frame at timestep " + std::string(want) + " (the dump has " +
+                              (seen.empty() ? std::string("none") : seen) + ")");
+    k = *start;
+  }
   auto next_value_line = [&](std::size_t& i, const char* item) -> const Line& {
     ++i;
     if (i >= lines.size() || starts_with_item(lines[i].text))
@@ -370,11 +392,12 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p)
                                      : "expected an ITEM: line of a LAMMPS dump, got " + quoted(l.text));
     const std::string_view item = item_of(l.text);
     if (item == "TIMESTEP") {
+      if (timestep && chosen) break;  // the chosen frame ends here
       if (timestep)
         throw InputError(l.number, "a second frame starts here (the file's frame at timestep " +
                                        std::to_string(*timestep) +
-                                       " came first); analyze reads one packing (keep one frame "
-                                       "of the dump)");
+                                       " came first); analyze reads one packing: choose one with "
+                                       "--timestep T or --timestep last");
       const Line& v = next_value_line(k, "TIMESTEP");
       timestep = to_integer(fields(v.text).empty() ? std::string_view{} : fields(v.text)[0]);
       if (!timestep) throw InputError(v.number, "the TIMESTEP is not an integer: " + quoted(v.text));
@@ -678,16 +701,18 @@ void check_separations(const Packing& p, const std::vector<Vec3>& pos, double lx
 
 // --- reading -----------------------------------------------------------------------------------
 
-Packing read_packing(std::string_view text) {
+Packing read_packing(std::string_view text, std::string_view timestep) {
   Packing p;
   const std::vector<Line> lines = split_lines(text);
   std::size_t k = 0;
   while (k < lines.size() && blank_or_comment(lines[k].text)) ++k;
   if (k == lines.size()) throw InputError(0, "the file holds no grains");
   if (starts_with_item(lines[k].text)) {
-    read_lammps_dump(lines, k, p);
+    read_lammps_dump(lines, k, p, timestep);
     return p;
   }
+  if (!timestep.empty())
+    throw InputError(0, "--timestep chooses a frame of a LAMMPS dump; this file is not one");
   if (is_lammps_data(lines)) {
     read_lammps_data(lines, p);
     return p;
@@ -1092,6 +1117,7 @@ double flag_number(const std::string& flag, const std::string& v) {
 
 int analyze_command(const std::vector<std::string>& args) {
   std::optional<std::string> path, csv;
+  std::string timestep;
   Options opt;
   bool observe_given = false;
   auto values = [&](std::size_t& k, const std::string& flag, std::size_t count, const char* names) {
@@ -1120,6 +1146,9 @@ int analyze_command(const std::vector<std::string>& args) {
       const double v = flag_number(a, values(k, a, 1, a == "--diameter" ? "D" : "KN")[0]);
       if (!(v > 0)) throw std::invalid_argument(a + " must be positive");
       (a == "--diameter" ? opt.diameter : opt.stiffness) = v;
+    } else if (a == "--timestep") {
+      timestep = values(k, a, 1, "T|last")[0];
+      if (timestep.empty()) throw std::invalid_argument("--timestep needs a whole number or 'last'");
     } else if (a == "--frozen-type") {
       const std::string list = values(k, a, 1, "T[,T...]")[0];
       for (std::size_t i = 0;;) {
@@ -1158,7 +1187,7 @@ int analyze_command(const std::vector<std::string>& args) {
   Packing packing;
   Result result;
   try {
-    packing = read_packing(text);
+    packing = read_packing(text, timestep);
     result = analyze(packing, opt);
   } catch (const InputError& e) {
     std::cerr << "taplab analyze: " << *path << ": " << e.what() << '\n';

@@ -51,10 +51,12 @@ struct Packing {
 // radius:R:1 and frozen:I:1 or frozen:L:1 honoured), Lattice= (a diagonal cell) with an optional
 // Origin=, pbc= (x and y must be periodic). A LAMMPS text dump (first line `ITEM: ...`): BOX
 // BOUNDS (orthogonal, pp pp in x and y), ATOMS with x y z, xu yu zu, xs ys zs or xsu ysu zsu and
-// radius or diameter if present. One frame only. A LAMMPS data file (a header with `N atoms`):
-// the header's xlo xhi ylo yhi zlo zhi and the Atoms section's x y z by its atom style (sphere:
-// the diameter too). Throws InputError naming the line.
-Packing read_packing(std::string_view text);
+// radius or diameter if present. A LAMMPS data file (a header with `N atoms`): the header's xlo
+// xhi ylo yhi zlo zhi and the Atoms section's x y z by its atom style (sphere: the diameter too).
+// One frame: `timestep` chooses one of a LAMMPS dump's frames ("last" or its TIMESTEP); empty,
+// the file must hold one. Throws InputError naming the line, std::invalid_argument for a
+// `timestep` that is neither a whole number nor "last".
+Packing read_packing(std::string_view text, std::string_view timestep = {});
 
 // The observables `analyze` knows, in the order they are reported.
 struct ObservableInfo {

@@ -256,6 +256,25 @@ TEST(ReadPacking, LammpsDumpScaledOrUnwrappedCoordinatesAndDiameters) {
   EXPECT_EQ(u.radius, (std::vector<double>{0.4}));
 }
 
+TEST(ReadPacking, LammpsDumpOfSeveralFramesReadsTheChosenOne) {
+  auto frame = [](int step, double z) {
+    return "ITEM: TIMESTEP\n" + std::to_string(step) +
+           "\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp ff\n0 2\n0 2\n0 4\nITEM: ATOMS id x y z\n1 1 1 " +
+           shortest(z) + "\n";
+  };
+  const std::string dump = frame(0, 3.5) + frame(500, 2.5) + frame(1000, 1.5);
+  EXPECT_EQ(read_packing(dump, "last").positions.at(0).z, 1.5);
+  EXPECT_EQ(read_packing(dump, "500").positions.at(0).z, 2.5);
+  EXPECT_EQ(read_packing(dump, "0").positions.at(0).z, 3.5);
+  const std::string missing = input_error([&] { read_packing(dump, "700"); }).what();
+  EXPECT_NE(missing.find("no frame at timestep 700 (the dump has 0, 500, 1000)"), std::string::npos) << missing;
+  const std::string one = input_error([&] { read_packing(dump); }).what();
+  EXPECT_NE(one.find("--timestep"), std::string::npos) << one;
+  EXPECT_THROW(read_packing(dump, "soon"), std::invalid_argument);
+  const std::string plain = input_error([&] { read_packing("1 1 1\n", "last"); }).what();
+  EXPECT_NE(plain.find("not one"), std::string::npos) << plain;
+}
+
 TEST(ReadPacking, LammpsDumpErrorsNameTheLine) {
   const std::string head = "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ATOMS\n2\n";
   const std::string box = "ITEM: BOX BOUNDS pp pp ff\n0 2\n0 2\n0 2\n";
