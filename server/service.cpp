@@ -27,6 +27,7 @@
 #include "server/log.hpp"
 #include "server/observe.hpp"
 #include "server/results.hpp"
+#include "server/utf8.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -54,7 +55,9 @@ store::Store& reader(const std::string& path) {
 
 void reply(httplib::Response& rs, int code, const json& body) {
   rs.status = code;
-  rs.set_content(body.dump(2) + "\n", "application/json");
+  // A string that is not UTF-8 (echoed from a request, or stored before bodies were checked)
+  // comes out with U+FFFD in its place: never a 500 from the reply itself.
+  rs.set_content(body.dump(2, ' ', false, json::error_handler_t::replace) + "\n", "application/json");
 }
 
 void error_reply(httplib::Response& rs, int code, const std::string& error,
@@ -451,6 +454,10 @@ void Service::routes() {
     // `taplab validate` reads it, so that duplicate keys and numbers beyond a double (1e999) are
     // reported as invalid fields: json::parse + scene_from_json accepted the first silently and
     // let the second escape as a 500.
+    if (const std::size_t bad = utf8::first_malformed(rq.body); bad != rq.body.size())
+      return error_reply(rs, 400, "body is not UTF-8",
+                         "byte " + std::to_string(bad) + " is not part of a well-formed UTF-8 sequence "
+                         "(RFC 8259: JSON text is UTF-8)");
     if (!json::accept(rq.body)) {
       std::string detail = "the body is not a JSON document";
       try {

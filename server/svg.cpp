@@ -8,6 +8,8 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "server/utf8.hpp"
+
 namespace taplab::server::svg {
 
 namespace {
@@ -391,24 +393,12 @@ std::string escape(std::string_view text) {
       ++i;
       continue;
     }
-    // A multi-byte UTF-8 sequence: copied when well formed (shortest form, no surrogates, not
-    // U+FFFE or U+FFFF, at most U+10FFFF), otherwise one U+FFFD for its first byte.
-    int len = c >= 0xF0 ? 4 : c >= 0xE0 ? 3 : c >= 0xC2 ? 2 : 0;
-    if (c > 0xF4) len = 0;
-    std::uint32_t cp = len == 4 ? c & 0x07u : len == 3 ? c & 0x0Fu : c & 0x1Fu;
-    bool ok = len > 0 && i + len <= n;
-    for (int k = 1; ok && k < len; ++k) {
-      ok = (s[i + k] & 0xC0) == 0x80;
-      cp = (cp << 6) | (s[i + k] & 0x3Fu);
-    }
-    if (ok) {
-      const std::uint32_t smallest = len == 4 ? 0x10000 : len == 3 ? 0x800 : 0x80;
-      ok = cp >= smallest && cp <= 0x10FFFF && !(cp >= 0xD800 && cp <= 0xDFFF) && cp != 0xFFFE &&
-           cp != 0xFFFF;
-    }
-    if (ok) {
-      out.append(text.substr(i, len));
-      i += len;
+    // A multi-byte UTF-8 sequence: copied when well formed (utf8::at) and not U+FFFE or U+FFFF
+    // (not XML characters), otherwise one U+FFFD for its first byte.
+    const utf8::Sequence q = utf8::at(text, i);
+    if (q.length > 1 && q.code != 0xFFFE && q.code != 0xFFFF) {
+      out.append(text.substr(i, static_cast<std::size_t>(q.length)));
+      i += static_cast<std::size_t>(q.length);
     } else {
       out += kReplacement;
       ++i;

@@ -62,6 +62,24 @@ TEST(HttpJobs, BodyThatIsNotJsonIs400) {
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);  // nothing was created
 }
 
+TEST(HttpJobs, BodyThatIsNotUtf8Is400NamingTheByte) {
+  LiveService svc(serve_options(1));
+  // A string field holding bytes that are no UTF-8 (it was a 500: the reply echoing them could
+  // not be written as JSON), an overlong '/', and a lone surrogate.
+  for (const std::string body : {std::string("{\"grains\": {\"count\": \"\xff\xfe\"}}"),
+                                 std::string("{\"name\": \"\xc0\xaf\"}"),
+                                 std::string("{\"name\": \"\xed\xa0\x80\"}")}) {
+    const Reply r = http_post(svc.port(), "/v1/jobs", body);
+    EXPECT_EQ(r.status, 400) << r.body;
+    EXPECT_EQ(r.doc.value("error", ""), "body is not UTF-8") << r.body;
+    EXPECT_NE(r.doc.value("detail", "").find("byte "), std::string::npos) << r.body;
+  }
+  // Well-formed UTF-8 in an invalid field is a scene error, echoed intact.
+  const Reply ok = http_post(svc.port(), "/v1/jobs", "{\"grains\": {\"count\": \"\xce\xa6\"}}");
+  EXPECT_EQ(ok.status, 422) << ok.body;
+  EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);
+}
+
 TEST(HttpJobs, InvalidSceneIs422ListingEveryProblemWithItsPointer) {
   LiveService svc(serve_options(1));
   const json bad = {{"grains", {{"count", -5}}},
