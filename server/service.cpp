@@ -431,9 +431,18 @@ void Service::routes() {
     const bool unmatched = rs.status == 404 && rq.matches.empty();
     metrics_.http_request(unmatched ? "unmatched" : route_of(rq.path), rs.status);
   });
-  svr.set_error_handler([](const httplib::Request& rq, httplib::Response& rs) {
+  svr.set_error_handler([this](const httplib::Request& rq, httplib::Response& rs) {
     if (!rs.body.empty()) return;
-    if (rs.status == 413) error_reply(rs, 413, "body too large", "the scene exceeds the limit");
+    // A form-encoded body (curl -d's default) meets the HTTP library's own limit for forms,
+    // 8 KB, long before the scene limit: say how to send it instead.
+    if (rs.status == 413 && rq.get_header_value("Content-Type").rfind("application/x-www-form-urlencoded", 0) == 0)
+      error_reply(rs, 413, "body too large",
+                  "a form-encoded body is limited to " + std::to_string(CPPHTTPLIB_FORM_URL_ENCODED_PAYLOAD_MAX_LENGTH) +
+                      " bytes by the HTTP library: send the scene as JSON (curl -H 'Content-Type: "
+                      "application/json' --data-binary @scene.json)");
+    else if (rs.status == 413)
+      error_reply(rs, 413, "body too large",
+                  "the scene exceeds the limit of " + std::to_string(opt_.max_body_bytes) + " bytes");
     else if (rs.status == 404) error_reply(rs, 404, "not found", rq.method + " " + rq.path);
     else error_reply(rs, rs.status, "error", "HTTP " + std::to_string(rs.status));
   });

@@ -120,8 +120,19 @@ TEST(HttpJobs, BodyOverTheLimitIs413) {
   const Reply r = http_post(svc.port(), "/v1/jobs", body);
   EXPECT_EQ(r.status, 413) << r.body;
   EXPECT_EQ(r.doc.value("error", ""), "body too large");
+  EXPECT_NE(r.doc.value("detail", "").find("limit of 512 bytes"), std::string::npos) << r.body;
   // Under the limit it is accepted.
   EXPECT_EQ(http_post(svc.port(), "/v1/jobs", tiny_scene(1).dump()).status, 201);
+}
+
+TEST(HttpJobs, AFormEncodedSceneOverTheFormLimitIsToldToComeAsJson) {
+  LiveService svc(serve_options(1));
+  std::string body = tiny_scene(1).dump();
+  body.insert(1, std::string(10000, ' '));  // a valid scene, over the library's 8 KB for forms
+  const Reply r = http_post(svc.port(), "/v1/jobs", body, "application/x-www-form-urlencoded");
+  EXPECT_EQ(r.status, 413) << r.body;
+  EXPECT_NE(r.doc.value("detail", "").find("Content-Type: application/json"), std::string::npos) << r.body;
+  EXPECT_EQ(http_post(svc.port(), "/v1/jobs", body).status, 201);  // the same scene as JSON
 }
 
 TEST(HttpJobs, FullQueueIs503) {
