@@ -120,6 +120,14 @@ double coordinate(std::string_view token, int line, int field, const char* what)
   return *v;
 }
 
+// A grain's size column (a radius, or a diameter, halved), which must be a positive number.
+void add_radius(Packing& p, std::string_view token, int line, int field, bool diameter) {
+  const char* what = diameter ? "diameter" : "radius";
+  const double v = coordinate(token, line, field, what);
+  if (!(v > 0)) throw InputError(line, std::string("the ") + what + " must be positive, got " + number(v));
+  p.radius.push_back(diameter ? 0.5 * v : v);
+}
+
 // --- plain and XYZ rows ------------------------------------------------------------------------
 
 // `x y z` or `species x y z`; false when the line is not a row at all (an XYZ comment line). In
@@ -245,7 +253,8 @@ bool logical(std::string_view t, bool& value) {
 }
 
 void read_extxyz_header(std::string_view header, int line, Packing& p, std::vector<Column>& cols,
-                        const Column*& pos, const Column*& radius, const Column*& frozen) {
+                        const Column*& pos, const Column*& radius, const Column*& frozen,
+                        const Column*& species) {
   std::optional<std::vector<double>> lattice, origin;
   std::optional<std::string> pbc;
   for (const auto& [key, value] : header_pairs(header, line)) {
@@ -260,6 +269,7 @@ void read_extxyz_header(std::string_view header, int line, Packing& p, std::vect
     if (c.name == "pos") pos = &c;
     if (c.name == "radius" || c.name == "radii") radius = &c;
     if (c.name == "frozen") frozen = &c;
+    if (c.name == "species" && c.count == 1) species = &c;
   }
   if (!pos) throw InputError(line, "Properties= has no pos column (pos:R:3)");
   if (pos->type != 'R' || pos->count != 3)
@@ -294,11 +304,8 @@ void read_extxyz_header(std::string_view header, int line, Packing& p, std::vect
 }
 
 void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols, const Column& pos,
-                const Column* radius, const Column* frozen, Packing& p) {
+                const Column* radius, const Column* frozen, const Column* species, Packing& p) {
   const auto f = fields(text);
-  const Column* species = nullptr;
-  for (const auto& c : cols)
-    if (c.name == "species" && c.count == 1) species = &c;
   const int want = cols.back().offset + cols.back().count;
   if (static_cast<int>(f.size()) != want)
     throw InputError(line, "Properties= describes " + std::to_string(want) + " fields, the row has " +
@@ -308,12 +315,8 @@ void extxyz_row(std::string_view text, int line, const std::vector<Column>& cols
          coordinate(f[pos.offset + 2], line, pos.offset + 3, "pos z")};
   p.positions.push_back(x);
   p.line.push_back(line);
-  if (species && static_cast<int>(f.size()) > species->offset) p.type.emplace_back(f[species->offset]);
-  if (radius) {
-    const double r = coordinate(f[radius->offset], line, radius->offset + 1, "radius");
-    if (!(r > 0)) throw InputError(line, "the radius must be positive, got " + number(r));
-    p.radius.push_back(r);
-  }
+  if (species) p.type.emplace_back(f[species->offset]);
+  if (radius) add_radius(p, f[radius->offset], line, radius->offset + 1, false);
   if (frozen) {
     const std::string_view t = f[frozen->offset];
     bool value = false;
@@ -399,7 +402,8 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p,
                                        " came first); analyze reads one packing: choose one with "
                                        "--timestep T or --timestep last");
       const Line& v = next_value_line(k, "TIMESTEP");
-      timestep = to_integer(fields(v.text).empty() ? std::string_view{} : fields(v.text)[0]);
+      const auto f = fields(v.text);
+      timestep = f.empty() ? std::nullopt : to_integer(f[0]);
       if (!timestep) throw InputError(v.number, "the TIMESTEP is not an integer: " + quoted(v.text));
     } else if (item == "NUMBER OF ATOMS") {
       const Line& v = next_value_line(k, "NUMBER OF ATOMS");
@@ -476,12 +480,7 @@ void read_lammps_dump(const std::vector<Line>& lines, std::size_t k, Packing& p,
         p.positions.push_back(x);
         p.line.push_back(r.number);
         if (ct >= 0) p.type.emplace_back(f[ct]);
-        if (cr >= 0) {
-          const double v = coordinate(f[cr], r.number, cr + 1, diameter ? "diameter" : "radius");
-          if (!(v > 0)) throw InputError(r.number, std::string("the ") + (diameter ? "diameter" : "radius") +
-                                                       " must be positive, got " + number(v));
-          p.radius.push_back(diameter ? 0.5 * v : v);
-        }
+        if (cr >= 0) add_radius(p, f[cr], r.number, cr + 1, diameter);
       }
     } else {
       // Another item (UNITS, TIME, ...): its value lines are skipped.
@@ -615,11 +614,7 @@ void read_lammps_data(const std::vector<Line>& lines, Packing& p) {
                              coordinate(f[x0 + 2], r->number, x0 + 3, "z")});
       p.line.push_back(r->number);
       p.type.emplace_back(f[type]);
-      if (diameter >= 0) {
-        const double dm = coordinate(f[diameter], r->number, diameter + 1, "diameter");
-        if (!(dm > 0)) throw InputError(r->number, "the diameter must be positive, got " + number(dm));
-        p.radius.push_back(0.5 * dm);
-      }
+      if (diameter >= 0) add_radius(p, f[diameter], r->number, diameter + 1, true);
     }
   }
   if (!atoms) throw InputError(0, "the data file has no Atoms section");
@@ -734,14 +729,14 @@ Packing read_packing(std::string_view text, std::string_view timestep) {
   ++k;
   // The line after the count: an extended XYZ header, an XYZ comment, or already a row.
   std::vector<Column> cols;
-  const Column *pos = nullptr, *radius = nullptr, *frozen = nullptr;
+  const Column *pos = nullptr, *radius = nullptr, *frozen = nullptr, *species = nullptr;
   bool extended = false;
   if (k < lines.size()) {
     const std::string l = lower(lines[k].text);
     if (l.find("properties=") != std::string::npos || l.find("lattice=") != std::string::npos) {
       extended = true;
       p.format = "extxyz";
-      read_extxyz_header(lines[k].text, lines[k].number, p, cols, pos, radius, frozen);
+      read_extxyz_header(lines[k].text, lines[k].number, p, cols, pos, radius, frozen, species);
       ++k;
     } else if (!blank_or_comment(lines[k].text) &&
                plain_row(lines[k].text, lines[k].number, p, false)) {
@@ -763,7 +758,7 @@ Packing read_packing(std::string_view text, std::string_view timestep) {
       throw InputError(l.number, "more rows than the count " + std::to_string(*count) +
                                      " on line " + std::to_string(count_line));
     }
-    if (extended) extxyz_row(l.text, l.number, cols, *pos, radius, frozen, p);
+    if (extended) extxyz_row(l.text, l.number, cols, *pos, radius, frozen, species, p);
     else plain_row(l.text, l.number, p, true, p.format == "xyz");
   }
   if (static_cast<long long>(p.positions.size()) != *count)
