@@ -86,7 +86,7 @@ bench_threads() {
   local s=$1 steps=$2 mobile i k a b ta tb ca cb ha hb tc pids hashes="" m1 mn mr mc me distinct
   local cpus cpu pinned tp cc mcc mce l tl ml mle
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
-  echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads (taplab)"
+  echo "Threads: $s, $steps steps, $RUNS runs each, alternating 1 and $THREADS_MAX threads, the order swapped every run (taplab)"
   cpus=$(allowed_cpus "$THREADS_MAX")
   printf '  %-3s | %-8s %-8s %-11s %-16s | %-8s %-8s %-11s %-16s | %-8s %-8s | %-8s %-7s %-10s %-8s %-11s | %-13s %-6s %s\n' run \
     1thr_s cpu_s wall_p-s/s state_hash "${THREADS_MAX}thr_s" cpu_s wall_p-s/s state_hash "${THREADS_MAX}x1_s" \
@@ -94,8 +94,16 @@ bench_threads() {
   : > "$WORK/$s.t1"; : > "$WORK/$s.tn"; : > "$WORK/$s.tr"; : > "$WORK/$s.tc"; : > "$WORK/$s.te"
   : > "$WORK/$s.tcc"; : > "$WORK/$s.tce"; : > "$WORK/$s.tl"; : > "$WORK/$s.tle"
   for i in $(seq 1 "$RUNS"); do
-    a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
-    b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+    # Odd runs time 1 thread first, even runs N threads first: on this kind of host the second of
+    # two back-to-back runs can be served a few per cent differently from the first, and a fixed
+    # order would put that into every speed-up.
+    if [ $((i % 2)) = 1 ]; then
+      a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
+      b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+    else
+      b=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads "$THREADS_MAX")
+      a=$("$BIN" run "$s" "$steps" --dir "$WORK" --threads 1)
+    fi
     pids=""
     for k in $(seq 1 "$THREADS_MAX"); do
       "$BIN" run "$s" "$steps" --dir "$WORK" --threads 1 > "$WORK/$s.copy$k" &

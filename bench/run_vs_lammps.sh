@@ -125,20 +125,29 @@ echo
 for s in bed_1600 bed_6400; do
   if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
-  echo "Timing: $s, $steps steps, $mobile mobile grains, $RUNS runs each, alternating taplab, LAMMPS"
+  echo "Timing: $s, $steps steps, $mobile mobile grains, $RUNS runs each, alternating taplab and LAMMPS, the order swapped every run"
   printf '  %-3s | %-8s %-11s %-6s %-11s %-3s | %-8s %-11s %-6s %-11s %-3s\n' run \
     taplab_s wall_p-s/s cpu% cpu_p-s/s nb lammps_s wall_p-s/s cpu% cpu_p-s/s nb
   for k in taplab.wall taplab.cpu lammps.wall lammps.cpu; do : > "$WORK/$s.$k"; done
   for i in $(seq 1 "$RUNS"); do
-    line=$("$BIN" run "$s" "$steps" --dir "$WORK")
+    log="$s.lammps-run$i.log"
+    # Odd runs time taplab first, even runs LAMMPS first: the second of two back-to-back runs
+    # can be served a few per cent differently on a shared host, and a fixed order would put
+    # that into every ratio.
+    if [ $((i % 2)) = 1 ]; then
+      line=$("$BIN" run "$s" "$steps" --dir "$WORK")
+      (cd "$WORK" && lmp -in "$s.in" -var steps "$steps" -var dump "$s-lammps-timing.dump" \
+         -log "$log" -screen none)
+    else
+      (cd "$WORK" && lmp -in "$s.in" -var steps "$steps" -var dump "$s-lammps-timing.dump" \
+         -log "$log" -screen none)
+      line=$("$BIN" run "$s" "$steps" --dir "$WORK")
+    fi
     t_s=$(field seconds <<< "$line")
     t_cpu=$(field cpu_seconds <<< "$line")
     t_nb=$(field neighbor_builds <<< "$line")
     rate "$steps" "$mobile" "$t_s" >> "$WORK/$s.taplab.wall"; echo >> "$WORK/$s.taplab.wall"
     rate "$steps" "$mobile" "$t_cpu" >> "$WORK/$s.taplab.cpu"; echo >> "$WORK/$s.taplab.cpu"
-    log="$s.lammps-run$i.log"
-    (cd "$WORK" && lmp -in "$s.in" -var steps "$steps" -var dump "$s-lammps-timing.dump" \
-       -log "$log" -screen none)
     l_s=$(awk '/^Loop time of/ {print $4}' "$WORK/$log")
     l_pct=$(awk '/% CPU use/ {sub("%", "", $1); print $1}' "$WORK/$log")
     l_cpu=$(awk -v t="$l_s" -v p="$l_pct" 'BEGIN {print t * p / 100}')
