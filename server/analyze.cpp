@@ -12,6 +12,7 @@
 #include <map>
 #include <numbers>
 #include <numeric>
+#include <set>
 #include <sstream>
 #include <tuple>
 
@@ -1393,58 +1394,58 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options) 
   if (asked("forces")) series["coordination"] = column("/forces/coordination/mean");
   if (!displacements && !heterogeneity) return out;
 
-  // Grains matched by id, in the first frame's row order.
+  // Grains matched by id: the grains in every frame (a run that inserts or removes grains keeps
+  // the others), ranked by id so that the rows' order in the file changes nothing.
   const Packing& first = frames.front();
-  const std::size_t n = first.positions.size();
   if (frames.size() < 2)
     throw InputError(0, std::string(displacements ? "displacements" : "heterogeneity") +
                             " need two frames or more; the dump has one");
+  std::size_t n = first.positions.size();
+  std::size_t partial = 0;  // grains (ids) in some frames only, left out
   std::vector<std::vector<std::size_t>> row(frames.size());  // row[f][i]: grain i's row in frame f
-  {
-    std::map<long long, std::size_t> first_rows;
-    if (first.id.empty() && first.format != "lammps-dump") {
-      // An XYZ trajectory has no ids: its rows keep their grains (as ASE and OVITO write them).
-      for (std::size_t f = 0; f < frames.size(); ++f) {
-        if (frames[f].positions.size() != n)
-          throw InputError(0, frame_name(f) + " has " + std::to_string(frames[f].positions.size()) +
-                                  " grains, the first " + std::to_string(n) +
-                                  ": displacements need the same grains in every frame");
-        row[f].resize(n);
-        std::iota(row[f].begin(), row[f].end(), std::size_t{0});
-      }
-    } else if (first.id.size() != n) {
-      throw InputError(0, "displacements match grains by the dump's id column (a dump's rows come in any "
-                          "order); ITEM: ATOMS has none");
+  if (first.id.empty() && first.format != "lammps-dump") {
+    // An XYZ trajectory has no ids: its rows keep their grains (as ASE and OVITO write them).
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      if (frames[f].positions.size() != n)
+        throw InputError(0, frame_name(f) + " has " + std::to_string(frames[f].positions.size()) +
+                                " grains, the first " + std::to_string(n) +
+                                ": an XYZ trajectory's grains are matched by row, so every frame needs the same "
+                                "grains (a LAMMPS dump with an id column can differ)");
+      row[f].resize(n);
+      std::iota(row[f].begin(), row[f].end(), std::size_t{0});
     }
-    // Grain i is the i-th smallest id, so that the rows' order in the file changes nothing.
-    for (std::size_t r = 0; r < first.id.size(); ++r)
-      if (!first_rows.emplace(first.id[r], r).second)
-        throw InputError(first.line[r], "id " + std::to_string(first.id[r]) + " appears twice in " + frame_name(0));
-    std::size_t rank = 0;
-    for (auto& [id, r] : first_rows) r = rank++;
-    for (std::size_t f = 0; f < frames.size() && !first.id.empty(); ++f) {
+  } else {
+    std::vector<std::map<long long, std::size_t>> rows_of(frames.size());  // id -> row, per frame
+    for (std::size_t f = 0; f < frames.size(); ++f) {
       const Packing& p = frames[f];
       if (p.id.size() != p.positions.size())
-        throw InputError(0, frame_name(f) + " has no id column");
-      if (p.positions.size() != n)
-        throw InputError(0, frame_name(f) + " has " + std::to_string(p.positions.size()) + " grains, the first " +
-                                std::to_string(n) + ": displacements need the same grains in every frame");
-      row[f].assign(n, n);
-      for (std::size_t k = 0; k < n; ++k) {
-        const auto it = first_rows.find(p.id[k]);
-        if (it == first_rows.end())
-          throw InputError(p.line[k], "id " + std::to_string(p.id[k]) + " of " + frame_name(f) +
-                                          " is not in the first frame");
-        if (row[f][it->second] != n)
+        throw InputError(0, f == 0 ? "displacements match grains by the dump's id column (a dump's rows come in "
+                                     "any order); ITEM: ATOMS has none"
+                                   : frame_name(f) + " has no id column");
+      for (std::size_t k = 0; k < p.id.size(); ++k)
+        if (!rows_of[f].emplace(p.id[k], k).second)
           throw InputError(p.line[k], "id " + std::to_string(p.id[k]) + " appears twice in " + frame_name(f));
-        row[f][it->second] = k;
-      }
+    }
+    std::vector<long long> common;  // in increasing id
+    std::set<long long> seen;
+    for (const auto& ids : rows_of)
+      for (const auto& [id, k] : ids) seen.insert(id);
+    for (const auto& [id, k] : rows_of.front())
+      if (std::all_of(rows_of.begin(), rows_of.end(), [&](const auto& ids) { return ids.count(id) > 0; }))
+        common.push_back(id);
+    n = common.size();
+    partial = seen.size() - n;
+    if (n == 0) throw InputError(0, "no id is in every frame: no grain to follow");
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      row[f].resize(n);
+      for (std::size_t i = 0; i < n; ++i) row[f][i] = rows_of[f].at(common[i]);
     }
   }
   const Diameter dia = diameter_of(first, options);
   const double d = dia.value;
   const std::vector<bool> frozen = frozen_of(first, options);
-  const bool images = std::all_of(frames.begin(), frames.end(), [&](const Packing& p) { return p.image.size() == n; });
+  const bool images = std::all_of(frames.begin(), frames.end(),
+                                  [&](const Packing& p) { return p.image.size() == p.positions.size(); });
   // Unwrapped positions in units of d, per frame, grain i in the first frame's order.
   std::vector<std::vector<Vec3>> u(frames.size(), std::vector<Vec3>(n));
   std::vector<std::pair<double, double>> base(frames.size());  // each frame's periods [d]
@@ -1488,6 +1489,10 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options) 
   if (heterogeneity) dj["observe"].push_back("heterogeneity");
   dj["units"] = {{"length", "d"}, {"d", d}, {"d_source", dia.source}};
   dj["matching"] = first.id.empty() ? "by row order (the file has no ids)" : "by the dump's id column";
+  dj["grains"] = n;  // followed: in every frame
+  if (partial > 0)
+    dj["left_out"] = {{"grains", partial},
+                      {"why", "in some frames only (inserted or removed during the run): not followed"}};
   dj["unwrapping"] = images ? "the dump's image flags ix iy iz"
                             : "the nearest image of the position in the frame before (assumes a grain moves "
                               "less than half a period between frames)";

@@ -995,6 +995,31 @@ TEST(AnalyzeSeries, ADumpsRowOrderDoesNotMatter) {
             analyze_series(read_frames(sorted), o).at("between_frames").dump());
 }
 
+// A run that inserts and removes grains: the grains in every frame are followed, with the same
+// numbers as a trajectory of those grains alone, and the others are counted as left out.
+TEST(AnalyzeSeries, FollowsTheGrainsInEveryFrame) {
+  const Vec3 v{0.3, -0.2, 0.1};
+  const std::vector<Packing> lines = read_frames(straight_lines(4, v, true));
+  std::string kept, changing;
+  for (std::size_t f = 0; f < lines.size(); ++f) {
+    const Packing& p = lines[f];
+    std::vector<DumpRow> rows;
+    for (std::size_t k = 0; k < p.positions.size(); ++k) rows.push_back({p.id[k], p.positions[k], p.image[k]});
+    kept += dump_frame(*p.timestep, rows, true);
+    // id 1000 is there at first and then removed; id 2000 is inserted in frame 1, 3000 in frame 2
+    rows.insert(rows.begin(), DumpRow{f == 0 ? 1000 : 2000 + static_cast<long long>(f), {0.5, 0.5, 7.0}, {0, 0, 0}});
+    changing += dump_frame(*p.timestep, rows, true);
+  }
+  Options o = observe({"displacements", "heterogeneity"});
+  o.diameter = 0.5;
+  const nlohmann::json a = analyze_series(read_frames(kept), o).at("between_frames");
+  const nlohmann::json b = analyze_series(read_frames(changing), o).at("between_frames");
+  EXPECT_EQ(a.at("steps").dump(), b.at("steps").dump());
+  EXPECT_EQ(a.at("grains"), b.at("grains"));
+  EXPECT_FALSE(a.contains("left_out"));
+  EXPECT_EQ(b.at("left_out").at("grains"), static_cast<int>(lines.size()));  // 1000, 2001, 2002, ...
+}
+
 TEST(AnalyzeSeries, RefusesWhatItCannotMatch) {
   const auto said = [](const std::function<void()>& f) { return std::string(input_error(f).what()); };
   const std::vector<DumpRow> two{{1, {1, 1, 1}}, {2, {3, 3, 1}}};
@@ -1003,8 +1028,9 @@ TEST(AnalyzeSeries, RefusesWhatItCannotMatch) {
   const Options o = observe({"displacements"});
   EXPECT_NE(said([&] { analyze_series(read_frames(dump_frame(0, two, false)), o); }).find("two frames or more"),
             std::string::npos);
-  EXPECT_NE(said([&] { analyze_series(read_frames(dump_frame(0, two, false) + dump_frame(1, other, false)), o); })
-                .find("id 3 of the frame at timestep 1 is not in the first frame"),
+  const std::vector<DumpRow> none{{3, {1, 1, 1}}, {4, {3, 3, 1}}};
+  EXPECT_NE(said([&] { analyze_series(read_frames(dump_frame(0, two, false) + dump_frame(1, none, false)), o); })
+                .find("no id is in every frame"),
             std::string::npos);
   EXPECT_NE(said([&] { analyze_series(read_frames(dump_frame(0, twice, false) + dump_frame(1, two, false)), o); })
                 .find("appears twice"),
