@@ -1351,7 +1351,7 @@ Result analyze(const Packing& packing, const Options& options) {
   return result;
 }
 
-json analyze_series(const std::vector<Packing>& frames, const Options& options) {
+json analyze_series(const std::vector<Packing>& frames, const Options& options, std::ostream* per_grain) {
   if (frames.empty()) throw InputError(0, "the dump holds no frames");
   const auto asked = [&](const char* name) {
     return std::find(options.observe.begin(), options.observe.end(), name) != options.observe.end();
@@ -1366,18 +1366,43 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options) 
   json out;
   out["input"] = {{"format", frames.front().format}, {"frames", frames.size()}};
   json& reports = out["frames"] = json::array();
+  std::vector<std::string> columns;  // of the per-grain table, from the first frame
   for (std::size_t f = 0; f < frames.size(); ++f) {
     json rep;
+    Result result;
     if (!per_frame.observe.empty()) {
       try {
-        rep = analyze(frames[f], per_frame).report;
+        result = analyze(frames[f], per_frame);
       } catch (const InputError& e) {
         throw InputError(e.line(), frame_name(f) + ": " + e.message());
       }
+      rep = std::move(result.report);
+    }
+    if (per_grain) {
+      const Packing& p = frames[f];
+      if (f == 0) {
+        columns = {"frame", "timestep", "id", "x", "y", "z"};
+        columns.insert(columns.end(), result.columns.begin(), result.columns.end());
+        std::string header;
+        for (const std::string& c : columns) header += (header.empty() ? "" : ",") + c;
+        *per_grain << header << '\n';
+      }
+      const std::string lead = std::to_string(f) + ',' + std::to_string(p.timestep.value_or(static_cast<long long>(f))) + ',';
+      const bool ids = p.id.size() == p.positions.size();
+      std::string rows;
+      for (std::size_t i = 0; i < p.positions.size(); ++i) {
+        const Vec3& x = p.positions[i];
+        rows += lead + std::to_string(ids ? p.id[i] : static_cast<long long>(i)) + ',' + number(x.x) + ',' +
+                number(x.y) + ',' + number(x.z);
+        for (const auto& v : result.values) rows += ',' + number(v[i]);
+        rows += '\n';
+      }
+      *per_grain << rows;
     }
     rep["timestep"] = frames[f].timestep.value_or(-1);
     reports.push_back(std::move(rep));
   }
+  if (per_grain) out["per_grain"] = {{"columns", columns}};
   // The frames' headline numbers side by side (Phi(n) of a run made elsewhere, and so on).
   json& series = out["series"];
   series["timestep"] = json::array();
@@ -1706,13 +1731,28 @@ int analyze_command(const std::vector<std::string>& args) {
   if (series_only && timestep != "all") throw std::invalid_argument("--series-only goes with --timestep all");
   if (timestep == "all") {
     // Every frame of a dump, and the displacements between them.
-    if (csv) throw std::invalid_argument("--per-grain writes one packing's grains: choose a frame with --timestep T");
     json series;
+    std::ofstream table;
+    if (csv) {
+      table.open(*csv, std::ios::binary);
+      if (!table) {
+        std::cerr << "taplab analyze: cannot write " << *csv << '\n';
+        return 1;
+      }
+    }
     try {
-      series = analyze_series(read_frames(text), opt);
+      series = analyze_series(read_frames(text), opt, csv ? &table : nullptr);
     } catch (const InputError& e) {
       std::cerr << "taplab analyze: " << *path << ": " << e.what() << '\n';
       return 2;
+    }
+    if (csv) {
+      table.close();
+      if (!table) {
+        std::cerr << "taplab analyze: cannot write " << *csv << '\n';
+        return 1;
+      }
+      series["per_grain"]["file"] = *csv;
     }
     series["input"]["file"] = *path;
     if (!series["frames"].empty())

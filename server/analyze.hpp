@@ -7,6 +7,7 @@
 #pragma once
 
 #include <array>
+#include <iosfwd>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -127,7 +128,11 @@ Result analyze(const Packing& packing, const Options& options);
 // msd), null where a frame has none. Lengths in units
 // of d. The bulk is the mobile grains within the slab at the later frame of a pair (as the
 // service takes a tap's), and at the first frame for since_first.
-nlohmann::json analyze_series(const std::vector<Packing>& frames, const Options& options);
+// With `per_grain`, the per-grain table of every frame goes there, one after the other:
+// `frame,timestep,id,x,y,z,<columns>`, frame from 0, id the file's id column (a frame's rows as
+// read) or else the row from 0; the report's "per_grain" names the columns.
+nlohmann::json analyze_series(const std::vector<Packing>& frames, const Options& options,
+                              std::ostream* per_grain = nullptr);
 
 // The per-grain table: header `id,x,y,z,<columns>`, one row per grain in input order, id 0-based,
 // x y z as read, every number in the shortest form that reads back to the same double.

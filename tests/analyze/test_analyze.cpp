@@ -1020,6 +1020,43 @@ TEST(AnalyzeSeries, FollowsTheGrainsInEveryFrame) {
   EXPECT_EQ(b.at("left_out").at("grains"), static_cast<int>(lines.size()));  // 1000, 2001, 2002, ...
 }
 
+// --per-grain with --timestep all: every frame's table one after the other, each frame's rows the
+// same numbers as that frame analysed alone.
+TEST(AnalyzeSeries, PerGrainTableOfEveryFrame) {
+  const std::string dump = straight_lines(3, Vec3{0.3, -0.2, 0.1}, true);
+  const TempFile in("frames.dump", dump);
+  const TempFile table("frames.csv", "");
+  std::string out, err;
+  ASSERT_EQ(run({in.path.string(), "--observe", "voronoi", "--timestep", "all", "--diameter", "0.5", "--per-grain",
+                 table.path.string()}, out, err), 0) << err;
+  const nlohmann::json rep = nlohmann::json::parse(out);
+  EXPECT_EQ(rep.at("per_grain").at("file"), table.path.string());
+  EXPECT_EQ(rep.at("per_grain").at("columns"),
+            nlohmann::json({"frame", "timestep", "id", "x", "y", "z", "voronoi_volume"}));
+  std::ifstream t(table.path);
+  std::string line;
+  std::getline(t, line);
+  EXPECT_EQ(line, "frame,timestep,id,x,y,z,voronoi_volume");
+  const std::vector<Packing> frames = read_frames(dump);
+  Options o = observe({"voronoi"});
+  o.diameter = 0.5;
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    const Packing& p = frames[f];
+    std::istringstream alone(per_grain_csv(p, analyze(p, o)));
+    std::string a;
+    std::getline(alone, a);  // its header
+    for (std::size_t i = 0; i < p.positions.size(); ++i) {
+      ASSERT_TRUE(std::getline(t, line));
+      ASSERT_TRUE(std::getline(alone, a));
+      // frame, timestep, the dump's id; then x, y, z and the volume as that frame alone has them
+      const std::string lead = std::to_string(f) + "," + std::to_string(*p.timestep) + "," + std::to_string(p.id[i]) + ",";
+      EXPECT_EQ(line.substr(0, lead.size()), lead);
+      EXPECT_EQ(line.substr(lead.size()), a.substr(a.find(',') + 1));
+    }
+  }
+  EXPECT_FALSE(std::getline(t, line));
+}
+
 TEST(AnalyzeSeries, RefusesWhatItCannotMatch) {
   const auto said = [](const std::function<void()>& f) { return std::string(input_error(f).what()); };
   const std::vector<DumpRow> two{{1, {1, 1, 1}}, {2, {3, 3, 1}}};
@@ -1044,8 +1081,6 @@ TEST(AnalyzeSeries, RefusesWhatItCannotMatch) {
             std::string::npos);
   std::string out, err;
   const TempFile in("series.dump", dump_frame(0, two, false) + dump_frame(1, two, false));
-  EXPECT_THROW(run({in.path.string(), "--observe", "voronoi", "--timestep", "all", "--per-grain", "x.csv"}, out, err),
-               std::invalid_argument);
   // From standard input, as from a pipe.
   std::istringstream piped(dump_frame(0, two, false) + dump_frame(1, two, false));
   auto* old_in = std::cin.rdbuf(piped.rdbuf());
