@@ -27,6 +27,7 @@ paths:
             application/json:
               schema: {$ref: "#/components/schemas/Job"}
         "400": {$ref: "#/components/responses/NotJson"}
+        "411": {$ref: "#/components/responses/Error"}
         "413": {$ref: "#/components/responses/Error"}
         "422":
           description: The scene is invalid; every problem found is listed.

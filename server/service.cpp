@@ -424,8 +424,17 @@ void Service::routes() {
   // algorithm on, a keep-alive client's delayed ACK held every body back ~40 ms (measured: GET
   // /phi took a median 42 ms over a kept-alive connection, 1-4 ms over fresh ones).
   svr.set_tcp_nodelay(true);
-  svr.set_pre_routing_handler([](const httplib::Request&, httplib::Response&) {
+  svr.set_pre_routing_handler([](const httplib::Request& rq, httplib::Response& rs) {
     request_started = Clock::now();
+    // A body whose length the request does not say: the HTTP library would read until the client
+    // closes (or its 5 s read timeout) before any handler saw it. Answered before it reads.
+    if ((rq.method == "POST" || rq.method == "PUT" || rq.method == "PATCH") && !rq.has_header("Content-Length") &&
+        !rq.has_header("Transfer-Encoding")) {
+      error_reply(rs, 411, "length required",
+                  rq.method + " " + rq.path + " has no Content-Length: send the body with it (curl "
+                  "-H 'Content-Type: application/json' --data-binary @scene.json sets it)");
+      return httplib::Server::HandlerResponse::Handled;
+    }
     return httplib::Server::HandlerResponse::Unhandled;
   });
   svr.set_logger([this](const httplib::Request& rq, const httplib::Response& rs) {
@@ -474,13 +483,9 @@ void Service::routes() {
     else if (rs.status == 400) {
       // The HTTP library refused the request before any route saw it.
       static const std::set<std::string> methods{"GET", "HEAD", "POST", "PUT", "DELETE", "OPTIONS", "PATCH"};
-      const bool has_body = rq.has_header("Content-Length") || rq.has_header("Transfer-Encoding");
       std::string detail;
       if (!methods.count(rq.method))
         detail = "unknown method '" + rq.method.substr(0, 32) + "'";
-      else if ((rq.method == "POST" || rq.method == "PUT" || rq.method == "PATCH") && !has_body)
-        detail = rq.method + " " + rq.path + " has no Content-Length: send the body with it (curl "
-                 "-H 'Content-Type: application/json' --data-binary @scene.json sets it)";
       else
         detail = "the request could not be read (its request line, headers or body are malformed)";
       error_reply(rs, 400, "bad request", detail);
