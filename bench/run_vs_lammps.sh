@@ -167,6 +167,11 @@ for s in bed_1600 bed_6400; do
     printf '  median %-4s particle-steps/s: taplab %s, LAMMPS %s, taplab/LAMMPS = %s\n' "$k" \
       "$t_med" "$l_med" "$(awk -v a="$t_med" -v b="$l_med" 'BEGIN {printf "%.3f", a / b}')"
   done
+  # Each taplab run over the LAMMPS run beside it: robust to the host changing speed between runs
+  # (the medians above can come from different phases).
+  paste "$WORK/$s.taplab.wall" "$WORK/$s.lammps.wall" | awk '{printf "%.3f\n", $1 / $2}' > "$WORK/$s.ratio"
+  printf '  median of the runs'"'"' own ratios (wall): taplab/LAMMPS = %s (range %s)\n' \
+    "$(median < "$WORK/$s.ratio")" "$(span < "$WORK/$s.ratio")"
   echo "  LAMMPS timing breakdown (run 1, % of its loop time):"
   awk '/^MPI task timing breakdown/ {on = 1} on && /^$/ {exit} on {print "    " $0}' \
     "$WORK/$s.lammps-run1.log"
