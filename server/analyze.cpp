@@ -1000,16 +1000,16 @@ std::vector<Packing> read_frames(std::string_view text) {
         continue;
       }
       const auto f = fields(lines[i].text);
-      const auto count = f.size() == 1 ? to_integer(f[0]) : std::nullopt;
+      const long long count = f.size() == 1 ? to_integer(f[0]).value_or(0) : 0;
       const std::string which = "frame " + std::to_string(frames.size());
-      if (!count || *count < 1 || *count > 100'000'000)
+      if (count < 1 || count > 100'000'000)
         throw InputError(lines[i].number,
                          frames.empty() ? "--timestep all reads the frames of a LAMMPS text dump or an (extended) "
                                           "XYZ file, each frame opening with its grain count; this file is neither"
                                         : "expected the grain count that opens " + which + ", got " + quoted(lines[i].text));
-      const std::size_t last = i + 1 + static_cast<std::size_t>(*count);
+      const std::size_t last = i + 1 + static_cast<std::size_t>(count);
       if (last >= lines.size())
-        throw InputError(lines[i].number, which + ": the count says " + std::to_string(*count) + " grains but " +
+        throw InputError(lines[i].number, which + ": the count says " + std::to_string(count) + " grains but " +
                                               std::to_string(lines.size() - std::min(lines.size(), i + 2)) +
                                               " lines follow");
       const char* b = lines[i].text.data();
