@@ -264,7 +264,9 @@ TEST(Threads, ResultsDoNotDependOnHowTheWorkIsCut) {
       const auto [pc, gc] = sim.thread_cuts();
       EXPECT_EQ(pc.size(), static_cast<std::size_t>(threads) + 1);
       // the last member has most of the pairs, the first most of the grains
-      EXPECT_LT(pc[threads - 1], gc[1]);
+      if (pair_w.back() > 0.5 && grain_w.front() > 0.5) {
+        EXPECT_LT(pc[threads - 1], gc[1]);
+      }
     }
     sim.run(800);
     std::uint64_t h = test::state_hash(sim.state());
@@ -277,6 +279,8 @@ TEST(Threads, ResultsDoNotDependOnHowTheWorkIsCut) {
   EXPECT_GT(std::get<1>(one), 2);  // rebuilds, which cut the work anew
   EXPECT_EQ(run(3, {0.1, 0.1, 0.8}, {0.8, 0.1, 0.1}), one);
   EXPECT_EQ(run(2, {0.2, 0.8}, {0.7, 0.3}), one);
+  // Members of a few grains or none, in a different place in each phase.
+  EXPECT_EQ(run(4, {0.45, 0.02, 0.02, 0.51}, {0.02, 0.45, 0.51, 0.02}), one);
 }
 
 TEST(Threads, RejectsBadWeights) {
