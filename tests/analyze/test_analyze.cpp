@@ -1122,6 +1122,7 @@ TEST(AnalyzeFuzz, DamagedFilesEndInAnInputError) {
   const std::string alphabet = "0123456789.-+eE ,\n\t#\"=:xyzITEM";
   taplab::engine::Random rng(2026);
   Options o = observe({"voronoi", "displacements"}, Box{0, 2, 0, 2, 0, 2});
+  Options oh = observe({"displacements", "heterogeneity"}, Box{0, 8, 0, 8, 0, 2});  // a base for xi_p
   int read = 0, refused = 0;
   for (const std::string& base : valid)
     for (int trial = 0; trial < 1000; ++trial) {
@@ -1136,10 +1137,13 @@ TEST(AnalyzeFuzz, DamagedFilesEndInAnInputError) {
           case 3: t.resize(at); break;
         }
       }
-      for (const char* step : {"", "last", "all"}) {
+      for (const char* step : {"", "last", "all", "all-xi"}) {
         try {
           if (std::string(step) == "all") {
-            (void)analyze_series(read_frames(t), o);
+            std::ostringstream table;  // the per-grain table of every frame too
+            (void)analyze_series(read_frames(t), o, &table);
+          } else if (std::string(step) == "all-xi") {
+            (void)analyze_series(read_frames(t), oh);
           } else {
             const Packing p = read_packing(t, step);
             Options one = observe({"voronoi", "gr", "forces"});
