@@ -253,10 +253,9 @@ TEST(HttpJobs, AKnownPathUnderAnotherMethodIs405WithItsMethods) {
   // A path no route has stays 404, under any method.
   EXPECT_EQ(http_request(port, "PUT", "/v1/nothing-here", "{}").status, 404);
   // Requests the HTTP library refuses say why. A POST that does not say its body's length is
-  // answered 411 at once (the library would wait for the body until its 5 s read timeout).
-  const auto t0 = std::chrono::steady_clock::now();
+  // answered 411 before the library reads (it would wait for the body until its 5 s read timeout
+  // and then answer 400).
   const std::string no_length = raw_exchange(port, "POST /v1/jobs HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n");
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(4));
   EXPECT_EQ(no_length.rfind("HTTP/1.1 411", 0), 0u) << no_length;
   EXPECT_NE(no_length.find("has no Content-Length"), std::string::npos) << no_length;
   const std::string unknown = raw_exchange(port, "BREW /v1/jobs HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n");
