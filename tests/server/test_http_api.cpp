@@ -66,7 +66,7 @@ TEST(HttpJobs, BodyThatIsNotUtf8Is400NamingTheByte) {
   LiveService svc(serve_options(1));
   // A string field holding bytes that are no UTF-8 (it was a 500: the reply echoing them could
   // not be written as JSON), an overlong '/', and a lone surrogate.
-  for (const std::string body : {std::string("{\"grains\": {\"count\": \"\xff\xfe\"}}"),
+  for (const std::string& body : {std::string("{\"grains\": {\"count\": \"\xff\xfe\"}}"),
                                  std::string("{\"name\": \"\xc0\xaf\"}"),
                                  std::string("{\"name\": \"\xed\xa0\x80\"}")}) {
     const Reply r = http_post(svc.port(), "/v1/jobs", body);
