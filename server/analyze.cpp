@@ -1351,6 +1351,23 @@ Result analyze(const Packing& packing, const Options& options) {
   return result;
 }
 
+namespace {
+
+// The per-grain table's rows: `lead`, the grain's id (the file's id column with `file_ids`, else
+// its row from 0), x, y, z and the result's columns.
+void append_per_grain_rows(std::string& out, const Packing& p, const Result& result, const std::string& lead,
+                           bool file_ids) {
+  for (std::size_t i = 0; i < p.positions.size(); ++i) {
+    const Vec3& x = p.positions[i];
+    out += lead + std::to_string(file_ids ? p.id[i] : static_cast<long long>(i)) + ',' + number(x.x) + ',' +
+           number(x.y) + ',' + number(x.z);
+    for (const auto& v : result.values) out += ',' + number(v[i]);
+    out += '\n';
+  }
+}
+
+}  // namespace
+
 json analyze_series(const std::vector<Packing>& frames, const Options& options, std::ostream* per_grain) {
   if (frames.empty()) throw InputError(0, "the dump holds no frames");
   const auto asked = [&](const char* name) {
@@ -1388,15 +1405,8 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options, 
         *per_grain << header << '\n';
       }
       const std::string lead = std::to_string(f) + ',' + std::to_string(p.timestep.value_or(static_cast<long long>(f))) + ',';
-      const bool ids = p.id.size() == p.positions.size();
       std::string rows;
-      for (std::size_t i = 0; i < p.positions.size(); ++i) {
-        const Vec3& x = p.positions[i];
-        rows += lead + std::to_string(ids ? p.id[i] : static_cast<long long>(i)) + ',' + number(x.x) + ',' +
-                number(x.y) + ',' + number(x.z);
-        for (const auto& v : result.values) rows += ',' + number(v[i]);
-        rows += '\n';
-      }
+      append_per_grain_rows(rows, p, result, lead, p.id.size() == p.positions.size());
       *per_grain << rows;
     }
     rep["timestep"] = frames[f].timestep.value_or(-1);
@@ -1620,12 +1630,7 @@ std::string per_grain_csv(const Packing& packing, const Result& result) {
   std::string out = "id,x,y,z";
   for (const auto& c : result.columns) out += "," + c;
   out += '\n';
-  for (std::size_t i = 0; i < packing.positions.size(); ++i) {
-    const Vec3& x = packing.positions[i];
-    out += std::to_string(i) + ',' + number(x.x) + ',' + number(x.y) + ',' + number(x.z);
-    for (const auto& v : result.values) out += ',' + number(v[i]);
-    out += '\n';
-  }
+  append_per_grain_rows(out, packing, result, "", false);
   return out;
 }
 
