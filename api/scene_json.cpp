@@ -138,7 +138,8 @@ constexpr EnumName<engine::LocalFraction> kLocalFractions[] = {
 constexpr EnumName<engine::ProtocolType> kProtocolTypes[] = {
     {engine::ProtocolType::tap, "tap"}, {engine::ProtocolType::run, "run"}};
 constexpr EnumName<engine::RestCriterion> kRestCriteria[] = {
-    {engine::RestCriterion::energy, "energy"}, {engine::RestCriterion::strict, "strict"}};
+    {engine::RestCriterion::energy, "energy"}, {engine::RestCriterion::strict, "strict"},
+    {engine::RestCriterion::jammed, "jammed"}};
 
 constexpr std::span<const EnumName<engine::FloorType>> names_of(engine::FloorType) { return kFloorTypes; }
 constexpr std::span<const EnumName<engine::LocalFraction>> names_of(engine::LocalFraction) {
@@ -217,6 +218,8 @@ void visit_scene(V& v, S& s) {
     w.field("rest_criterion", s.protocol.rest_criterion);
     w.field("rest_speed", s.protocol.rest_speed, kPositive);
     w.field("rest_force", s.protocol.rest_force, kPositive);
+    w.field("rest_rattler_contacts", s.protocol.rest_rattler_contacts, closed(1, 12));
+    w.field("rest_max_rattlers", s.protocol.rest_max_rattlers, closed(0, 1));
     w.field("min_settle_time", s.protocol.min_settle_time, kNonNegative);
     w.field("max_settle_time", s.protocol.max_settle_time, kPositive);
     w.field("rest_check_interval", s.protocol.rest_check_interval, kAtLeastOne);

@@ -7,8 +7,9 @@
 //                   [--knobs dt,kn,rest,lf,skin] [--strict]
 //
 // Defaults: 150 grains on a 4 cm base (the paper's grains, contact law and fluid), 4 taps, 3 seeds,
-// 2 jobs (realizations run side by side, each on one thread); --strict makes the strict rest
-// criterion the base (the default scene uses the energy bound alone). The knobs and settings:
+// 2 jobs (realizations run side by side, each on one thread); the base's rest criterion is the
+// energy bound (the paper's; the built-in default is "jammed", see bench_settling.cpp), --strict
+// makes it the strict criterion. The knobs and settings:
 //   dt    dt / t_c = 1/10, 1/25, 1/50 (default), 1/100, 1/200           finest: 1/200
 //   kn    k_n = 2e4, 2e5 (default), 2e6 m g / d (dt stays t_c / 50)      finest: 2e6
 //   rest  the base's criterion with KE < 1e-3 .. 1e-7 m g d (default 1e-5), and the other
@@ -219,7 +220,9 @@ int main(int argc, char** argv) {
     base.grains.count = grains;
     base.box.side = side;
     base.protocol.taps = taps;
-    if (strict) base.protocol.rest_criterion = eng::RestCriterion::strict;
+    // The base criterion is named, not the built-in default (jammed since 2026-12-21), so that the
+    // committed sweeps reproduce: the energy bound, or strict.
+    base.protocol.rest_criterion = strict ? eng::RestCriterion::strict : eng::RestCriterion::energy;
     const std::vector<Setting> settings = settings_for(knobs, base);
     if (settings.empty()) return usage();
 

@@ -370,18 +370,29 @@ void Realization::poll(const std::string& context) {
   if (cancelled_ && cancelled_()) throw Cancelled();
 }
 
-bool Realization::at_rest() const {
+bool Realization::at_rest() {
   const Simulation& sim = *sim_;
   const Model& md = sim.model();
+  const ProtocolSpec& p = scene_.protocol;
+  rest_excused_ = 0;
   double energy = sim.kinetic_energy_per_grain();
-  if (scene_.protocol.rest_includes_rotation) energy += sim.rotational_energy_per_grain();
-  if (!(energy < scene_.protocol.rest_energy)) return false;
-  if (scene_.protocol.rest_criterion == RestCriterion::strict) {
-    if (!(sim.max_speed() < scene_.protocol.rest_speed * std::sqrt(md.g_unit * md.diameter)))
-      return false;
-    if (!(sim.max_unbalanced_force() < scene_.protocol.rest_force * md.mass * md.g_unit))
-      return false;
-  }
+  if (p.rest_includes_rotation) energy += sim.rotational_energy_per_grain();
+  if (!(energy < p.rest_energy)) return false;
+  if (p.rest_criterion == RestCriterion::energy) return true;
+  if (!(sim.max_speed() < p.rest_speed * std::sqrt(md.g_unit * md.diameter))) return false;
+  const double bound = p.rest_force * md.mass * md.g_unit;
+  if (sim.max_unbalanced_force() < bound) return true;
+  if (p.rest_criterion == RestCriterion::strict) return false;
+  // jammed: every grain above the force bound must be a rattler (fewer than
+  // rest_rattler_contacts contacts), and there may be only a few of them. A pack that still
+  // floats above its contacts has many grains without contacts, and does not pass.
+  const auto allowed =
+      static_cast<std::size_t>(std::floor(p.rest_max_rattlers * scene_.grains.count));
+  const auto held = sim.unbalanced_grains(bound, allowed);  // contacts counted only if few
+  if (held.size() > allowed) return false;
+  for (const auto& u : held)
+    if (u.contacts >= p.rest_rattler_contacts) return false;
+  rest_excused_ = static_cast<int>(held.size());
   return true;
 }
 
@@ -396,21 +407,30 @@ Realization::SettleResult Realization::settle(const std::string& context, double
   const double t0 = sim.time();
   const double unlifted_after = std::max(min_time, scene_.protocol.pulse_duration);
   bool sinking = sinking_from_start;
+  // The bulk has stopped sinking once, after it sank, its mean vertical velocity is back above
+  // this (a hundredth of the strict speed bound: 3e-4 cm/s with the defaults).
+  const double stopped = -0.01 * scene_.protocol.rest_speed *
+                         std::sqrt(sim.model().g_unit * sim.model().diameter);
   SettleResult r;
+  r.sink_steps = -1;
   for (;;) {
     sim.run(interval);
     r.steps += interval;
     poll(context);
     const double elapsed = sim.time() - t0;
-    if (sim.mean_vertical_velocity() < 0) sinking = true;
-    if (elapsed >= min_time && (sinking || elapsed >= unlifted_after) && at_rest()) break;
+    const double vz = sim.mean_vertical_velocity();
+    if (vz < 0) sinking = true;
+    if (sinking && r.sink_steps < 0 && vz > stopped) r.sink_steps = r.steps;
+    const bool rest = elapsed >= min_time && (sinking || elapsed >= unlifted_after) && at_rest();
+    if (settle_watch_) settle_watch_(r.steps, sinking, r.sink_steps >= 0, rest);
+    if (rest) break;
     if (elapsed > max_time) {
       std::ostringstream why;
       why << context << ": not at rest after " << max_time << " s (kinetic energy per grain "
           << sim.kinetic_energy_per_grain() << " m g d, largest speed " << sim.max_speed()
           << " cm/s, largest unbalanced force " << sim.max_unbalanced_force() / (sim.model().mass * sim.model().g_unit)
           << " m g, mean vertical velocity " << sim.mean_vertical_velocity() << " cm/s)";
-      if (scene_.protocol.rest_criterion == RestCriterion::strict) {
+      if (scene_.protocol.rest_criterion != RestCriterion::energy) {
         // Which grains hold the tap: a few rattlers creeping into place against the drag, or the
         // pack? The scene's answer is a longer max_settle_time or a larger rest_force.
         const double m_g = sim.model().mass * sim.model().g_unit;
@@ -425,12 +445,17 @@ Realization::SettleResult Realization::settle(const std::string& context, double
         if (held.size() > 3) why << ", ...";
         if (!held.empty() && loose == static_cast<int>(held.size()))
           why << "; all have fewer than 3 contacts: rattlers still rolling into place (allow more "
-                 "time with protocol.max_settle_time, or a larger protocol.rest_force)";
+                 "time with protocol.max_settle_time, or a larger protocol.rest_force"
+              << (scene_.protocol.rest_criterion == RestCriterion::strict
+                      ? ", or the rest criterion \"jammed\", which excuses rattlers)"
+                      : ", or a larger protocol.rest_max_rattlers)");
       }
       throw SimulationError(why.str());
     }
   }
   r.time = sim.time() - t0;
+  if (r.sink_steps < 0) r.sink_steps = r.steps;
+  r.rattlers = rest_excused_;
   return r;
 }
 
@@ -470,6 +495,10 @@ TapRecord Realization::prepare() {
   TapRecord rec = record(0, seconds_since(t0));
   rec.settle_steps = settled.steps;
   rec.settle_time = settled.time;
+  if (!scene_.initial) {
+    rec.sink_steps = settled.sink_steps;
+    rec.rattlers = settled.rattlers;
+  }
   return rec;
 }
 
@@ -497,6 +526,8 @@ TapRecord Realization::tap(int n) {
   rec.pulse_steps = pulse_steps;
   rec.settle_steps = settled.steps;
   rec.settle_time = settled.time;
+  rec.sink_steps = settled.sink_steps;
+  rec.rattlers = settled.rattlers;
   return rec;
 }
 

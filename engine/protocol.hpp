@@ -66,6 +66,11 @@ class Realization {
 
   // Checked every few steps inside the loops; return true to stop with Cancelled.
   void set_cancel_check(std::function<bool()> cancelled) { cancelled_ = std::move(cancelled); }
+  // Called after every rest check while a pack settles (diagnostics: bench/bench_settling.cpp),
+  // with the steps since the settling began, whether the pack has started sinking, whether the
+  // bulk has stopped sinking since, and whether the check found rest. Reads only.
+  using SettleWatch = std::function<void(std::int64_t steps, bool sinking, bool sunk, bool rest)>;
+  void set_settle_watch(SettleWatch watch) { settle_watch_ = std::move(watch); }
 
   int index() const { return index_; }
   const Simulation& simulation() const { return *sim_; }
@@ -77,10 +82,12 @@ class Realization {
   struct SettleResult {
     std::int64_t steps = 0;
     double time = 0;
+    std::int64_t sink_steps = -1;  // TapRecord::sink_steps
+    int rattlers = 0;              // TapRecord::rattlers
   };
   SettleResult settle(const std::string& context, double min_time, double max_time,
                       bool sinking_from_start);
-  bool at_rest() const;
+  bool at_rest();  // sets rest_excused_
   void poll(const std::string& context);
   TapRecord record(int tap, double wall_seconds) const;
 
@@ -89,6 +96,8 @@ class Realization {
   std::vector<Vec3> floor_;
   std::unique_ptr<Simulation> sim_;
   std::function<bool()> cancelled_;
+  SettleWatch settle_watch_;
+  int rest_excused_ = 0;  // grains the last rest check excused from the force bound (jammed)
   double column_fall_time_ = 0;
 };
 

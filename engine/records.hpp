@@ -14,6 +14,11 @@ struct TapRecord {
   std::int64_t pulse_steps = 0;  // steps with the fluid flowing
   std::int64_t settle_steps = 0; // steps from the end of the pulse to rest
   double settle_time = 0;        // [s] simulated settle time
+  // Steps from the end of the pulse until the bulk stopped sinking: the first rest check, once
+  // the pack has sunk, with the mean vertical velocity above -0.01 rest_speed sqrt(g d). Equal
+  // to settle_steps when rest came first (or the pack never sank); -1: not recorded.
+  std::int64_t sink_steps = -1;
+  int rattlers = 0;              // grains excused from the force bound at rest ("jammed")
   double kinetic_energy = 0;     // translational kinetic energy per grain at rest [m g d]
   double rotational_energy = 0;  // rotational kinetic energy per grain at rest [m g d]
   double max_overlap = 0;        // largest overlap seen during the tap, / d

@@ -60,7 +60,7 @@ struct GravitySpec {
 };
 
 enum class ProtocolType { tap, run };
-enum class RestCriterion { energy, strict };
+enum class RestCriterion { energy, strict, jammed };
 
 struct ProtocolSpec {
   ProtocolType type = ProtocolType::tap;
@@ -71,9 +71,14 @@ struct ProtocolSpec {
   // Rest (PHYSICS.md §4). Energies in units of m g d.
   double rest_energy = 1e-5;            // translational kinetic energy per grain
   bool rest_includes_rotation = false;  // count rotational kinetic energy too
-  RestCriterion rest_criterion = RestCriterion::energy;
+  RestCriterion rest_criterion = RestCriterion::jammed;  // docs/ACCURACY.md, "Settling"
   double rest_speed = 1e-3;   // strict: largest grain speed, in units of sqrt(g d)
   double rest_force = 0.1;    // strict: largest |contact + gravity force| per grain, units of m g
+  // jammed: the strict bounds, except that a grain above the force bound with fewer than
+  // rest_rattler_contacts contacts (a rattler rolling into place) is excused from it, as long as
+  // no more than rest_max_rattlers of the grains are excused (docs/SCENE.md).
+  int rest_rattler_contacts = 3;
+  double rest_max_rattlers = 0.01;
   double min_settle_time = 0.0;   // [s] after the pulse before rest is checked
   double max_settle_time = 10.0;  // [s] a tap not at rest by then fails the job
   int rest_check_interval = 10;   // steps between rest checks

@@ -484,6 +484,7 @@ void Simulation::refresh_drag() { refresh_drag(0, 1, 0, s_.n_mobile); }
 // writes are the ones it reads next, from its own cache.
 void Simulation::refresh_drag(int member, int members, int g0, int g1) {
   const int nm = s_.n_mobile;
+  const auto t_start = std::chrono::steady_clock::now();  // member 0 times the whole refresh
   if (member == 0) {
     phi_local_.resize(nm);
     drag_a_.resize(nm);
@@ -576,6 +577,8 @@ void Simulation::refresh_drag(int member, int members, int g0, int g1) {
     ++refreshes_;
   }
   barrier_if(members);
+  if (member == 0)
+    refresh_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
 }
 
 void Simulation::update_drag_coefficients(int g0, int g1) {
@@ -1024,31 +1027,46 @@ double Simulation::max_unbalanced_force() const {
   return std::sqrt(m2);
 }
 
-std::vector<Simulation::Unbalanced> Simulation::unbalanced_grains(double bound) const {
+// Contacts per mobile grain in the engine's numbering, from the lists: a listed pair whose centres
+// are closer than d (with j's image), and the flat floor under a grain.
+std::vector<int> Simulation::engine_contact_counts() const {
+  const int nm = s_.n_mobile;
+  std::vector<int> contacts(static_cast<std::size_t>(nm), 0);
+  if (!contact_) return contacts;
+  const double d2 = model_.diameter * model_.diameter, L = model_.side;
+  for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
+    for (std::size_t k = 0; k < pl->size(); ++k) {
+      const int i = pl->owner[k], j = pl->j[k];
+      const Vec3 xj{s_.x[j].x + pl->kx[k] * L, s_.x[j].y + pl->ky[k] * L, s_.x[j].z};
+      if (norm2(s_.x[i] - xj) < d2) {
+        ++contacts[static_cast<std::size_t>(i)];
+        if (j < nm) ++contacts[static_cast<std::size_t>(j)];
+      }
+    }
+  if (scene_.floor.type == FloorType::flat)
+    for (int i = 0; i < nm; ++i)
+      if (s_.x[i].z < model_.radius) ++contacts[static_cast<std::size_t>(i)];
+  return contacts;
+}
+
+std::vector<int> Simulation::contact_counts() const {
+  const std::vector<int> engine = engine_contact_counts();
+  std::vector<int> out(engine.size());
+  for (std::size_t k = 0; k < engine.size(); ++k) out[static_cast<std::size_t>(order_[k])] = engine[k];
+  return out;
+}
+
+std::vector<Simulation::Unbalanced> Simulation::unbalanced_grains(
+    double bound, std::size_t count_contacts_up_to) const {
   std::vector<Unbalanced> out;
   const int nm = s_.n_mobile;
   for (int i = 0; i < nm; ++i)
-    if (const double f = std::sqrt(norm2(s_.f[i])); f >= bound) out.push_back({i, f, 0});
+    if (const double f = std::sqrt(norm2(s_.f[i])); f >= bound) out.push_back({i, f, -1});
   if (out.empty()) return out;
-  // Contacts from the lists: a listed pair whose centres are closer than d (with j's image).
-  std::vector<int> contacts(static_cast<std::size_t>(nm), 0);
-  const double d2 = model_.diameter * model_.diameter, L = model_.side;
-  if (contact_) {
-    for (const PairList* pl : {&nlist_.mobile, &nlist_.frozen})
-      for (std::size_t k = 0; k < pl->size(); ++k) {
-        const int i = pl->owner[k], j = pl->j[k];
-        const Vec3 xj{s_.x[j].x + pl->kx[k] * L, s_.x[j].y + pl->ky[k] * L, s_.x[j].z};
-        if (norm2(s_.x[i] - xj) < d2) {
-          ++contacts[static_cast<std::size_t>(i)];
-          if (j < nm) ++contacts[static_cast<std::size_t>(j)];
-        }
-      }
-    if (scene_.floor.type == FloorType::flat)
-      for (int i = 0; i < nm; ++i)
-        if (s_.x[i].z < model_.radius) ++contacts[static_cast<std::size_t>(i)];
-  }
+  const bool counted = out.size() <= count_contacts_up_to;
+  const std::vector<int> contacts = counted ? engine_contact_counts() : std::vector<int>{};
   for (Unbalanced& u : out) {
-    u.contacts = contacts[static_cast<std::size_t>(u.grain)];
+    if (counted) u.contacts = contacts[static_cast<std::size_t>(u.grain)];
     u.grain = order_[static_cast<std::size_t>(u.grain)];  // the caller's number
   }
   std::sort(out.begin(), out.end(), [](const Unbalanced& a, const Unbalanced& b) {

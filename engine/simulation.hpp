@@ -127,6 +127,8 @@ class Simulation {
   // How many times Phi_l and A have been computed (the constructor's, every tap's start and the
   // refreshes of fluid.refresh_distance / refresh_steps).
   std::int64_t local_fraction_refreshes() const { return refreshes_; }
+  // The wall time those refreshes took [s] (the team's, timed by its first member).
+  double local_fraction_seconds() const { return refresh_seconds_; }
   std::int64_t neighbor_builds() const { return nlist_.builds; }
   // The neighbour lists in the engine's own numbering: engine index k is the caller's grain
   // grain_order()[k] (mobile grains; floor grains keep their numbers).
@@ -147,7 +149,12 @@ class Simulation {
     double force;
     int contacts;
   };
-  std::vector<Unbalanced> unbalanced_grains(double bound) const;
+  // With more than `count_contacts_up_to` such grains, their contacts are not counted (-1): the
+  // pass over the pair lists is skipped when the caller has no use for it.
+  std::vector<Unbalanced> unbalanced_grains(
+      double bound, std::size_t count_contacts_up_to = static_cast<std::size_t>(-1)) const;
+  // How many grains (or the flat floor) touch each mobile grain, in the caller's numbering.
+  std::vector<int> contact_counts() const;
   double mean_vertical_velocity() const; // [cm/s]
   double total_energy() const;           // kinetic + rotational + gravity + springs [erg]
   Vec3 total_momentum() const;
@@ -174,6 +181,7 @@ class Simulation {
   // by the step; friction with the springs only read (re-evaluating a given state).
   enum class Kernel { frictionless, advance, fixed };
   Kernel kernel(bool advance_springs) const;
+  std::vector<int> engine_contact_counts() const;  // contact_counts() in the engine's numbering
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
   // The team's shares. Each phase of a step cuts the mobile grains (in the engine's order: slabs
@@ -248,6 +256,7 @@ class Simulation {
   std::int64_t steps_ = 0;
   std::int64_t steps_since_refresh_ = 0;
   std::int64_t refreshes_ = 0;
+  double refresh_seconds_ = 0;
   double floor_min_z_ = 0;
   // Drag: A_i and the exact-integration coefficients per grain, refreshed with Phi_l.
   std::vector<double> phi_local_, drag_a_;

@@ -68,16 +68,23 @@ bool same_rest(const engine::ProtocolSpec& a, const engine::ProtocolSpec& b) {
   if (a.rest_criterion != b.rest_criterion || a.rest_energy != b.rest_energy ||
       a.rest_includes_rotation != b.rest_includes_rotation || a.min_settle_time != b.min_settle_time)
     return false;
-  if (a.rest_criterion == engine::RestCriterion::strict)
-    return a.rest_speed == b.rest_speed && a.rest_force == b.rest_force;
+  if (a.rest_criterion == engine::RestCriterion::energy) return true;
+  if (a.rest_speed != b.rest_speed || a.rest_force != b.rest_force) return false;
+  if (a.rest_criterion == engine::RestCriterion::jammed)
+    return a.rest_rattler_contacts == b.rest_rattler_contacts && a.rest_max_rattlers == b.rest_max_rattlers;
   return true;
 }
 
 std::string rest_text(const engine::ProtocolSpec& p) {
-  std::string s = p.rest_criterion == engine::RestCriterion::strict ? "strict rest" : "energy rest";
+  const auto c = p.rest_criterion;
+  std::string s = c == engine::RestCriterion::strict ? "strict rest"
+                  : c == engine::RestCriterion::jammed ? "jammed rest" : "energy rest";
   s += " (kinetic energy < " + number(p.rest_energy) + " m g d";
-  if (p.rest_criterion == engine::RestCriterion::strict)
+  if (c != engine::RestCriterion::energy)
     s += ", speed < " + number(p.rest_speed) + " √(g d), force < " + number(p.rest_force) + " m g";
+  if (c == engine::RestCriterion::jammed)
+    s += " but for rattlers (fewer than " + std::to_string(p.rest_rattler_contacts) + " contacts, at most " +
+         number(p.rest_max_rattlers) + " of the grains)";
   return s + ")";
 }
 
@@ -242,7 +249,7 @@ json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput
                {"jobs", h.jobs},
                {"median_settle_time", settle_time}};
     } else {
-      const bool strict = scene.protocol.rest_criterion == engine::RestCriterion::strict;
+      const bool strict = scene.protocol.rest_criterion != engine::RestCriterion::energy;
       const double quiet = strict ? kQuietStrict : kQuietEnergy;
       settle_time = std::max(scene.protocol.min_settle_time, scene.protocol.pulse_duration) + quiet;
       basis = {{"kind", "rough"},
@@ -279,7 +286,7 @@ json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput
                             (scene.protocol.prepare_fraction * scene.box.side * scene.box.side);
       const double g = md.g > 0 ? md.g : md.g_unit;
       const double fall = g > 0 ? std::sqrt(2 * column / g) : 0.0;
-      const bool strict = scene.protocol.rest_criterion == engine::RestCriterion::strict;
+      const bool strict = scene.protocol.rest_criterion != engine::RestCriterion::energy;
       const double quiet = strict ? kPourQuietStrict : kPourQuietEnergy;
       const double t = 2 * fall + quiet;
       preparation_steps = std::round(t / dt);

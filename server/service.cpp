@@ -157,7 +157,9 @@ json tap_view(const engine::TapRecord& t) {
           {"settle_steps", t.settle_steps}, {"settle_time", t.settle_time},
           {"kinetic_energy", t.kinetic_energy}, {"rotational_energy", t.rotational_energy},
           {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds},
-          {"threads", t.threads > 0 ? json(t.threads) : json(nullptr)}};
+          {"threads", t.threads > 0 ? json(t.threads) : json(nullptr)},
+          {"sink_steps", t.sink_steps >= 0 ? json(t.sink_steps) : json(nullptr)},
+          {"rattlers", t.rattlers}};
 }
 
 // A query parameter that must be a whole number; anything else (text, an empty value, a number

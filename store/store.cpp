@@ -450,6 +450,13 @@ ALTER TABLE jobs ADD COLUMN prediction TEXT CHECK (prediction IS NULL OR json_va
     R"sql(
 ALTER TABLE taps ADD COLUMN threads INTEGER CHECK (threads IS NULL OR threads >= 1);
 )sql",
+
+    // 6: where a tap's settling went (engine/records.hpp): the steps until the bulk stopped
+    // sinking, and the rattlers the jammed rest criterion excused; NULL for the taps before.
+    R"sql(
+ALTER TABLE taps ADD COLUMN sink_steps INTEGER CHECK (sink_steps IS NULL OR sink_steps >= 0);
+ALTER TABLE taps ADD COLUMN rattlers INTEGER CHECK (rattlers IS NULL OR rattlers >= 0);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -608,7 +615,7 @@ JobRow read_job(const Statement& s) {
 
 constexpr std::string_view kTapColumns =
     "realization, tap, phi, slab_lo, slab_hi, pulse_steps, settle_steps, settle_time, "
-    "kinetic_energy, rotational_energy, max_overlap, wall_seconds, threads";
+    "kinetic_energy, rotational_energy, max_overlap, wall_seconds, threads, sink_steps, rattlers";
 
 engine::TapRecord read_tap(const Statement& s) {
   engine::TapRecord r;
@@ -625,6 +632,8 @@ engine::TapRecord read_tap(const Statement& s) {
   r.max_overlap = s.column_double(10);
   r.wall_seconds = s.column_double(11);
   r.threads = s.column_is_null(12) ? 0 : to_int(s.column_int64(12), "threads");
+  r.sink_steps = s.column_is_null(13) ? -1 : s.column_int64(13);
+  r.rattlers = s.column_is_null(14) ? 0 : to_int(s.column_int64(14), "rattlers");
   return r;
 }
 
@@ -697,7 +706,7 @@ Store::Store(const std::string& path) : db_(path) {
       "wall_seconds = wall_seconds + ?4 WHERE id = ?1");
   insert_tap_ = db_.prepare(concat({"INSERT INTO taps (job_id, ", kTapColumns,
                                     ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, "
-                                    "?12, ?13, ?14)"}));
+                                    "?12, ?13, ?14, ?15, ?16)"}));
   insert_positions_ = db_.prepare(
       "INSERT INTO positions (job_id, realization, tap, data) VALUES (?1, ?2, ?3, ?4)");
   insert_floor_ =
@@ -1035,6 +1044,8 @@ void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
         .bind(12, rec.max_overlap)
         .bind(13, rec.wall_seconds)
         .bind(14, rec.threads)
+        .bind(15, rec.sink_steps >= 0 ? std::optional<std::int64_t>(rec.sink_steps) : std::nullopt)
+        .bind(16, rec.rattlers)
         .run();
   } catch (const StoreError& e) {
     if (e.code() == SQLITE_CONSTRAINT_PRIMARYKEY)

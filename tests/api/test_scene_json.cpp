@@ -108,6 +108,8 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.protocol.rest_criterion, b.protocol.rest_criterion);
   EXPECT_EQ(a.protocol.rest_speed, b.protocol.rest_speed);
   EXPECT_EQ(a.protocol.rest_force, b.protocol.rest_force);
+  EXPECT_EQ(a.protocol.rest_rattler_contacts, b.protocol.rest_rattler_contacts);
+  EXPECT_EQ(a.protocol.rest_max_rattlers, b.protocol.rest_max_rattlers);
   EXPECT_EQ(a.protocol.min_settle_time, b.protocol.min_settle_time);
   EXPECT_EQ(a.protocol.max_settle_time, b.protocol.max_settle_time);
   EXPECT_EQ(a.protocol.rest_check_interval, b.protocol.rest_check_interval);
@@ -217,6 +219,8 @@ Scene full_scene() {
   s.protocol.rest_criterion = engine::RestCriterion::strict;
   s.protocol.rest_speed = 3e-3;
   s.protocol.rest_force = 0.05;
+  s.protocol.rest_rattler_contacts = 4;
+  s.protocol.rest_max_rattlers = 0.05;
   s.protocol.min_settle_time = 0.01;
   s.protocol.max_settle_time = 9.99;
   s.protocol.rest_check_interval = 7;
@@ -260,7 +264,7 @@ TEST(SceneJson, ToJsonWritesEveryFieldWithDefaults) {
   EXPECT_EQ(j.at("fluid").at("gamma"), 1000.0);
   EXPECT_EQ(j.at("floor").at("type"), "rough");
   EXPECT_EQ(j.at("floor").at("positions"), json::array());
-  EXPECT_EQ(j.at("protocol").at("rest_criterion"), "energy");
+  EXPECT_EQ(j.at("protocol").at("rest_criterion"), "jammed");
   EXPECT_FALSE(j.contains("initial"));  // absent initial means "prepare the pack"
   EXPECT_EQ(j, scene_to_json(parse_scene("{}")));
 }
@@ -501,6 +505,10 @@ TEST(SceneJson, EveryRangeIsChecked) {
       {"/protocol/rest_energy", 0.0},
       {"/protocol/rest_speed", 0.0},
       {"/protocol/rest_force", -1.0},
+      {"/protocol/rest_rattler_contacts", 0},
+      {"/protocol/rest_rattler_contacts", 13},
+      {"/protocol/rest_max_rattlers", -0.01},
+      {"/protocol/rest_max_rattlers", 1.5},
       {"/protocol/min_settle_time", -1.0},
       {"/protocol/max_settle_time", 0.0},
       {"/protocol/rest_check_interval", 0},
@@ -1015,7 +1023,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 42 + 22);
+  EXPECT_EQ(compared, 42 + 24);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.

@@ -23,7 +23,8 @@ inline engine::Scene bare_scene(std::vector<std::string> effects) {
 }
 
 // The paper's scene, shrunk to a small pack for tests: `count` grains on a `side` cm base, one
-// pulse of `pulse_duration` s at `fluid_velocity` cm/s.
+// pulse of `pulse_duration` s at `fluid_velocity` cm/s. The rest criterion is the paper's energy
+// bound (cheap; the tests of rest set theirs).
 inline engine::Scene small_pack(int count, double side, double pulse_duration,
                                 double fluid_velocity) {
   engine::Scene s;
@@ -32,6 +33,7 @@ inline engine::Scene small_pack(int count, double side, double pulse_duration,
   s.protocol.taps = 1;
   s.protocol.pulse_duration = pulse_duration;
   s.protocol.fluid_velocity = fluid_velocity;
+  s.protocol.rest_criterion = engine::RestCriterion::energy;
   return s;
 }
 

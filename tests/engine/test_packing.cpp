@@ -210,6 +210,83 @@ TEST(Rest, TapNotAtRestByTheCapFailsAndNamesTheGrainsThatHoldIt) {
   }
 }
 
+// The jammed criterion must not take a floating pack for rest: a settled pack lifted 0.02 d as a
+// whole, at rest in still fluid, has no contacts at all and sinks at its terminal speed. The
+// energy bound alone is met at once (the trap of PHYSICS.md section 4, shown here so that the test
+// discriminates); jammed waits until the pack has landed, as strict does.
+TEST(Rest, JammedDoesNotTakeAFloatingPackForRest) {
+  engine::Scene sc = test::small_pack(60, 4.0, 0.0, 0.0);
+  sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  engine::Realization poured(sc, 0);
+  poured.prepare();
+  const double d = sc.grains.diameter, lift = 0.02 * d;
+  engine::Scene lifted = sc;
+  lifted.floor.positions = poured.floor();
+  lifted.initial.emplace();
+  auto mean_z = [](const std::vector<engine::Vec3>& x) {
+    double z = 0;
+    for (const auto& p : x) z += p.z;
+    return z / static_cast<double>(x.size());
+  };
+  const double z_rest = mean_z(poured.mobile_positions());
+  for (engine::Vec3 p : poured.mobile_positions()) {
+    p.z += lift;
+    lifted.initial->positions.push_back(p);
+  }
+  auto settled_mean_z = [&](engine::RestCriterion c, engine::TapRecord& rec) {
+    engine::Scene s = lifted;
+    s.protocol.rest_criterion = c;
+    engine::Realization r(s, 0);
+    r.prepare();
+    rec = r.tap(1);
+    return mean_z(r.mobile_positions());
+  };
+  engine::TapRecord energy_rec, jammed_rec, strict_rec;
+  const double z_energy = settled_mean_z(engine::RestCriterion::energy, energy_rec);
+  const double z_jammed = settled_mean_z(engine::RestCriterion::jammed, jammed_rec);
+  const double z_strict = settled_mean_z(engine::RestCriterion::strict, strict_rec);
+  EXPECT_GT(z_energy, z_rest + 0.9 * lift) << "the energy bound was expected to stop at once";
+  EXPECT_LT(z_jammed, z_rest + 0.1 * lift) << "jammed declared rest before the pack landed";
+  EXPECT_NEAR(z_jammed, z_strict, 0.1 * lift);
+  EXPECT_LE(jammed_rec.settle_steps, strict_rec.settle_steps);
+  EXPECT_LE(jammed_rec.rattlers, static_cast<int>(sc.protocol.rest_max_rattlers * sc.grains.count));
+}
+
+// Jammed: at rest every grain is slower than the speed bound and every grain above the force
+// bound has fewer than rest_rattler_contacts contacts, at most rest_max_rattlers of them, and the
+// record counts them; it never takes longer than strict from the same pack. The record also says
+// when the bulk stopped sinking, within the settling.
+TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
+  engine::Scene sc = test::small_pack(150, 4.0, 0.03, 0.2);
+  sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  sc.protocol.rest_max_rattlers = 0.02;
+  sc.protocol.max_settle_time = 30.0;
+  engine::Realization poured(sc, 0);
+  poured.prepare();
+  const engine::Checkpoint bed = engine::make_checkpoint(poured, 0);
+  engine::Scene jam = sc;
+  jam.protocol.rest_criterion = engine::RestCriterion::jammed;
+  engine::Realization strict(sc, bed), jammed(jam, bed);
+  const engine::Model& md = jammed.simulation().model();
+  const double m_g = md.mass * md.g_unit;
+  for (int n = 1; n <= 3; ++n) {
+    const engine::TapRecord a = strict.tap(n), b = jammed.tap(n);
+    EXPECT_EQ(a.rattlers, 0);
+    for (const auto* rec : {&a, &b}) {
+      EXPECT_GT(rec->sink_steps, 0);
+      EXPECT_LE(rec->sink_steps, rec->settle_steps);
+    }
+    const auto& sim = jammed.simulation();
+    EXPECT_LT(sim.max_speed(), jam.protocol.rest_speed * std::sqrt(md.g_unit * md.diameter));
+    const auto held = sim.unbalanced_grains(jam.protocol.rest_force * m_g);
+    EXPECT_EQ(static_cast<int>(held.size()), b.rattlers);
+    EXPECT_LE(b.rattlers, static_cast<int>(jam.protocol.rest_max_rattlers * jam.grains.count));
+    for (const auto& u : held) EXPECT_LT(u.contacts, jam.protocol.rest_rattler_contacts) << u.grain;
+    // Both rest from the same state only in the first tap; later taps start from other packs.
+    if (n == 1) EXPECT_LE(b.settle_steps, a.settle_steps);
+  }
+}
+
 // The grains not held: a free grain has no contact and feels its weight; two touching grains in
 // mid-air one contact each; numbered as the caller numbered them.
 TEST(Rest, UnbalancedGrainsCountTheirContacts) {

@@ -66,7 +66,9 @@ inline void write_text(const std::string& path, const std::string& text) {
 
 // 40 grains on a 4 cm base: the preparation takes about half a second, a tap well under one. The
 // measuring slab is thinned (0.5 d off each end) so that so thin a pack still has a bulk Phi.
-// `velocity` 5 cm/s with a 0.01 s pulse lifts the pack, so Phi changes from tap to tap.
+// `velocity` 5 cm/s with a 0.01 s pulse lifts the pack, so Phi changes from tap to tap. The rest
+// criterion is the paper's energy bound, not the default: these tests exercise the service, and
+// the energy bound ends a tap several times sooner (the criteria are tested in tests/engine).
 inline json tiny_scene(int taps, int realizations = 1, std::uint64_t seed = 1,
                        double velocity = 5.0, double pulse = 0.01) {
   return json{{"seed", seed},
@@ -76,7 +78,8 @@ inline json tiny_scene(int taps, int realizations = 1, std::uint64_t seed = 1,
               {"fluid", {{"gamma", 100.0}}},
               {"measure", {{"slab_bottom", 0.5}, {"slab_top", 0.5}}},
               {"protocol",
-               {{"taps", taps}, {"pulse_duration", pulse}, {"fluid_velocity", velocity}}}};
+               {{"taps", taps}, {"pulse_duration", pulse}, {"fluid_velocity", velocity},
+                {"rest_criterion", "energy"}}}};
 }
 
 // ---- Polling

@@ -49,6 +49,8 @@ TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
     Database raw(path);
     raw.exec("ALTER TABLE jobs DROP COLUMN prediction");
     raw.exec("ALTER TABLE taps DROP COLUMN threads");
+    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
+    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
     raw.exec("PRAGMA user_version = 3");
     raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
              "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
@@ -146,10 +148,12 @@ TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
     // Back to schema 4: the taps table without the column, as a build of schema 4 left the file.
     Database raw(path);
     raw.exec("ALTER TABLE taps DROP COLUMN threads");
+    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
+    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
     raw.exec("PRAGMA user_version = 4");
   }
   Store st(path);
-  EXPECT_EQ(st.schema_version(), 5);
+  EXPECT_EQ(st.schema_version(), kSchemaVersion);
   const auto taps = st.taps(job);
   ASSERT_EQ(taps.size(), 1u);
   EXPECT_EQ(taps[0].threads, 0);  // not recorded
@@ -161,6 +165,37 @@ TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
   // New taps record theirs.
   st.append_task_tap(job, record(0, 1), test::grains(10, 0), "hostA/1/0", 60);
   EXPECT_EQ(st.taps(job).back().threads, record(0, 1).threads);
+}
+
+// Schema 6 added where a tap's settling went: a tap of an older build reads back with its sink
+// unknown (-1) and no rattlers; new taps keep theirs.
+TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
+  TempDir dir;
+  const std::string path = dir.file("v5.db");
+  std::int64_t job = 0;
+  {
+    Store st(path);
+    job = st.create_job(one_realization(10));
+    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
+    st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
+  }
+  {
+    Database raw(path);
+    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
+    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
+    raw.exec("PRAGMA user_version = 5");
+  }
+  Store st(path);
+  EXPECT_EQ(st.schema_version(), kSchemaVersion);
+  ASSERT_EQ(st.taps(job).size(), 1u);
+  EXPECT_EQ(st.taps(job)[0].sink_steps, -1);
+  EXPECT_EQ(st.taps(job)[0].rattlers, 0);
+  TapRecord next = record(0, 1);
+  next.sink_steps = 1234;
+  next.rattlers = 5;
+  st.append_task_tap(job, next, test::grains(10, 0), "hostA/1/0", 60);
+  EXPECT_EQ(st.taps(job).back().sink_steps, 1234);
+  EXPECT_EQ(st.taps(job).back().rattlers, 5);
 }
 
 }  // namespace

@@ -28,22 +28,23 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion5WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion6WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 5);
-    EXPECT_EQ(kSchemaVersion, 5);
+    EXPECT_EQ(store.schema_version(), 6);
+    EXPECT_EQ(kSchemaVersion, 6);
   }
   Database raw(path);
   Statement c = raw.prepare("SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'prediction'");
   ASSERT_TRUE(c.step());
   EXPECT_EQ(c.column_int64(0), 1);
   c.reset();
-  Statement t = raw.prepare("SELECT count(*) FROM pragma_table_info('taps') WHERE name = 'threads'");
+  Statement t = raw.prepare(
+      "SELECT count(*) FROM pragma_table_info('taps') WHERE name IN ('threads', 'sink_steps', 'rattlers')");
   ASSERT_TRUE(t.step());
-  EXPECT_EQ(t.column_int64(0), 1);
+  EXPECT_EQ(t.column_int64(0), 3);
   t.reset();
   Statement s = raw.prepare("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name");
   std::vector<std::string> tables;
