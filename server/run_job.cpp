@@ -93,10 +93,18 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   // The cost predicted before the run, as the daemon predicts it (server/cost.hpp).
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
-  const int threads = std::clamp(opt.threads, 1, std::max(1, scene.realizations));
-  // Each realization is stepped by one thread (`threads` realizations run side by side).
-  std::optional<Throughput> measured = measured_throughput(db, std::string(host) + "/", scene.grains.count, 1);
-  const Throughput rate = measured ? *measured : calibrate_throughput();
+  // Realizations run side by side, one per worker, as many workers as there are threads (at
+  // most one per realization); threads left over share the steps of the workers' realizations
+  // (Simulation::set_threads: the same bits for any count), worker k taking
+  // threads_of(k) of them. One realization with --threads 2: both threads step it.
+  const int total_threads = std::max(1, opt.threads);
+  const int threads = std::clamp(total_threads, 1, std::max(1, scene.realizations));
+  auto threads_of = [&](int worker) {
+    return total_threads / threads + (worker < total_threads % threads ? 1 : 0);
+  };
+  std::optional<Throughput> measured =
+      measured_throughput(db, std::string(host) + "/", scene.grains.count, threads_of(0));
+  const Throughput rate = measured ? *measured : calibrate_throughput(threads_of(0));
   const json prediction = predict_cost(scene, db, rate, threads,
                                        std::chrono::duration<double>(
                                            std::chrono::system_clock::now().time_since_epoch())
@@ -127,12 +135,13 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   const auto t_start = Clock::now();
   std::unique_ptr<engine::Realization> first;  // kept for --dump
 
-  auto worker = [&]() {
+  auto worker = [&](int k) {
     for (;;) {
       const int r = next_realization.fetch_add(1);
       if (r >= scene.realizations || failed) return;
       try {
         auto real = std::make_unique<engine::Realization>(scene, r);
+        real->simulation().set_threads(threads_of(k));
         real->set_cancel_check([&] { return failed.load(); });
         {
           std::lock_guard lock(mu);
@@ -222,8 +231,8 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   };
 
   std::vector<std::thread> pool;
-  for (int k = 1; k < threads; ++k) pool.emplace_back(worker);
-  worker();
+  for (int k = 1; k < threads; ++k) pool.emplace_back(worker, k);
+  worker(0);
   for (auto& t : pool) t.join();
 
   const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();

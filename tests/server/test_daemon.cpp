@@ -197,5 +197,33 @@ TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
   EXPECT_EQ(job->steps, steps);
 }
 
+// `taplab run --threads 2` on one realization: both threads step it (the records say 2), with the
+// very bits of one thread; with two realizations, one thread each.
+TEST(RunCommand, SpareThreadsShareARealizationsSteps) {
+  TempDir dir;
+  auto run = [&](int realizations, int threads) {
+    const std::string scene_path = dir.file("scene" + std::to_string(realizations) + ".json");
+    write_text(scene_path, tiny_scene(2, realizations, 3).dump());
+    const std::string db_path =
+        dir.file("run-" + std::to_string(realizations) + "-" + std::to_string(threads) + ".db");
+    Child child({taplab_binary(), "run", scene_path, "--db", db_path, "--threads", std::to_string(threads)},
+                dir.file("run.log"));
+    EXPECT_TRUE(exited_with(child.wait_exit(120), 0)) << child.log();
+    taplab::store::Store db(db_path);
+    return db.taps(1);
+  };
+  const auto one = run(1, 1), shared = run(1, 2), side_by_side = run(2, 2);
+  ASSERT_EQ(one.size(), 3u);
+  ASSERT_EQ(shared.size(), one.size());
+  for (std::size_t k = 0; k < one.size(); ++k) {
+    EXPECT_EQ(one[k].threads, 1);
+    EXPECT_EQ(shared[k].threads, 2);
+    EXPECT_EQ(shared[k].phi, one[k].phi) << "tap " << one[k].tap;
+    EXPECT_EQ(shared[k].settle_steps, one[k].settle_steps);
+  }
+  ASSERT_EQ(side_by_side.size(), 6u);
+  for (const auto& rec : side_by_side) EXPECT_EQ(rec.threads, 1);
+}
+
 }  // namespace
 }  // namespace taplab::server::test
