@@ -63,3 +63,10 @@ add_executable(taplab_accuracy bench_accuracy.cpp)
 target_compile_features(taplab_accuracy PRIVATE cxx_std_20)
 target_compile_options(taplab_accuracy PRIVATE -Wall -Wextra)
 target_link_libraries(taplab_accuracy PRIVATE taplab_server)
+
+# taplab_settling: where a tap's steps go, per rest criterion, on the same prepared beds
+# (docs/ACCURACY.md, "Settling"); the engine alone.
+add_executable(taplab_settling bench_settling.cpp)
+target_compile_features(taplab_settling PRIVATE cxx_std_20)
+target_compile_options(taplab_settling PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_settling PRIVATE taplab_engine)
