@@ -8,7 +8,8 @@
 //         SCENE.in     a LAMMPS input script doing the same physics (see write_lammps_input)
 //   taplab_bench run SCENE STEPS [--dir DIR] [--dump FILE] [--drag A] [--threads N] [--isa ISA]
 //       Reads DIR/SCENE.state (DIR defaults to "."), runs STEPS steps of the engine on it (drag
-//       coefficient A [g/s], default 1000; 0 switches the drag off, for diagnosis), and
+//       coefficient A [g/s], default the scene's: 1000, or 5000 for lifted_1600; 0 switches the
+//       fluid off, drag and lift, for diagnosis), and
 //       prints the wall time of the stepping loop, particle-steps per second (STEPS x mobile
 //       grains / wall seconds) and the final translational and rotational kinetic energy and mean
 //       height of the mobile grains. --dump writes the final mobile state for `compare`.
@@ -35,11 +36,12 @@
 // The physics of both codes (PHYSICS.md §2): linear spring-dashpot with shear history, k_n =
 // 1.962e8 dyn/cm, k_t = 2/7 k_n, gamma_n from e = 0.8 for two mobile grains (LAMMPS's gamma_n is
 // the same number: a damping per unit effective mass, 1/s), gamma_t = 0, mu = 0.5, gravity 981
-// cm/s^2 along -z, a constant drag -A v with A = 1000 g/s on every mobile grain, dt = t_c/50,
-// skin 0.1 d. Floor grains are frozen, and a contact with a frozen grain has m_eff = m of the
-// mobile grain: in LAMMPS that needs `fix freeze` on the floor group (the pair style takes m_eff
-// = m only for grains of the group of a fix freeze; leaving them out of fix nve/sphere alone gives
-// m_eff = m/2).
+// cm/s^2 along -z, a constant drag -A (v - V) with A = 1000 g/s and V = 0 on every mobile grain
+// (lifted_1600: A = 5000 g/s and V = 1 cm/s upward, which carries the whole bed up off the
+// floor; LAMMPS: fix viscous A and fix addforce A V), dt = t_c/50, skin 0.1 d. Floor grains are
+// frozen, and a contact with a frozen grain has m_eff = m of the mobile grain: in LAMMPS that
+// needs `fix freeze` on the floor group (the pair style takes m_eff = m only for grains of the
+// group of a fix freeze; leaving them out of fix nve/sphere alone gives m_eff = m/2).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -77,6 +79,8 @@ struct BenchScene {
   int count;
   double side;
   bool settled;  // true: the dry pour settled to rest; false: the loose column as generated
+  double drag = kDragA;         // A [g/s]: the fluid's force on a grain is -A (v - V)
+  double fluid_velocity = 0.0;  // V [cm/s] along +z
 };
 
 const std::vector<BenchScene>& bench_scenes() {
@@ -87,6 +91,13 @@ const std::vector<BenchScene>& bench_scenes() {
        6400, 20.0, true},
       {"pour_1600", "1600 grains, L = 10 cm, the loose column (make_loose_column, seed 1), released at rest",
        1600, 10.0, false},
+      // A pulse at speed: A V = 5000 dyn against a weight of 981 dyn, so within a few drag times
+      // (m/A = 0.2 ms, ~60 steps) the contacts that carried the weight open and the whole bed
+      // rises at V - m g / A = 0.80 cm/s. The grains move together, so the listed pairs stay
+      // listed, but only ~23 % of them touch (those that hold the bed jammed sideways in its
+      // periodic box), against ~60 % at rest.
+      {"lifted_1600", "bed_1600's bed lifted by the fluid: A = 5000 g/s, V = 1 cm/s upward",
+       1600, 10.0, true, 5000.0, 1.0},
   };
   return scenes;
 }
@@ -99,8 +110,9 @@ const BenchScene& find_scene(const std::string& name) {
   throw std::runtime_error("unknown scene '" + name + "'; known:" + known);
 }
 
-// The engine scene of a bench scene: the paper's parameters, constant drag A = kDragA.
-eng::Scene engine_scene(const BenchScene& b, double drag = kDragA) {
+// The engine scene of a bench scene: the paper's parameters, constant drag A (the scene's unless
+// given). The fluid velocity is the Simulation's, set by the caller (b.fluid_velocity).
+eng::Scene engine_scene(const BenchScene& b, double drag) {
   eng::Scene sc;
   sc.seed = 1;
   sc.grains.count = b.count;
@@ -110,6 +122,7 @@ eng::Scene engine_scene(const BenchScene& b, double drag = kDragA) {
   sc.fluid.local_fraction = eng::LocalFraction::none;  // Phi_l = 0: A = gamma for every grain
   return sc;
 }
+eng::Scene engine_scene(const BenchScene& b) { return engine_scene(b, b.drag); }
 
 struct Config {
   std::vector<Vec3> x, v, w;  // mobile grains (x unwrapped)
@@ -259,8 +272,9 @@ void write_lammps_input(const std::filesystem::path& file, const BenchScene& b,
       << "#   normal damping force is m_eff gamma_n v_n, the same convention as taplab, so no "
          "conversion),\n"
       << "#   gamma_t = 0, mu = 0.5, dt = t_c/50 = " << fmt(md.dt) << " s, skin 0.1 d,\n"
-      << "#   gravity 981 cm/s^2 along -z and a constant drag -A v, A = " << fmt(kDragA)
-      << " g/s, on the mobile grains.\n"
+      << "#   gravity 981 cm/s^2 along -z and a constant drag -A (v - V), A = " << fmt(b.drag)
+      << " g/s, V = " << fmt(b.fluid_velocity) << " cm/s along +z, on the mobile grains\n"
+      << "#   (fix viscous A, and fix addforce A V when V is not 0).\n"
       << "# The floor grains (type 2) are frozen with `fix freeze`: gran/hooke/history takes\n"
       << "# m_eff = m of the mobile grain only for the group of a fix freeze (e against the "
          "floor "
@@ -270,7 +284,7 @@ void write_lammps_input(const std::filesystem::path& file, const BenchScene& b,
       << fmt(eng::restitution_for(0.5 * md.gamma_n, md.kn, md.mass)) << ".\n"
       << "variable        steps index 1000\n"
       << "variable        thermo_every index 0\n"
-      << "variable        drag index " << fmt(kDragA) << "\n"
+      << "variable        drag index " << fmt(b.drag) << "\n"
       << "variable        dump index " << b.name << "-lammps-final.dump\n"
       << "units           cgs\n"
       << "atom_style      sphere\n"
@@ -290,7 +304,13 @@ void write_lammps_input(const std::filesystem::path& file, const BenchScene& b,
       << "fix             integrate mobile nve/sphere\n"
       << "fix             frozen floor freeze\n"
       << "fix             weight mobile gravity " << fmt(md.g) << " vector 0 0 -1\n"
-      << "fix             drag mobile viscous ${drag}\n"
+      << "fix             drag mobile viscous ${drag}\n";
+  // The fluid's push A V, a constant force on each mobile grain (it goes with the drag: -var drag
+  // 0 switches both off, as taplab_bench run --drag 0 does).
+  if (b.fluid_velocity != 0)
+    out << "variable        lift equal ${drag}*" << fmt(b.fluid_velocity) << "\n"
+        << "fix             lift mobile addforce 0 0 ${lift}\n";
+  out
       << "compute         ke mobile ke\n"
       << "compute         erot mobile erotate/sphere\n"
       << "compute         zmean mobile reduce ave z\n"
@@ -310,14 +330,17 @@ int cmd_scenes() {
     const eng::Model md = eng::derive_model(engine_scene(b));
     std::cout << b.name << ": " << b.description << "\n  dt " << fmt(md.dt) << " s, t_c "
               << fmt(md.collision_time) << " s, gamma_n " << fmt(md.gamma_n) << " 1/s, e_frozen "
-              << fmt(md.restitution_frozen) << ", A " << kDragA << " g/s\n";
+              << fmt(md.restitution_frozen) << ", A " << b.drag << " g/s, V "
+              << b.fluid_velocity << " cm/s\n";
   }
   return 0;
 }
 
 int cmd_prepare(const std::string& name, const std::filesystem::path& dir) {
   const BenchScene& b = find_scene(name);
-  const eng::Scene sc = engine_scene(b);
+  // The pour is dry whatever the scene's fluid, so scenes of the same grains and side start from
+  // the same bed (lifted_1600 from bed_1600's, bit for bit).
+  const eng::Scene sc = engine_scene(b, kDragA);
   std::filesystem::create_directories(dir);
   const auto t0 = std::chrono::steady_clock::now();
   eng::Realization real(sc, 0);
@@ -374,14 +397,16 @@ std::uint64_t state_hash(const eng::State& s) {
   return h;
 }
 
+// drag < 0: the scene's A.
 int cmd_run(const std::string& name, long long steps, const std::filesystem::path& dir,
             const std::string& dump, double drag, int threads) {
   const BenchScene& b = find_scene(name);
+  if (drag < 0) drag = b.drag;
   const eng::Scene sc = engine_scene(b, drag);
   const eng::Model md0 = eng::derive_model(sc);
   Config c = read_state(dir / (name + ".state"), b, md0);
   eng::Simulation sim(sc, c.floor, c.x, c.v, c.w);
-  sim.set_fluid_velocity(0.0);
+  sim.set_fluid_velocity(b.fluid_velocity);
   sim.set_threads(threads);
   const std::int64_t builds0 = sim.neighbor_builds();
   const std::clock_t cpu0 = std::clock();
@@ -395,10 +420,12 @@ int cmd_run(const std::string& name, long long steps, const std::filesystem::pat
   const Summary sum = summarize(x, s.v, s.w, sim.model());
   const double rate = static_cast<double>(steps) * s.n_mobile / wall;
   std::printf(
-      "taplab-bench-run scene %s steps %lld mobile %d floor %d drag %g seconds %.6f "
-      "cpu_seconds %.6f particle_steps_per_s %.6e neighbor_builds %lld max_overlap_d %.3e "
-      "ke_erg %.17g erot_erg %.17g mean_z %.17g threads %d isa %s state_hash %016llx\n",
-      name.c_str(), steps, s.n_mobile, s.n() - s.n_mobile, drag, wall, cpu, rate,
+      "taplab-bench-run scene %s steps %lld mobile %d floor %d drag %g fluid_velocity %g "
+      "seconds %.6f cpu_seconds %.6f particle_steps_per_s %.6e neighbor_builds %lld "
+      "max_overlap_d %.3e ke_erg %.17g erot_erg %.17g mean_z %.17g threads %d isa %s "
+      "state_hash %016llx\n",
+      name.c_str(), steps, s.n_mobile, s.n() - s.n_mobile, drag, sim.fluid_velocity(), wall,
+      cpu, rate,
       static_cast<long long>(sim.neighbor_builds() - builds0), sim.max_overlap(), sum.ke,
       sum.erot, sum.mean_z, sim.threads(), eng::kernel_isa_name(eng::kernel_isa()),
       static_cast<unsigned long long>(state_hash(s)));
@@ -519,7 +546,7 @@ int cmd_restitution() {
 
 int cmd_lockstep(const std::string& name, long long steps, const std::filesystem::path& dir, int copies) {
   const BenchScene& b = find_scene(name);
-  const eng::Scene sc = engine_scene(b, kDragA);
+  const eng::Scene sc = engine_scene(b);
   const eng::Model md0 = eng::derive_model(sc);
   std::vector<std::unique_ptr<eng::Simulation>> sims(static_cast<std::size_t>(copies));
   eng::ThreadTeam team(copies);
@@ -527,7 +554,7 @@ int cmd_lockstep(const std::string& name, long long steps, const std::filesystem
   team.run([&](int m) {
     const Config c = read_state(dir / (name + ".state"), b, md0);
     auto sim = std::make_unique<eng::Simulation>(sc, c.floor, c.x, c.v, c.w);
-    sim->set_fluid_velocity(0.0);
+    sim->set_fluid_velocity(b.fluid_velocity);
     sims[static_cast<std::size_t>(m)] = std::move(sim);
   });
   const auto t0 = std::chrono::steady_clock::now();
@@ -571,12 +598,15 @@ int main(int argc, char** argv) {
       if (steps < 0) throw std::runtime_error("STEPS must be >= 0");
       std::filesystem::path dir = ".";
       std::string dump;
-      double drag = kDragA;
+      double drag = -1;  // the scene's
       int threads = 1;
       for (std::size_t k = 3; k < args.size(); ++k) {
         if (args[k] == "--dir" && k + 1 < args.size()) dir = args[++k];
         else if (args[k] == "--dump" && k + 1 < args.size()) dump = args[++k];
-        else if (args[k] == "--drag" && k + 1 < args.size()) drag = std::stod(args[++k]);
+        else if (args[k] == "--drag" && k + 1 < args.size()) {
+          drag = std::stod(args[++k]);
+          if (!(drag >= 0)) throw std::runtime_error("--drag must be >= 0");
+        }
         else if (args[k] == "--threads" && k + 1 < args.size()) threads = std::stoi(args[++k]);
         else if (args[k] == "--isa" && k + 1 < args.size()) {
           const std::string isa = args[++k];
@@ -587,7 +617,6 @@ int main(int argc, char** argv) {
         }
         else { usage(); return 2; }
       }
-      if (!(drag >= 0)) throw std::runtime_error("--drag must be >= 0");
       return cmd_run(args[1], steps, dir, dump, drag, threads);
     }
     if (args.size() >= 3 && args[0] == "lockstep") {

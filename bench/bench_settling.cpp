@@ -118,7 +118,6 @@ void run_task(Task& t, const eng::Checkpoint& bed, std::mutex& print) {
     eng::Realization real(t.scene, bed);
     eng::Simulation& sim = real.simulation();
     const eng::Model& md = sim.model();
-    const int N = t.scene.grains.count;
     const double V = t.scene.protocol.fluid_velocity, tau0 = t.scene.protocol.pulse_duration;
     for (int n = 1; n <= t.scene.protocol.taps; ++n) {
       TapRow row;
@@ -138,7 +137,6 @@ void run_task(Task& t, const eng::Checkpoint& bed, std::mutex& print) {
           row.last = held_grains(sim, t.scene);
           next_sample = steps + 2000;
         }
-        (void)N;
       });
       const std::int64_t r0 = sim.local_fraction_refreshes();
       const double rs0 = sim.local_fraction_seconds();

@@ -6,12 +6,15 @@
 #
 # Builds taplab_bench in Release, installs the Debian package lammps if `lmp` is missing,
 # prepares the scenes (cached in bench/work/), checks the frozen-grain convention, runs both codes
-# ALTERNATELY, single thread, RUNS times per bed, then taplab with 1 and THREADS_MAX (2) threads
-# alternately (speed-up and a bit-identity check), and checks that the codes do the same physics.
+# ALTERNATELY, single thread, RUNS times per bed — the two beds at rest (bed_1600, bed_6400) and
+# bed_1600's bed lifted by the fluid (lifted_1600: A = 5000 g/s, V = 1 cm/s, where most listed
+# pairs do not touch) — then taplab with 1 and THREADS_MAX (2) threads alternately (speed-up and a
+# bit-identity check), and checks that the codes do the same physics, the lifted bed included.
 # Output: bench/results/<date>-<machine>.txt (and the terminal).
 #
-# Knobs (environment): RUNS (5), STEPS_1600 (100000), STEPS_6400 (25000), CHECK_STEPS (1000), THREADS_MAX (2),
-# TAPLAB_BENCH_BUILD (bench/build), TAPLAB_BENCH_WORK (bench/work), FORCE_PREPARE=1 to re-pour.
+# Knobs (environment): RUNS (5), STEPS_1600 (100000), STEPS_6400 (25000), STEPS_LIFTED (50000),
+# CHECK_STEPS (1000), THREADS_MAX (2), TAPLAB_BENCH_BUILD (bench/build), TAPLAB_BENCH_WORK
+# (bench/work), FORCE_PREPARE=1 to re-pour.
 set -euo pipefail
 
 BENCH_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -21,6 +24,7 @@ WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 RUNS=${RUNS:-5}
 STEPS_1600=${STEPS_1600:-100000}
 STEPS_6400=${STEPS_6400:-25000}
+STEPS_LIFTED=${STEPS_LIFTED:-50000}
 CHECK_STEPS=${CHECK_STEPS:-1000}
 export OMP_NUM_THREADS=1
 export LC_ALL=C
@@ -41,7 +45,7 @@ if ! command -v lmp > /dev/null; then
 fi
 
 # --- 3. Scenes --------------------------------------------------------------------------------
-for s in bed_1600 bed_6400 pour_1600; do
+for s in bed_1600 bed_6400 pour_1600 lifted_1600; do
   if [ "${FORCE_PREPARE:-0}" = 1 ] || [ ! -f "$WORK/$s.state" ] || [ ! -f "$WORK/$s.data" ] ||
      [ ! -f "$WORK/$s.in" ] || [ "$BIN" -nt "$WORK/$s.in" ]; then
     echo "preparing $s (the dry pour takes a few minutes for bed_6400) ..." >&2
@@ -67,6 +71,9 @@ echo "Physics: k_n 1.962e8 dyn/cm, k_t = 2/7 k_n, gamma_n from e = 0.8 (LAMMPS g
 echo "number, 1/s per unit effective mass), gamma_t 0, mu 0.5, g 981, constant drag -A v with"
 echo "A = 1000 g/s (taplab: fluid_drag, local_fraction none, V_f = 0; LAMMPS: fix viscous 1000),"
 echo "dt = t_c/50, skin 0.1 d, floor grains frozen (LAMMPS: fix freeze + not integrated)."
+echo "lifted_1600: bed_1600's bed in a fluid flowing up, drag -A (v - V) with A = 5000 g/s and"
+echo "V = 1 cm/s (taplab: fluid_drag, V_f = 1; LAMMPS: fix viscous 5000 and fix addforce 0 0 5000),"
+echo "which lifts the whole bed off the floor: most listed pairs then do not touch."
 echo
 "$BIN" scenes | sed 's/^/  /'
 echo
@@ -122,8 +129,12 @@ echo
 # Wall rate = steps x mobile / wall seconds of the loop: the number asked for. On a machine that
 # other jobs share, the CPU-time rate (steps x mobile / CPU seconds of the loop; LAMMPS: its loop
 # time x its "% CPU use") is printed next to it: it is far less sensitive to being descheduled.
-for s in bed_1600 bed_6400; do
-  if [ "$s" = bed_1600 ]; then steps=$STEPS_1600; else steps=$STEPS_6400; fi
+for s in bed_1600 bed_6400 lifted_1600; do
+  case $s in
+    bed_1600) steps=$STEPS_1600 ;;
+    bed_6400) steps=$STEPS_6400 ;;
+    lifted_1600) steps=$STEPS_LIFTED ;;
+  esac
   mobile=$(awk '/^mobile/ {print $2; exit}' "$WORK/$s.state")
   echo "Timing: $s, $steps steps, $mobile mobile grains, $RUNS runs each, alternating taplab and LAMMPS, the order swapped every run"
   printf '  %-3s | %-8s %-11s %-6s %-11s %-3s | %-8s %-11s %-6s %-11s %-3s\n' run \
@@ -199,10 +210,13 @@ check() {  # scene drag label
 check bed_1600 1000 "the benchmark's physics"
 check bed_6400 1000 "the benchmark's physics"
 check pour_1600 1000 "the loose column falling, mostly free fall"
+check lifted_1600 5000 "the bed lifted by the fluid, V = 1 cm/s"
 check bed_1600 0 "diagnostic: drag off"
 echo "  With the drag on, the difference is the drag's time discretisation: taplab integrates -A v"
 echo "  exactly over each step, LAMMPS's fix viscous adds -A v (at the half-step velocity) to the"
-echo "  force, an O(A dt/m) = O(3e-3) relative error; with the drag off the codes agree to round-off."
+echo "  force, an O(A dt/m) = O(3e-3) relative error (1.6e-2 for the lifted bed's A = 5000 g/s, in"
+echo "  the few hundred steps the bed takes to lift; then every grain rises at V - m g/A in both);"
+echo "  with the drag off the codes agree to round-off."
 echo
 echo "load: $(cut -d' ' -f1-3 /proc/loadavg) (1/5/15 min) at the end"
-echo "Reproduce: bash bench/run_vs_lammps.sh   (RUNS=$RUNS STEPS_1600=$STEPS_1600 STEPS_6400=$STEPS_6400 CHECK_STEPS=$CHECK_STEPS)"
+echo "Reproduce: bash bench/run_vs_lammps.sh   (RUNS=$RUNS STEPS_1600=$STEPS_1600 STEPS_6400=$STEPS_6400 STEPS_LIFTED=$STEPS_LIFTED CHECK_STEPS=$CHECK_STEPS)"

@@ -3,7 +3,9 @@
 // branch-free arithmetic, so the compiler runs it in vector registers, loading the grains of each
 // pair with gathers. Each pair is computed by the same IEEE operations in the same order whatever
 // the vector width the CPU offers (no FMA contraction, no reassociation), so the results are
-// bit-identical across CPUs and thread counts.
+// bit-identical across CPUs and thread counts. A pair that does not touch costs little: a block of
+// pairs where fewer than half touch runs the law on its touching pairs only, which changes no bit
+// either (contact_kernel.cpp).
 #pragma once
 
 #include <cstdint>

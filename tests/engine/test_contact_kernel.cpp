@@ -2,9 +2,11 @@
 // lane by lane; a simulation gives the same bits for any number of threads.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "engine/contact_kernel.hpp"
@@ -34,10 +36,12 @@ engine::ContactParams params(double damp_t) {
 // Pairs of every kind, each between its own two grains (owner 2p, partner 2p + 1) with a periodic
 // image shift: apart, touching, touching with a spring far past the Coulomb cap (sliding), a
 // spring with a large normal part (a frame that turned a lot), a zero spring, -0.0 components.
-// 150 pairs: two full blocks of the kernel and a partial one.
+// 150 pairs: two full blocks of the kernel and a partial one; every fifth apart, unless `apart`
+// says which (pair q is apart when apart(q)).
 struct Pairs {
   static constexpr int kCount = 150;
-  std::vector<double> x, v, w;                // 2 kCount grains, (x, y, z) triples
+  int count = kCount;
+  std::vector<double> x, v, w;                // 2 count grains, (x, y, z) triples
   std::vector<int> owner, j;
   std::vector<std::int32_t> kx, ky;             // periodic images of j, period L
   std::vector<double> sx, sy, sz, fx, fy, fz, tx, ty, tz, overlap;
@@ -45,10 +49,12 @@ struct Pairs {
 
   static constexpr double L = 3.0;
 
-  explicit Pairs(std::uint64_t seed) {
+  explicit Pairs(std::uint64_t seed, int n = kCount,
+                 const std::function<bool(int)>& apart = [](int q) { return q % 5 == 0; })
+      : count(n) {
     engine::Random rng(seed);
-    for (int q = 0; q < kCount; ++q) {
-      const double r = q % 5 == 0 ? rng.uniform(0.2, 0.22) : rng.uniform(0.199, 0.19999);
+    for (int q = 0; q < count; ++q) {
+      const double r = apart(q) ? rng.uniform(0.2, 0.22) : rng.uniform(0.199, 0.19999);
       const double ct = rng.uniform(-1, 1), ph = rng.uniform(0, 6.283185307179586);
       const double st = std::sqrt(1 - ct * ct);
       const double d[3] = {r * st * std::cos(ph), r * st * std::sin(ph), r * ct};
@@ -75,10 +81,14 @@ struct Pairs {
       if (q % 7 == 0) sx.back() = sy.back() = sz.back() = 0.0;
       if (q % 11 == 0) sy.back() = -0.0;
     }
-    for (auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &overlap}) a->assign(kCount, 0.0);
+    for (auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &overlap}) a->assign(count, 0.0);
   }
 
   double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p) {
+    return run(law, frozen, p, 0, count);
+  }
+  // Entries [k0, k1) only.
+  double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p, int k0, int k1) {
     engine::GrainArrays g{x.data(), v.data(), w.data()};
     engine::PairArrays a;
     a.owner = owner.data(); a.j = j.data(); a.kx = kx.data(); a.ky = ky.data(); a.period = L;
@@ -86,7 +96,7 @@ struct Pairs {
     a.fx = fx.data(); a.fy = fy.data(); a.fz = fz.data();
     a.tx = tx.data(); a.ty = ty.data(); a.tz = tz.data();
     a.overlap = overlap.data();
-    return engine::contact_pairs(law, frozen, p, g, a, 0, kCount);
+    return engine::contact_pairs(law, frozen, p, g, a, k0, k1);
   }
 
   std::vector<std::uint64_t> bits() const {
@@ -149,7 +159,7 @@ TEST(ContactKernel, PairsObeyTheContactLaw) {
       double largest = 0;
       const double reported = b.run(engine::ContactLaw::advance, false, p);
       int sliding = 0, sticking = 0, apart = 0;
-      for (int q = 0; q < Pairs::kCount; ++q) {
+      for (int q = 0; q < b.count; ++q) {
         const double r = std::sqrt(in.dx[q] * in.dx[q] + in.dy[q] * in.dy[q] + in.dz[q] * in.dz[q]);
         if (r >= p.diameter) {
           ++apart;
@@ -219,6 +229,57 @@ TEST(ContactKernel, FrozenPartnerIsAtRest) {
   frozen.run(engine::ContactLaw::advance, true, p);
   resting.run(engine::ContactLaw::advance, false, p);
   EXPECT_EQ(frozen.bits(), resting.bits());
+}
+
+// The kernel runs the law on a block's touching pairs only when few of them touch (packed into
+// the first lanes) and on every pair otherwise, choosing by what the previous block of the range
+// was. Neither may change a bit: over blocks that touch everywhere, nowhere, here and there, and
+// in every order of those, every pair's results, the springs and the largest overlap are those of
+// the pair evaluated alone, on every instruction set and wherever the range starts.
+TEST(ContactKernel, APairsResultsDoNotDependOnTheOtherPairsOfItsBlock) {
+  IsaGuard guard;
+  // Blocks of 64 entries (the kernel's): the fraction of touching pairs in each, the last one
+  // partial.
+  const std::vector<double> touching = {1.0, 0.1, 0.1, 0.0, 1.0, 0.4, 0.7, 0.05, 0.3, 0.9, 0.2};
+  const int count = 64 * 10 + 37;
+  std::vector<bool> apart(count);
+  engine::Random pick(7);
+  for (int q = 0; q < count; ++q) apart[q] = pick.uniform(0, 1) >= touching[q / 64];
+  auto make = [&](std::uint64_t seed) {
+    return Pairs(seed, count, [&](int q) { return apart[q]; });
+  };
+  int isas = 0;
+  for (KernelIsa isa : {KernelIsa::baseline, KernelIsa::avx2, KernelIsa::avx512}) {
+    if (!engine::kernel_isa_available(isa)) continue;
+    engine::set_kernel_isa(isa);
+    ++isas;
+    for (double damp_t : {0.0, 1.4})
+      for (auto law : {engine::ContactLaw::advance, engine::ContactLaw::fixed,
+                       engine::ContactLaw::frictionless})
+        for (bool frozen : {false, true})
+          for (std::uint64_t seed : {1, 2}) {
+            const engine::ContactParams p = params(damp_t);
+            Pairs alone = make(seed);
+            double largest_alone = 0;
+            for (int q = 0; q < count; ++q)
+              largest_alone = std::max(largest_alone, alone.run(law, frozen, p, q, q + 1));
+            Pairs together = make(seed);
+            EXPECT_EQ(together.run(law, frozen, p), largest_alone);
+            ASSERT_EQ(together.bits(), alone.bits())
+                << engine::kernel_isa_name(isa) << " seed " << seed << " law "
+                << static_cast<int>(law) << (frozen ? " frozen" : "");
+            // In three calls, cut at k0 and count / 2 + k0: the blocks start elsewhere, and each
+            // call's first block is dense whatever came before.
+            for (int k0 : {3, 61}) {
+              Pairs part = make(seed);
+              part.run(law, frozen, p, 0, k0);
+              part.run(law, frozen, p, k0, count / 2 + k0);
+              part.run(law, frozen, p, count / 2 + k0, count);
+              ASSERT_EQ(part.bits(), alone.bits()) << engine::kernel_isa_name(isa) << " k0 " << k0;
+            }
+          }
+  }
+  EXPECT_GE(isas, 1);
 }
 
 // A stirred, compressed lattice above the rough floor (test::stirred_pack), dry, then in a fluid
