@@ -38,6 +38,7 @@
 #include <thread>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
@@ -166,22 +167,8 @@ RunResult run_one(const eng::Scene& scene, const eng::Checkpoint& prepared) {
   return r;
 }
 
-struct Stats {
-  double mean = 0, se = 0;
-};
-
-Stats stats(const std::vector<double>& v) {
-  Stats s;
-  if (v.empty()) return s;
-  for (double x : v) s.mean += x;
-  s.mean /= static_cast<double>(v.size());
-  if (v.size() > 1) {
-    double ss = 0;
-    for (double x : v) ss += (x - s.mean) * (x - s.mean);
-    s.se = std::sqrt(ss / static_cast<double>(v.size() - 1) / static_cast<double>(v.size()));
-  }
-  return s;
-}
+using taplab::bench::Stats;
+using taplab::bench::stats;
 
 int usage() {
   std::cerr << "usage: taplab_accuracy [--grains N] [--side L] [--taps T] [--seeds S] [--jobs J]\n"

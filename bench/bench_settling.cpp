@@ -36,6 +36,7 @@
 #include <thread>
 #include <vector>
 
+#include "bench/bench_util.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
@@ -170,33 +171,9 @@ void run_task(Task& t, const eng::Checkpoint& bed, std::mutex& print) {
   }
 }
 
-double median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-struct Stats {
-  double mean = NAN, se = NAN;
-  int n = 0;
-};
-
-Stats stats(const std::vector<double>& v) {
-  Stats s;
-  s.n = static_cast<int>(v.size());
-  if (v.empty()) return s;
-  s.mean = 0;
-  for (double x : v) s.mean += x;
-  s.mean /= static_cast<double>(v.size());
-  s.se = 0;
-  if (v.size() > 1) {
-    double ss = 0;
-    for (double x : v) ss += (x - s.mean) * (x - s.mean);
-    s.se = std::sqrt(ss / static_cast<double>(v.size() - 1) / static_cast<double>(v.size()));
-  }
-  return s;
-}
+using taplab::bench::median;
+using taplab::bench::Stats;
+using taplab::bench::stats;
 
 int usage() {
   std::cerr << "usage: taplab_settling [--grains N] [--side L] [--velocity V] [--taps T] [--seeds S]\n"
