@@ -283,7 +283,9 @@ TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
     EXPECT_LE(b.rattlers, static_cast<int>(jam.protocol.rest_max_rattlers * jam.grains.count));
     for (const auto& u : held) EXPECT_LT(u.contacts, jam.protocol.rest_rattler_contacts) << u.grain;
     // Both rest from the same state only in the first tap; later taps start from other packs.
-    if (n == 1) EXPECT_LE(b.settle_steps, a.settle_steps);
+    if (n == 1) {
+      EXPECT_LE(b.settle_steps, a.settle_steps);
+    }
   }
 }
 
