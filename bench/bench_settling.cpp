@@ -46,11 +46,8 @@ namespace eng = taplab::engine;
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
+using taplab::bench::Clock;
+using taplab::bench::seconds_since;
 
 // Grains above the strict bounds (speed or force), by their number of contacts: 0, 1, 2, 3, 4+.
 struct Held {
