@@ -12,11 +12,12 @@
 // and per criterion the medians, the worst tap, taps per core-hour and Phi after the last tap
 // against the strict criterion's, paired by bed (mean and standard error over the beds).
 //
-//   taplab_settling [--grains N] [--side L] [--velocity V] [--taps T] [--seeds S] [--jobs J]
+//   taplab_settling [--grains N] [--side L] [--velocity V] [--taps T] [--seeds S] [--first-seed F]
+//                   [--jobs J]
 //                   [--criteria strict,jammed,jammedK,energy] [--max-settle SECONDS] [--beds DIR]
 //
 // Defaults: the paper's scene (1600 grains, L = 10 cm, V = 0.2 cm/s, tau_0 = 0.03 s), 10 taps, 3
-// seeds, 2 jobs, the strict and jammed criteria, max_settle_time 60 s. --beds DIR keeps the
+// seeds (1, 2, 3; --first-seed F: F .. F + S - 1), 2 jobs, the strict and jammed criteria, max_settle_time 60 s. --beds DIR keeps the
 // prepared beds as checkpoints (DIR/bed-N<grains>-L<side>-s<seed>.ckpt) and reuses them, so that
 // runs at other V tap the same packs. Every realization runs on one thread; J run side by side.
 #include <algorithm>
@@ -174,7 +175,7 @@ using taplab::bench::stats;
 
 int usage() {
   std::cerr << "usage: taplab_settling [--grains N] [--side L] [--velocity V] [--taps T] [--seeds S]\n"
-               "                       [--jobs J] [--criteria strict,jammed,jammedK,energy] [--max-settle S]\n"
+               "                       [--first-seed F] [--jobs J] [--criteria strict,jammed,jammedK,energy] [--max-settle S]\n"
                "                       [--beds DIR]\n";
   return 2;
 }
@@ -183,7 +184,7 @@ int usage() {
 
 int main(int argc, char** argv) {
   try {
-    int grains = 1600, taps = 10, seeds = 3, jobs = 2;
+    int grains = 1600, taps = 10, seeds = 3, first_seed = 1, jobs = 2;
     double side = 10.0, velocity = 0.2, max_settle = 60.0;
     std::string beds_dir;
     std::vector<std::string> criteria = {"strict", "jammed"};
@@ -195,6 +196,7 @@ int main(int argc, char** argv) {
       else if (args[k] == "--velocity" && has) velocity = std::stod(args[++k]);
       else if (args[k] == "--taps" && has) taps = std::stoi(args[++k]);
       else if (args[k] == "--seeds" && has) seeds = std::stoi(args[++k]);
+      else if (args[k] == "--first-seed" && has) first_seed = std::stoi(args[++k]);
       else if (args[k] == "--jobs" && has) jobs = std::stoi(args[++k]);
       else if (args[k] == "--max-settle" && has) max_settle = std::stod(args[++k]);
       else if (args[k] == "--beds" && has) beds_dir = args[++k];
@@ -204,7 +206,7 @@ int main(int argc, char** argv) {
         for (std::string item; std::getline(ss, item, ',');) criteria.push_back(item);
       } else return usage();
     }
-    if (grains < 10 || taps < 1 || seeds < 1 || jobs < 1 || !(side > 0) || criteria.empty())
+    if (grains < 10 || taps < 1 || seeds < 1 || first_seed < 1 || jobs < 1 || !(side > 0) || criteria.empty())
       return usage();
 
     eng::Scene base;  // the paper's scene (the built-in defaults), strict preparation
@@ -240,7 +242,7 @@ int main(int argc, char** argv) {
         for (int q; (q = next.fetch_add(1)) < seeds;) {
           const std::string file = beds_dir.empty() ? std::string() :
               beds_dir + "/bed-N" + std::to_string(grains) + "-L" + std::to_string(side) + "-s" +
-              std::to_string(q + 1) + ".ckpt";
+              std::to_string(first_seed + q) + ".ckpt";
           try {
             if (!file.empty() && std::filesystem::exists(file)) {
               std::ifstream in(file, std::ios::binary);
@@ -249,7 +251,7 @@ int main(int argc, char** argv) {
               std::transform(raw.begin(), raw.end(), bytes.begin(), [](char c) { return std::byte(c); });
               beds[q] = eng::decode_checkpoint(bytes);
               eng::Scene sc = base;
-              sc.seed = static_cast<std::uint64_t>(q + 1);
+              sc.seed = static_cast<std::uint64_t>(first_seed + q);
               eng::Realization real(sc, beds[q]);
               phi0[q] = real.simulation().bulk_phi().phi;
               std::lock_guard lock(print);
@@ -257,7 +259,7 @@ int main(int argc, char** argv) {
               continue;
             }
             eng::Scene sc = base;
-            sc.seed = static_cast<std::uint64_t>(q + 1);
+            sc.seed = static_cast<std::uint64_t>(first_seed + q);
             eng::Realization real(sc, 0);
             const auto t0 = Clock::now();
             const eng::TapRecord rec = real.prepare();
@@ -278,7 +280,7 @@ int main(int argc, char** argv) {
             prep_lines[q] = line;
           } catch (const std::exception& e) {
             std::lock_guard lock(print);
-            if (failure.empty()) failure = "seed " + std::to_string(q + 1) + ": " + e.what();
+            if (failure.empty()) failure = "seed " + std::to_string(first_seed + q) + ": " + e.what();
           }
         }
       };
@@ -288,7 +290,7 @@ int main(int argc, char** argv) {
       if (!failure.empty()) throw std::runtime_error("the preparation failed, " + failure);
     }
     for (int q = 0; q < seeds; ++q)
-      std::printf("# bed %d: phi %.6f; %s\n", q + 1, phi0[q], prep_lines[q].c_str());
+      std::printf("# bed %d: phi %.6f; %s\n", first_seed + q, phi0[q], prep_lines[q].c_str());
     std::printf("# per tap: steps = pulse + sink (until the bulk stopped sinking) + tail (until rest); "
                 "floor = pulse + (V - V*) tau_0 / V* / dt; held = grains above the strict speed or "
                 "force bound, by contacts (0/1/2/3/4+), when the bulk stopped sinking and at the last "
@@ -303,10 +305,10 @@ int main(int argc, char** argv) {
     for (int q = 0; q < seeds; ++q)
       for (const auto& c : criteria) {
         Task t;
-        t.seed = q + 1;
+        t.seed = first_seed + q;
         t.criterion = c;
         t.scene = base;
-        t.scene.seed = static_cast<std::uint64_t>(q + 1);
+        t.scene.seed = static_cast<std::uint64_t>(first_seed + q);
         apply_criterion(c, t.scene.protocol);
         tasks.push_back(std::move(t));
       }
@@ -314,7 +316,7 @@ int main(int argc, char** argv) {
       std::atomic<std::size_t> next{0};
       auto worker = [&] {
         for (std::size_t k; (k = next.fetch_add(1)) < tasks.size();)
-          run_task(tasks[k], beds[static_cast<std::size_t>(tasks[k].seed - 1)], print);
+          run_task(tasks[k], beds[static_cast<std::size_t>(tasks[k].seed - first_seed)], print);
       };
       std::vector<std::thread> pool;
       for (int j = 0; j < jobs; ++j) pool.emplace_back(worker);
@@ -344,8 +346,8 @@ int main(int argc, char** argv) {
           ++n;
         }
         if (t.error.empty() && !t.rows.empty()) {
-          fin[static_cast<std::size_t>(t.seed - 1)] = t.rows.back().phi;
-          comp.push_back(t.rows.back().phi - phi0[static_cast<std::size_t>(t.seed - 1)]);
+          fin[static_cast<std::size_t>(t.seed - first_seed)] = t.rows.back().phi;
+          comp.push_back(t.rows.back().phi - phi0[static_cast<std::size_t>(t.seed - first_seed)]);
         }
       }
       final_phi[c] = fin;

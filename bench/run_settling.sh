@@ -9,7 +9,8 @@
 # Steps are exact and reproducible bit for bit; wall times are this machine's at that moment.
 # The prepared beds are kept in $TAPLAB_BENCH_WORK/beds and reused by a later run.
 #
-# Knobs (environment): CASES ("paper v1"), SEEDS (4), TAPS (10), JOBS (2), CRITERIA
+# Knobs (environment): CASES ("paper v1"), SEEDS (4), FIRST_SEED (1: seeds 1 .. SEEDS), TAPS (10),
+# JOBS (2), CRITERIA
 # (strict,jammed,jammed4,energy), TAPLAB_BENCH_BUILD (bench/build), TAPLAB_BENCH_WORK (bench/work).
 set -euo pipefail
 
@@ -19,6 +20,7 @@ BUILD=${TAPLAB_BENCH_BUILD:-$BENCH_DIR/build}
 WORK=${TAPLAB_BENCH_WORK:-$BENCH_DIR/work}
 CASES=${CASES:-paper v1}
 SEEDS=${SEEDS:-4}
+FIRST_SEED=${FIRST_SEED:-1}
 TAPS=${TAPS:-10}
 JOBS=${JOBS:-2}
 CRITERIA=${CRITERIA:-strict,jammed,jammed4,energy}
@@ -33,7 +35,7 @@ for case in $CASES; do
     v1) args=(--grains 400 --side 5 --velocity 1.0) ;;
     *) echo "run_settling.sh: unknown case '$case' (paper, v1)" >&2; exit 2 ;;
   esac
-  args+=(--taps "$TAPS" --seeds "$SEEDS" --jobs "$JOBS" --criteria "$CRITERIA" --beds "$WORK/beds")
+  args+=(--taps "$TAPS" --seeds "$SEEDS" --first-seed "$FIRST_SEED" --jobs "$JOBS" --criteria "$CRITERIA" --beds "$WORK/beds")
   bench_result_file "settling-$case-"
   {
     echo "# taplab_settling ${args[*]/#$WORK/bench/work}"
