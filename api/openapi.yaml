@@ -566,3 +566,5 @@ components:
         threads: {type: [integer, "null"], description: threads that stepped the realization in this tap (null for taps recorded before schema 5)}
         sink_steps: {type: [integer, "null"], description: "steps from the end of the pulse until the bulk stopped sinking (its mean vertical velocity back above -0.01 rest_speed sqrt(g d)); the rest of settle_steps is the tail until rest. Null for taps recorded before schema 6 and for a given initial pack (tap 0)"}
         rattlers: {type: integer, description: "grains the jammed rest criterion excused from the force bound at rest (0 under the other criteria)"}
+        sleeping: {type: number, description: "sleeping grains (protocol.sleep_speed > 0): the mean number asleep per settle step (0 without sleeping)"}
+        sleeping_at_rest: {type: integer, description: "sleeping grains asleep when rest was found (0 without sleeping)"}

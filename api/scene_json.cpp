@@ -223,6 +223,10 @@ void visit_scene(V& v, S& s) {
     w.field("min_settle_time", s.protocol.min_settle_time, kNonNegative);
     w.field("max_settle_time", s.protocol.max_settle_time, kPositive);
     w.field("rest_check_interval", s.protocol.rest_check_interval, kAtLeastOne);
+    w.field("sleep_speed", s.protocol.sleep_speed, kNonNegative);
+    w.field("sleep_force", s.protocol.sleep_force, kNonNegative);
+    w.field("sleep_time", s.protocol.sleep_time, kPositive);
+    w.field("wake_force", s.protocol.wake_force, kNonNegative);
     w.field("prepare_fraction", s.protocol.prepare_fraction, open_closed(0, 0.5));
     w.field("prepare_max_time", s.protocol.prepare_max_time, kPositive);
   });
@@ -1167,6 +1171,22 @@ void check_protocol(const Scene& s, Diagnostics& d) {
       !(p.max_settle_time > p.min_settle_time))
     d.report("/protocol/max_settle_time", "must be > protocol.min_settle_time = " + exact(p.min_settle_time) +
                                               " s, got " + exact(p.max_settle_time));
+  // A sleeping grain is held still with its force up to sleep_force + wake_force: under the
+  // strict bounds it must be at rest by them, or the tap could never end.
+  if (p.sleep_speed > 0 && p.rest_criterion != engine::RestCriterion::energy) {
+    if (d.usable({"/protocol/sleep_speed", "/protocol/rest_speed", "/protocol/rest_criterion"}) &&
+        !(p.sleep_speed < p.rest_speed))
+      d.report("/protocol/sleep_speed", "must be < protocol.rest_speed = " + exact(p.rest_speed) +
+                                            " (a sleeping grain must be at rest by the speed bound), got " +
+                                            exact(p.sleep_speed));
+    if (d.usable({"/protocol/sleep_force", "/protocol/wake_force", "/protocol/rest_force",
+                  "/protocol/rest_criterion"}) &&
+        !(p.sleep_force + p.wake_force < p.rest_force))
+      d.report("/protocol/sleep_force", "sleep_force + wake_force must be < protocol.rest_force = " +
+                                            exact(p.rest_force) + " (a sleeping grain's force stays below their "
+                                            "sum, and must pass the force bound), got " + exact(p.sleep_force) +
+                                            " + " + exact(p.wake_force));
+  }
 }
 
 // The observables against the rest of the scene: taps within the protocol, distances within half

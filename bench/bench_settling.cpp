@@ -88,7 +88,14 @@ struct TapRow {
   std::int64_t refreshes = 0;
   double refresh_seconds = 0, wall = 0;
   int rattlers = 0;
+  // Sleeping: the mean grains asleep per settle step, and the grain-steps the passes skipped.
+  double sleeping = 0;
+  std::int64_t skipped = 0;
   std::int64_t steps() const { return pulse + sink + tail; }
+  // The tap's work in steps of the whole pack: the steps less the skipped grain-steps.
+  double work(int grains) const {
+    return static_cast<double>(steps()) - static_cast<double>(skipped) / grains;
+  }
 };
 
 struct Task {
@@ -100,8 +107,16 @@ struct Task {
 };
 
 // "strict", "energy", "jammed" (the scene's default rattler contacts) or "jammedK" (grains with
-// fewer than K contacts are rattlers).
-void apply_criterion(const std::string& name, eng::ProtocolSpec& p) {
+// fewer than K contacts are rattlers), each optionally with "+sleep" (sleeping grains with
+// sleep_speed 3e-4 and the scene's other sleep knobs) or "+sleepS" (sleep_speed S).
+void apply_criterion(const std::string& spec, eng::ProtocolSpec& p) {
+  std::string name = spec;
+  if (const auto plus = spec.find("+sleep"); plus != std::string::npos) {
+    name = spec.substr(0, plus);
+    const std::string speed = spec.substr(plus + 6);
+    p.sleep_speed = speed.empty() ? 3e-4 : std::stod(speed);
+    if (!(p.sleep_speed > 0)) throw std::invalid_argument("'" + spec + "': the sleep speed must be > 0");
+  }
   if (name == "strict") p.rest_criterion = eng::RestCriterion::strict;
   else if (name == "energy") p.rest_criterion = eng::RestCriterion::energy;
   else if (name.rfind("jammed", 0) == 0) {
@@ -137,6 +152,7 @@ void run_task(Task& t, const eng::Checkpoint& bed, std::mutex& print) {
           next_sample = steps + 2000;
         }
       });
+      const std::int64_t skipped0 = sim.skipped_grain_steps();
       const std::int64_t r0 = sim.local_fraction_refreshes();
       const double rs0 = sim.local_fraction_seconds();
       const auto t0 = Clock::now();
@@ -149,22 +165,25 @@ void run_task(Task& t, const eng::Checkpoint& bed, std::mutex& print) {
       row.sink = rec.sink_steps;
       row.tail = rec.settle_steps - rec.sink_steps;
       row.rattlers = rec.rattlers;
+      row.sleeping = rec.sleeping;
+      row.skipped = sim.skipped_grain_steps() - skipped0;
       t.rows.push_back(row);
       std::lock_guard lock(print);
-      std::printf("  %-4d %-7s %-4d %-9.6f %-7lld %-8lld %-9lld %-9lld %-7lld %-6.2f %-8.4f %-22s %-22s %-5lld %-6.3f %-8.2f %d\n",
+      std::printf("  %-4d %-13s %-4d %-10.8f %-7lld %-8lld %-9lld %-9lld %-7lld %-6.2f %-8.4f %-22s %-22s %-5lld %-6.3f %-8.2f %-8d %-8.1f %.3f\n",
                   t.seed, t.criterion.c_str(), n, row.phi, static_cast<long long>(row.pulse),
                   static_cast<long long>(row.sink), static_cast<long long>(row.tail),
                   static_cast<long long>(row.steps()), static_cast<long long>(row.floor),
                   static_cast<double>(row.steps()) / static_cast<double>(row.floor), row.v_star,
                   row.at_sink.text().c_str(), row.last.text().c_str(),
                   static_cast<long long>(row.refreshes),
-                  row.wall > 0 ? row.refresh_seconds / row.wall : 0.0, row.wall, row.rattlers);
+                  row.wall > 0 ? row.refresh_seconds / row.wall : 0.0, row.wall, row.rattlers,
+                  row.sleeping, row.work(t.scene.grains.count) / static_cast<double>(row.steps()));
       std::fflush(stdout);
     }
   } catch (const std::exception& e) {
     t.error = e.what();
     std::lock_guard lock(print);
-    std::printf("  %-4d %-7s FAILED: %s\n", t.seed, t.criterion.c_str(), e.what());
+    std::printf("  %-4d %-13s FAILED: %s\n", t.seed, t.criterion.c_str(), e.what());
     std::fflush(stdout);
   }
 }
@@ -255,7 +274,7 @@ int main(int argc, char** argv) {
               eng::Realization real(sc, beds[q]);
               phi0[q] = real.simulation().bulk_phi().phi;
               std::lock_guard lock(print);
-              prep_lines[q] = "loaded " + file;
+              prep_lines[q] = "loaded " + std::filesystem::path(file).filename().string();
               continue;
             }
             eng::Scene sc = base;
@@ -295,10 +314,11 @@ int main(int argc, char** argv) {
                 "floor = pulse + (V - V*) tau_0 / V* / dt; held = grains above the strict speed or "
                 "force bound, by contacts (0/1/2/3/4+), when the bulk stopped sinking and at the last "
                 "sample of the tail; lf = Phi_l refreshes and their share of the wall time; "
-                "rattlers = excused at rest (jammed)\n");
-    std::printf("  %-4s %-7s %-4s %-9s %-7s %-8s %-9s %-9s %-7s %-6s %-8s %-22s %-22s %-5s %-6s %-8s %s\n", "bed",
+                "rattlers = excused at rest (jammed); asleep = mean sleeping grains per settle step; "
+                "work = the share of the steps' grain work done (the rest was skipped asleep)\n");
+    std::printf("  %-4s %-13s %-4s %-10s %-7s %-8s %-9s %-9s %-7s %-6s %-8s %-22s %-22s %-5s %-6s %-8s %-8s %-8s %s\n", "bed",
                 "crit", "tap", "phi", "pulse", "sink", "tail", "steps", "floor", "x", "V*",
-                "held at sink", "held last", "lf", "lf_wall", "wall_s", "rattlers");
+                "held at sink", "held last", "lf", "lf_wall", "wall_s", "rattlers", "asleep", "work");
     std::fflush(stdout);
 
     std::vector<Task> tasks;
@@ -325,13 +345,18 @@ int main(int argc, char** argv) {
 
     std::printf("\nSummary (taps 1..%d of every bed; wall times: one thread, %d realizations side by side)\n",
                 taps, jobs);
-    std::printf("  %-7s %-10s %-10s %-8s %-10s %-10s %-10s %-14s %-9s %-9s %-10s %s\n", "crit", "median", "max/median",
-                "floor", "median x", "tap 1", "later", "wall/tap", "lf share", "taps/core-h",
-                "compaction", "phi - strict (paired)");
+    std::printf("  %-13s %-10s %-10s %-8s %-10s %-10s %-10s %-10s %-10s %-9s %-9s %-19s %-34s %s\n", "crit", "median",
+                "max/median", "floor", "median x", "tap 1", "later", "work", "wall/tap", "lf share", "taps/core-h",
+                "compaction", "phi(T) - strict (paired by bed)", "every tap - strict (paired), largest");
     std::map<std::string, std::vector<double>> final_phi;
+    std::map<std::pair<int, int>, double> strict_phi;  // (bed, tap) -> phi under strict
+    for (const Task& t : tasks)
+      if (t.criterion == "strict")
+        for (const TapRow& r : t.rows) strict_phi[{t.seed, r.tap}] = r.phi;
     for (const auto& c : criteria) {
       std::vector<double> steps, ratios, floors, first, later, fin(static_cast<std::size_t>(seeds), NAN), comp;
-      double wall = 0, lf = 0;
+      std::vector<double> work, per_tap;
+      double wall = 0, lf = 0, largest = 0;
       int n = 0, failed = 0;
       for (const Task& t : tasks) {
         if (t.criterion != c) continue;
@@ -341,6 +366,11 @@ int main(int argc, char** argv) {
           floors.push_back(static_cast<double>(r.floor));
           ratios.push_back(static_cast<double>(r.steps()) / static_cast<double>(r.floor));
           (r.tap == 1 ? first : later).push_back(static_cast<double>(r.steps()));
+          work.push_back(r.work(t.scene.grains.count));
+          if (const auto it = strict_phi.find({t.seed, r.tap}); it != strict_phi.end() && c != "strict") {
+            per_tap.push_back(r.phi - it->second);
+            largest = std::max(largest, std::abs(r.phi - it->second));
+          }
           wall += r.wall;
           lf += r.refresh_seconds;
           ++n;
@@ -357,19 +387,22 @@ int main(int argc, char** argv) {
         for (int q = 0; q < seeds; ++q)
           if (!std::isnan(fin[q]) && !std::isnan(final_phi["strict"][q]))
             dev.push_back(fin[q] - final_phi["strict"][q]);
-      const Stats d = stats(dev), cs = stats(comp);
-      char devs[96], comps[64], firsts[32];
+      const Stats d = stats(dev), cs = stats(comp), pt = stats(per_tap);
+      char devs[96], comps[64], firsts[32], taps_dev[96];
       std::snprintf(devs, sizeof devs, "%+.2e +- %.1e (%d beds)", d.mean, d.se, d.n);
+      std::snprintf(taps_dev, sizeof taps_dev, "%+.2e +- %.1e (%d taps), %.1e", pt.mean, pt.se, pt.n, largest);
       std::snprintf(comps, sizeof comps, "%+.2e +- %.1e", cs.mean, cs.se);
       std::snprintf(firsts, sizeof firsts, "%.0f", median(first));
-      std::printf("  %-7s %-10.0f %-10.2f %-8.0f %-10.2f %-10s %-10.0f %-14.3f %-9.3f %-9.0f %-10s %s%s\n", c.c_str(), med,
-                  steps.empty() ? NAN : *std::max_element(steps.begin(), steps.end()) / med,
-                  median(floors), median(ratios), firsts, median(later), n ? wall / n : NAN,
+      std::printf("  %-13s %-10.0f %-10.2f %-8.0f %-10.2f %-10s %-10.0f %-10.0f %-10.3f %-9.3f %-11.0f %-19s %-34s %s%s\n",
+                  c.c_str(), med, steps.empty() ? NAN : *std::max_element(steps.begin(), steps.end()) / med,
+                  median(floors), median(ratios), firsts, median(later), median(work), n ? wall / n : NAN,
                   wall > 0 ? lf / wall : NAN, n ? 3600.0 / (wall / n) : NAN, comps,
-                  c == "strict" ? "(reference)" : devs, failed ? "  SOME BEDS FAILED" : "");
+                  c == "strict" ? "(reference)" : devs, c == "strict" ? "" : taps_dev,
+                  failed ? "  SOME BEDS FAILED" : "");
     }
     std::printf("  (median, floor, later: steps per tap, medians; tap 1: median over the beds of the "
-                "first tap after the pour; compaction: phi(T) - phi(0), mean +- s.e. over the beds)\n");
+                "first tap after the pour; work: median steps of the whole pack's work per tap (sleeping "
+                "grains skipped); compaction: phi(T) - phi(0), mean +- s.e. over the beds)\n");
     std::printf("# total wall %.0f s\n", seconds_since(t_start));
     return 0;
   } catch (const std::exception& e) {

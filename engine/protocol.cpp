@@ -413,6 +413,19 @@ Realization::SettleResult Realization::settle(const std::string& context, double
                          std::sqrt(sim.model().g_unit * sim.model().diameter);
   SettleResult r;
   r.sink_steps = -1;
+  // Sleeping grains, for this settling only (the pulse wakes them all).
+  const ProtocolSpec& p = scene_.protocol;
+  const bool sleeps = p.sleep_speed > 0;
+  const std::int64_t slept_before = sim.sleeping_grain_steps();
+  if (sleeps) {
+    const Model& md = sim.model();
+    Simulation::SleepParams sp;
+    sp.speed = p.sleep_speed * std::sqrt(md.g_unit * md.diameter);
+    sp.force = p.sleep_force * md.mass * md.g_unit;
+    sp.wake = p.wake_force * md.mass * md.g_unit;
+    sp.steps = std::max<std::int64_t>(1, std::llround(p.sleep_time / md.dt));
+    sim.set_sleep(sp);
+  }
   for (;;) {
     sim.run(interval);
     r.steps += interval;
@@ -456,6 +469,11 @@ Realization::SettleResult Realization::settle(const std::string& context, double
   r.time = sim.time() - t0;
   if (r.sink_steps < 0) r.sink_steps = r.steps;
   r.rattlers = rest_excused_;
+  if (sleeps) {
+    r.sleeping = static_cast<double>(sim.sleeping_grain_steps() - slept_before) / static_cast<double>(r.steps);
+    r.sleeping_at_rest = sim.sleeping_grains();
+    sim.set_sleep({});  // every grain awake again, at rest
+  }
   return r;
 }
 
@@ -498,6 +516,8 @@ TapRecord Realization::prepare() {
   if (!scene_.initial) {
     rec.sink_steps = settled.sink_steps;
     rec.rattlers = settled.rattlers;
+    rec.sleeping = settled.sleeping;
+    rec.sleeping_at_rest = settled.sleeping_at_rest;
   }
   return rec;
 }
@@ -528,6 +548,8 @@ TapRecord Realization::tap(int n) {
   rec.settle_time = settled.time;
   rec.sink_steps = settled.sink_steps;
   rec.rattlers = settled.rattlers;
+  rec.sleeping = settled.sleeping;
+  rec.sleeping_at_rest = settled.sleeping_at_rest;
   return rec;
 }
 

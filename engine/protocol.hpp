@@ -84,6 +84,8 @@ class Realization {
     double time = 0;
     std::int64_t sink_steps = -1;  // TapRecord::sink_steps
     int rattlers = 0;              // TapRecord::rattlers
+    double sleeping = 0;           // TapRecord::sleeping
+    int sleeping_at_rest = 0;      // TapRecord::sleeping_at_rest
   };
   SettleResult settle(const std::string& context, double min_time, double max_time,
                       bool sinking_from_start);

@@ -19,6 +19,10 @@ struct TapRecord {
   // to settle_steps when rest came first (or the pack never sank); -1: not recorded.
   std::int64_t sink_steps = -1;
   int rattlers = 0;              // grains excused from the force bound at rest ("jammed")
+  // Sleeping grains (protocol.sleep_speed): the mean number asleep per settle step, and the
+  // number asleep when rest was found; 0 without sleeping.
+  double sleeping = 0;
+  int sleeping_at_rest = 0;
   double kinetic_energy = 0;     // translational kinetic energy per grain at rest [m g d]
   double rotational_energy = 0;  // rotational kinetic energy per grain at rest [m g d]
   double max_overlap = 0;        // largest overlap seen during the tap, / d

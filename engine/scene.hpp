@@ -82,6 +82,14 @@ struct ProtocolSpec {
   double min_settle_time = 0.0;   // [s] after the pulse before rest is checked
   double max_settle_time = 10.0;  // [s] a tap not at rest by then fails the job
   int rest_check_interval = 10;   // steps between rest checks
+  // Sleeping grains while a pack settles (docs/SCENE.md; Simulation::SleepParams): a grain
+  // slower than sleep_speed, with |contact + gravity force| below sleep_force, for sleep_time in
+  // a row, is held still and skipped until its force has moved more than wake_force. Off when
+  // sleep_speed is 0; never during a pulse.
+  double sleep_speed = 0.0;   // units of sqrt(g d); 0: no sleeping
+  double sleep_force = 0.05;  // units of m g
+  double sleep_time = 0.005;  // [s]
+  double wake_force = 0.02;   // units of m g
   // Preparation (tap protocol without `initial`): pour dry from a loose random column.
   double prepare_fraction = 0.25;     // volume fraction of the loose column
   double prepare_max_time = 20.0;     // [s] preparation not at rest by then fails the job

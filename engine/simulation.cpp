@@ -191,12 +191,14 @@ Simulation::~Simulation() = default;
 void Simulation::set_drag_enabled(bool on) {
   const bool next = drag_ && on;
   if (next == drag_on_) return;
+  wake_all();  // a sleeping grain would not feel the change
   drag_on_ = next;
   if (drag_on_) refresh_drag();
   invalidate_views();
 }
 
 void Simulation::restart_bookkeeping() {
+  wake_all();  // before the renumbering: the flags are in the engine's numbering
   if (needs_.neighbors) {
     const std::vector<Spring> carried = springs();
     reorder_and_rebuild(carried, carried);
@@ -397,8 +399,66 @@ std::span<const double> Simulation::drag_coefficients() const {
 void Simulation::set_velocity(int i, const Vec3& v) {
   if (i < 0 || i >= s_.n_mobile)
     throw std::out_of_range("set_velocity: grain " + std::to_string(i) + " is not a mobile grain");
+  wake_all();
   s_.v[rank_[i]] = v;
   invalidate_views();
+}
+
+void Simulation::set_fluid_velocity(double v) {
+  if (v != fluid_velocity_) wake_all();  // a sleeping grain would not feel the new flow
+  fluid_velocity_ = v;
+}
+
+void Simulation::set_sleep(const SleepParams& p) {
+  if (!(p.speed >= 0) || !std::isfinite(p.speed) || !(p.force >= 0) || !std::isfinite(p.force) ||
+      !(p.wake >= 0) || !std::isfinite(p.wake) || p.steps < 1)
+    throw std::invalid_argument("sleeping: speed, force and wake must be finite and >= 0, steps >= 1");
+  if (p.speed == 0) {
+    wake_all();
+    sleep_ = SleepParams{};
+    return;
+  }
+  sleep_ = p;
+  const auto nm = static_cast<std::size_t>(s_.n_mobile);
+  asleep_.resize(nm, 0);
+  calm_steps_.resize(nm, 0);
+  sleep_force_.resize(nm);
+  group_.resize((nm + kGroup - 1) / kGroup, kAwake);
+}
+
+int Simulation::sleeping_grains() const {
+  return static_cast<int>(std::count(asleep_.begin(), asleep_.end(), std::uint8_t{1}));
+}
+
+void Simulation::wake_all() {
+  std::fill(asleep_.begin(), asleep_.end(), std::uint8_t{0});
+  std::fill(calm_steps_.begin(), calm_steps_.end(), std::int64_t{0});
+  std::fill(group_.begin(), group_.end(), kAwake);
+  sleep_pending_ = false;
+  asleep_count_ = skipped_count_ = 0;
+}
+
+void Simulation::find_quiet(int g0, int g1, int& asleep, int& skipped, int& newly) {
+  asleep = skipped = newly = 0;
+  const PairList& pm = nlist_.mobile;
+  const bool listed = contact_ && pm.start.size() == static_cast<std::size_t>(s_.n_mobile) + 1 &&
+                      pm.in_start.size() == pm.start.size();
+  for (int a = g0; a < g1; a += kGroup) {
+    const int b = std::min(g1, a + kGroup);
+    bool quiet = true;
+    for (int i = a; i < b; ++i) {
+      asleep += asleep_[i];
+      quiet = quiet && asleep_[i];
+      if (!quiet || !listed) continue;
+      for (int k = pm.start[i]; quiet && k < pm.start[i + 1]; ++k) quiet = asleep_[pm.j[k]];
+      for (int e = pm.in_start[i]; quiet && e < pm.in_start[i + 1]; ++e)
+        quiet = asleep_[pm.owner[pm.in_k[e]]];
+    }
+    std::uint8_t& g = group_[static_cast<std::size_t>(a / kGroup)];
+    g = !quiet ? kAwake : g == kAwake ? kQuiet : kSkip;
+    if (g == kSkip) skipped += b - a;
+    else if (g == kQuiet) newly += b - a;
+  }
 }
 
 namespace {
@@ -645,12 +705,16 @@ void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out
 
 // The pairs owned by grains [g0, g1): their entries of the mobile list, then of the frozen list.
 template <Simulation::Kernel kMode>
-void Simulation::pair_range(int g0, int g1, double& max_overlap) {
+void Simulation::pair_range(int g0, int g1, double& max_overlap, bool skip) {
   if (!contact_) return;
   PairList& pm = nlist_.mobile;
   PairList& pf = nlist_.frozen;
-  pair_pass<kMode, false>(pm, contact_mobile_, pair_m_, pm.start[g0], pm.start[g1], max_overlap);
-  pair_pass<kMode, true>(pf, contact_frozen_, pair_f_, pf.start[g0], pf.start[g1], max_overlap);
+  auto pairs_of = [&](int a, int b) {
+    pair_pass<kMode, false>(pm, contact_mobile_, pair_m_, pm.start[a], pm.start[b], max_overlap);
+    pair_pass<kMode, true>(pf, contact_frozen_, pair_f_, pf.start[a], pf.start[b], max_overlap);
+  };
+  if (skip) for_each_unskipped(g0, g1, pairs_of);
+  else pairs_of(g0, g1);
 }
 
 // The estimated work of a grain in each phase, in rough CPU cycles (bed_6400, one thread,
@@ -692,7 +756,7 @@ void Simulation::plan_shares() {
 // the flat floor) and, with kIntegrate, finishes the step (second half of velocity Verlet, or of
 // the exact drag integrator).
 template <Simulation::Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
-void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
+void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) {
   constexpr bool kFriction = kMode != Kernel::frictionless;
   constexpr bool kAdvance = kMode != Kernel::fixed;
   const Model& md = model_;
@@ -702,6 +766,9 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
   const bool pairs = contact_;
   const double half_dt_m = 0.5 * md.dt / md.mass;
   const double half_dt_i = 0.5 * md.dt / md.inertia;
+  const bool sleeping = kIntegrate && sleep_.speed > 0;
+  const double sleep_v2 = sleep_.speed * sleep_.speed, sleep_f2 = sleep_.force * sleep_.force;
+  const double wake2 = sleep_.wake * sleep_.wake, r2 = md.radius * md.radius;
   for (int i = g0; i < g1; ++i) {
     Vec3 f = gravity_ ? weight : Vec3{};
     Vec3 t{};
@@ -736,19 +803,38 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
     s_.f[i] = f;
     if (needs_.rotation) s_.t[i] = t;
     if constexpr (kIntegrate) {
+      if (sleeping && asleep_[i]) {
+        if (norm2(f - sleep_force_[i]) <= wake2) continue;  // stays put
+        asleep_[i] = 0;  // woken: integrated from this step on, from rest
+        calm_steps_[i] = 0;
+        changed = true;
+      }
       if constexpr (kDrag) s_.v[i] += f * c_v_f1_[i];
       else s_.v[i] += f * half_dt_m;
       if constexpr (kRotation) s_.w[i] += t * half_dt_i;
+      if (sleeping) {
+        bool calm = norm2(s_.v[i]) < sleep_v2 && norm2(f) < sleep_f2;
+        if constexpr (kRotation) calm = calm && norm2(s_.w[i]) * r2 < sleep_v2;
+        if (!calm) {
+          calm_steps_[i] = 0;
+        } else if (++calm_steps_[i] >= sleep_.steps) {
+          asleep_[i] = 1;
+          s_.v[i] = Vec3{};
+          if constexpr (kRotation) s_.w[i] = Vec3{};
+          sleep_force_[i] = f;
+          changed = true;
+        }
+      }
     }
   }
 }
 
 template <Simulation::Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
-void Simulation::grain_pass(int g0, int g1, double& max_overlap) {
+void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) {
   if (contact_ && scene_.floor.type == FloorType::flat)
-    grain_pass<kMode, true, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap);
+    grain_pass<kMode, true, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
   else
-    grain_pass<kMode, false, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap);
+    grain_pass<kMode, false, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
 }
 
 Simulation::Kernel Simulation::kernel(bool advance_springs) const {
@@ -760,6 +846,8 @@ void Simulation::rebuild_neighbors() {
   nlist_.build(s_.x, s_.n_mobile, model_.side, model_.cutoff, model_.skin, needs_.shear_history);
   pair_m_.resize(nlist_.mobile.size(), friction_);
   pair_f_.resize(nlist_.frozen.size(), friction_);
+  // The entries are new: nothing is skipped until the groups are found again (run_steps).
+  std::fill(group_.begin(), group_.end(), kAwake);
   plan_shares();
 }
 
@@ -767,15 +855,16 @@ void Simulation::compute_forces(bool advance_springs) {
   const Kernel mode = kernel(advance_springs);
   double max_overlap = max_overlap_;
   const int nm = s_.n_mobile;
+  bool changed = false;  // no sleeping outside a step
   switch (mode) {
     case Kernel::frictionless: pair_range<Kernel::frictionless>(0, nm, max_overlap); break;
     case Kernel::advance: pair_range<Kernel::advance>(0, nm, max_overlap); break;
     case Kernel::fixed: pair_range<Kernel::fixed>(0, nm, max_overlap); break;
   }
   switch (mode) {
-    case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap); break;
-    case Kernel::advance: grain_pass<Kernel::advance, false, false, false>(0, nm, max_overlap); break;
-    case Kernel::fixed: grain_pass<Kernel::fixed, false, false, false>(0, nm, max_overlap); break;
+    case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap, changed); break;
+    case Kernel::advance: grain_pass<Kernel::advance, false, false, false>(0, nm, max_overlap, changed); break;
+    case Kernel::fixed: grain_pass<Kernel::fixed, false, false, false>(0, nm, max_overlap, changed); break;
   }
   max_overlap_ = max_overlap;
 }
@@ -797,7 +886,9 @@ bool Simulation::integrate_first_half(int g0, int g1, bool& moved) {
   const double half_dt_m = 0.5 * dt / model_.mass;
   const double half_dt_i = 0.5 * dt / model_.inertia;
   const double vf = fluid_velocity_;
+  const bool sleeping = sleep_.speed > 0;
   for (int i = g0; i < g1; ++i) {
+    if (sleeping && asleep_[i]) continue;  // at rest, in place
     Vec3& x = s_.x[i];
     Vec3& v = s_.v[i];
     const Vec3 f = s_.f[i];
@@ -848,8 +939,15 @@ void Simulation::run_steps(std::int64_t steps) {
   // A step is: the first half-step (moving the grains, noting whether one went past half the
   // skin) | rebuild, Phi_l | the pair pass | the grain pass. The grain pass of a chunk runs the
   // next step's first half at once (the grains are in cache), so a step has two barriers.
+  // Sleeping: every member keeps the same copies of whether the groups must be found anew, and
+  // of the counts.
+  const bool sleeping = sleep_.speed > 0;
+  const bool pending_at_start = sleep_pending_;
+  const int asleep_at_start = asleep_count_, skipped_at_start = skipped_count_;
   auto body = [&](int m) {
     std::int64_t since = since_at_start;  // every member keeps the same count
+    bool pending = pending_at_start;
+    int asleep_now = asleep_at_start, skipped_now = skipped_at_start;
     double max_overlap = max_overlap_;
     // This member's copies of the cuts and weights: every member updates them the same way.
     std::vector<int> pc = pair_split_.cut, gc = grain_split_.cut;
@@ -872,10 +970,11 @@ void Simulation::run_steps(std::int64_t steps) {
     me.stale = integrate_first_half<kDrag, kRotation>(gc[m], gc[m + 1], me.moved);
     barrier();
     for (std::int64_t s = 0; s < steps; ++s) {
-      bool rebuild = false, moved = false;
+      bool rebuild = false, moved = false, slept = false;
       for (int q = 0; q < members; ++q) {
         rebuild |= member_[q].stale;
         moved |= member_[q].moved;
+        slept |= member_[q].slept;
       }
       // Phi_l every refresh_steps steps, and as soon as a grain has moved refresh_distance.
       const bool refresh = refreshes && (++since >= refresh_steps || moved);
@@ -887,32 +986,60 @@ void Simulation::run_steps(std::int64_t steps) {
           if (m == 0) {
             pair_split_.weight = pw;
             grain_split_.weight = gw;
-            rebuild_neighbors();
+            rebuild_neighbors();  // every group back to kAwake
           }
           barrier();
           pc = pair_split_.cut;
           gc = grain_split_.cut;
+          pending = sleeping;
+          skipped_now = 0;
         }
         if (refresh) {
           refresh_drag(m, members, gc[m], gc[m + 1]);  // shared; ends at a barrier
           since = 0;
         }
       }
+      // The quiet groups, after a grain fell asleep or woke (not in the step of a rebuild: its
+      // pair pass computes every entry of the new lists once).
+      if (sleeping && !rebuild && (slept || pending)) {
+        find_quiet(gc[m], gc[m + 1], me.asleep, me.skipped, me.newly);
+        barrier();
+        int newly = 0;
+        asleep_now = skipped_now = 0;
+        for (int q = 0; q < members; ++q) {
+          asleep_now += member_[q].asleep;
+          skipped_now += member_[q].skipped;
+          newly += member_[q].newly;
+        }
+        pending = newly > 0;  // groups quiet for the first time are skipped from the next step
+      }
+      const bool skipping = skipped_now > 0;
+      if (m == 0) {
+        sleeping_grain_steps_ += asleep_now;
+        skipped_grain_steps_ += skipped_now;
+      }
       Clock::time_point t0;
       if (timed) t0 = Clock::now();
-      pair_range<kMode>(pc[m], pc[m + 1], max_overlap);
+      pair_range<kMode>(pc[m], pc[m + 1], max_overlap, skipping);
       if (timed) pair_busy += seconds_since(t0);
       barrier();
       if (timed) t0 = Clock::now();
       const bool last = s + 1 == steps;
-      bool stale = false, moved_now = false;
+      bool stale = false, moved_now = false, slept_now = false;
       for (int c0 = gc[m], g1 = gc[m + 1]; c0 < g1; c0 += kGrainChunk) {
         const int c1 = std::min(g1, c0 + kGrainChunk);
-        grain_pass<kMode, true, kDrag, kRotation>(c0, c1, max_overlap);
+        if (skipping) {
+          for_each_unskipped(c0, c1, [&](int a, int b) {
+            grain_pass<kMode, true, kDrag, kRotation>(a, b, max_overlap, slept_now);
+          });
+        } else {
+          grain_pass<kMode, true, kDrag, kRotation>(c0, c1, max_overlap, slept_now);
+        }
         if (!last) stale |= integrate_first_half<kDrag, kRotation>(c0, c1, moved_now);
       }
       me.stale = stale;
       me.moved = moved_now;
+      me.slept = slept_now;
       if (m == 0) {
         s_.time += dt;
         ++steps_;
@@ -932,6 +1059,12 @@ void Simulation::run_steps(std::int64_t steps) {
     }
     member_max_overlap_[m] = max_overlap;
     if (m == 0) {
+      // A grain that fell asleep or woke in the last step: the next run finds the groups first.
+      bool slept = false;
+      for (int q = 0; q < members; ++q) slept |= member_[q].slept;
+      sleep_pending_ = sleeping && (pending || slept);
+      asleep_count_ = asleep_now;
+      skipped_count_ = skipped_now;
       steps_since_refresh_ = since;
       pair_split_.weight = pw;
       pair_split_.cut = pc;

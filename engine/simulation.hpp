@@ -2,6 +2,7 @@
 // grains on a frozen floor; protocols (protocol.hpp) drive it through pulses and settling.
 #pragma once
 
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <memory>
@@ -77,7 +78,8 @@ class Simulation {
   ~Simulation();
 
   // Fluid velocity along z [cm/s]; drag (if the scene has it) acts at all times, relative to it.
-  void set_fluid_velocity(double v) { fluid_velocity_ = v; }
+  // A new value wakes every sleeping grain.
+  void set_fluid_velocity(double v);
   double fluid_velocity() const { return fluid_velocity_; }
   // Switches drag off or back on (the dry pour of the preparation runs without fluid).
   void set_drag_enabled(bool on);
@@ -121,8 +123,33 @@ class Simulation {
   // brought up to date by the next call.
   const State& state() const;
   double time() const { return s_.time; }  // [s], without copying the state
-  // Sets the velocity of mobile grain i (the caller's numbering) [cm/s].
+  // Sets the velocity of mobile grain i (the caller's numbering) [cm/s]; wakes every grain.
   void set_velocity(int i, const Vec3& v);
+
+  // Sleeping grains (docs/SCENE.md, protocol.sleep_speed): a grain whose speed (and the speed of
+  // its rim, |w| r) has stayed below `speed` and whose |contact + gravity force| has stayed below
+  // `force` for `steps` steps in a row is put to sleep: its velocities are set to zero and it is
+  // no longer integrated. It wakes when its force has moved more than `wake` from the force it
+  // fell asleep with (a moving grain pressing on it, or the load above it changing). A grain
+  // whose listed partners are all asleep (floor grains always are) is quiet: its pairs and its
+  // sums no longer change, and the pair and grain passes skip every aligned group of 8 grains
+  // that is quiet (after one step computed so, so that every skipped result is a result with
+  // all of its grains at rest). Every decision is the grain's own, from its state: the same bits
+  // for any number of threads. speed 0 switches sleeping off and wakes every grain; so do a new
+  // tap's bookkeeping (restart_bookkeeping) and set_velocity.
+  struct SleepParams {
+    double speed = 0;        // [cm/s]; 0: no sleeping
+    double force = 0;        // [dyn]
+    double wake = 0;         // [dyn]
+    std::int64_t steps = 1;  // >= 1
+  };
+  void set_sleep(const SleepParams& p);
+  void wake_all();
+  int sleeping_grains() const;  // now
+  // Since construction: the sum over steps of the grains asleep, and of the grains whose pairs
+  // and sums the step skipped (quiet groups): the work saved is skipped / (steps n_mobile).
+  std::int64_t sleeping_grain_steps() const { return sleeping_grain_steps_; }
+  std::int64_t skipped_grain_steps() const { return skipped_grain_steps_; }
   std::int64_t steps() const { return steps_; }
   // How many times Phi_l and A have been computed (the constructor's, every tap's start and the
   // refreshes of fluid.refresh_distance / refresh_steps).
@@ -204,7 +231,26 @@ class Simulation {
   static constexpr int kBalanceWindow = 32, kCutAlign = 8;
   static constexpr double kBalanceStep = 0.02;
   void plan_shares();  // the estimates and cuts for the present lists and team
-  template <Kernel kMode> void pair_range(int g0, int g1, double& max_overlap);
+  // With `skip`, the groups marked kSkip are left out (their results are kept from before).
+  template <Kernel kMode> void pair_range(int g0, int g1, double& max_overlap, bool skip = false);
+  // Sleeping: the quiet groups among grains [g0, g1) (8-aligned) found anew from who is asleep.
+  // A group quiet now and at the last search is marked kSkip, one quiet only now kQuiet (it is
+  // computed once more, at rest). Adds the grains asleep, in kSkip groups and in kQuiet groups.
+  static constexpr std::uint8_t kAwake = 0, kQuiet = 1, kSkip = 2;
+  static constexpr int kGroup = 8;  // == kCutAlign: a group never straddles two members
+  void find_quiet(int g0, int g1, int& asleep, int& skipped, int& newly);
+  // f(a, b) for each maximal run [a, b) of grains in [g0, g1) outside kSkip groups.
+  template <class F> void for_each_unskipped(int g0, int g1, F&& f) const {
+    for (int a = g0; a < g1;) {
+      while (a < g1 && group_[static_cast<std::size_t>(a / kGroup)] == kSkip)
+        a = std::min(g1, (a / kGroup + 1) * kGroup);
+      int b = a;
+      while (b < g1 && group_[static_cast<std::size_t>(b / kGroup)] != kSkip)
+        b = std::min(g1, (b / kGroup + 1) * kGroup);
+      if (b > a) f(a, b);
+      a = b;
+    }
+  }
   // Renumbers the mobile grains along space from their positions alone (z layers of one
   // diameter, then rows, then cells; ties by the caller's number), so that the neighbours of a
   // grain sit near it in memory, and rebuilds the lists with the springs `user_springs` (the
@@ -225,10 +271,11 @@ class Simulation {
   template <Kernel kMode, bool kFrozen>
   void pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
                  double& max_overlap);
+  // `changed`: set when a grain fell asleep or woke (sleeping on, kIntegrate only).
   template <Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
-  void grain_pass(int g0, int g1, double& max_overlap);
+  void grain_pass(int g0, int g1, double& max_overlap, bool& changed);
   template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
-  void grain_pass(int g0, int g1, double& max_overlap);
+  void grain_pass(int g0, int g1, double& max_overlap, bool& changed);
   // Returns whether one of the grains moved more than half the skin since the list was built;
   // sets `moved` if one moved more than fluid.refresh_distance since Phi_l was refreshed.
   template <bool kDrag, bool kRotation> bool integrate_first_half(int g0, int g1, bool& moved);
@@ -285,9 +332,20 @@ class Simulation {
   struct alignas(64) MemberSlot {  // a cache line each: written by one member, read by all
     bool stale = false;  // a grain of this member moved more than half the skin
     bool moved = false;  // ... more than fluid.refresh_distance since Phi_l was refreshed
+    bool slept = false;  // a grain of this member fell asleep or woke
+    int asleep = 0, skipped = 0, newly = 0;  // its grains' counts at the last find_quiet
     double pair_busy = 0, grain_busy = 0;  // [s] this member's busy time in each phase, so far
   };
   std::vector<MemberSlot> member_;
+  // Sleeping grains (engine numbering): the parameters, who is asleep, the steps each has been
+  // calm, the force it fell asleep with, and per group of kGroup grains kAwake/kQuiet/kSkip.
+  SleepParams sleep_;
+  std::vector<std::uint8_t> asleep_, group_;
+  std::vector<std::int64_t> calm_steps_;
+  std::vector<Vec3> sleep_force_;
+  bool sleep_pending_ = false;  // the groups must be found anew before the next pair pass
+  int asleep_count_ = 0, skipped_count_ = 0;
+  std::int64_t sleeping_grain_steps_ = 0, skipped_grain_steps_ = 0;
   std::vector<double> member_max_overlap_;
   // The engine's numbering of the mobile grains: engine index k is the caller's grain order_[k],
   // and the caller's grain u is engine index rank_[u]. The state in the caller's numbering is

@@ -68,6 +68,11 @@ bool same_rest(const engine::ProtocolSpec& a, const engine::ProtocolSpec& b) {
   if (a.rest_criterion != b.rest_criterion || a.rest_energy != b.rest_energy ||
       a.rest_includes_rotation != b.rest_includes_rotation || a.min_settle_time != b.min_settle_time)
     return false;
+  // Grains held still may end a tap at another step.
+  if (a.sleep_speed != b.sleep_speed) return false;
+  if (a.sleep_speed > 0 && (a.sleep_force != b.sleep_force || a.sleep_time != b.sleep_time ||
+                            a.wake_force != b.wake_force))
+    return false;
   if (a.rest_criterion == engine::RestCriterion::energy) return true;
   if (a.rest_speed != b.rest_speed || a.rest_force != b.rest_force) return false;
   if (a.rest_criterion == engine::RestCriterion::jammed)
@@ -85,6 +90,9 @@ std::string rest_text(const engine::ProtocolSpec& p) {
   if (c == engine::RestCriterion::jammed)
     s += " but for rattlers (fewer than " + std::to_string(p.rest_rattler_contacts) + " contacts, at most " +
          number(p.rest_max_rattlers) + " of the grains)";
+  if (p.sleep_speed > 0)
+    s += ", with sleeping grains (speed < " + number(p.sleep_speed) + " √(g d), force < " + number(p.sleep_force) +
+         " m g for " + number(p.sleep_time) + " s; woken by a change > " + number(p.wake_force) + " m g)";
   return s + ")";
 }
 

@@ -159,7 +159,8 @@ json tap_view(const engine::TapRecord& t) {
           {"max_overlap", t.max_overlap},   {"wall_seconds", t.wall_seconds},
           {"threads", t.threads > 0 ? json(t.threads) : json(nullptr)},
           {"sink_steps", t.sink_steps >= 0 ? json(t.sink_steps) : json(nullptr)},
-          {"rattlers", t.rattlers}};
+          {"rattlers", t.rattlers},
+          {"sleeping", t.sleeping}, {"sleeping_at_rest", t.sleeping_at_rest}};
 }
 
 // A query parameter that must be a whole number; anything else (text, an empty value, a number

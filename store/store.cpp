@@ -457,6 +457,13 @@ ALTER TABLE taps ADD COLUMN threads INTEGER CHECK (threads IS NULL OR threads >=
 ALTER TABLE taps ADD COLUMN sink_steps INTEGER CHECK (sink_steps IS NULL OR sink_steps >= 0);
 ALTER TABLE taps ADD COLUMN rattlers INTEGER CHECK (rattlers IS NULL OR rattlers >= 0);
 )sql",
+
+    // 7: sleeping grains (protocol.sleep_speed): the mean number asleep per settle step and the
+    // number asleep at rest; NULL for the taps before (they had none).
+    R"sql(
+ALTER TABLE taps ADD COLUMN sleeping REAL CHECK (sleeping IS NULL OR sleeping >= 0);
+ALTER TABLE taps ADD COLUMN sleeping_at_rest INTEGER CHECK (sleeping_at_rest IS NULL OR sleeping_at_rest >= 0);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");
@@ -615,7 +622,8 @@ JobRow read_job(const Statement& s) {
 
 constexpr std::string_view kTapColumns =
     "realization, tap, phi, slab_lo, slab_hi, pulse_steps, settle_steps, settle_time, "
-    "kinetic_energy, rotational_energy, max_overlap, wall_seconds, threads, sink_steps, rattlers";
+    "kinetic_energy, rotational_energy, max_overlap, wall_seconds, threads, sink_steps, rattlers, "
+    "sleeping, sleeping_at_rest";
 
 engine::TapRecord read_tap(const Statement& s) {
   engine::TapRecord r;
@@ -634,6 +642,8 @@ engine::TapRecord read_tap(const Statement& s) {
   r.threads = s.column_is_null(12) ? 0 : to_int(s.column_int64(12), "threads");
   r.sink_steps = s.column_is_null(13) ? -1 : s.column_int64(13);
   r.rattlers = s.column_is_null(14) ? 0 : to_int(s.column_int64(14), "rattlers");
+  r.sleeping = s.column_is_null(15) ? 0.0 : s.column_double(15);
+  r.sleeping_at_rest = s.column_is_null(16) ? 0 : to_int(s.column_int64(16), "sleeping_at_rest");
   return r;
 }
 
@@ -706,7 +716,7 @@ Store::Store(const std::string& path) : db_(path) {
       "wall_seconds = wall_seconds + ?4 WHERE id = ?1");
   insert_tap_ = db_.prepare(concat({"INSERT INTO taps (job_id, ", kTapColumns,
                                     ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, "
-                                    "?12, ?13, ?14, ?15, ?16)"}));
+                                    "?12, ?13, ?14, ?15, ?16, ?17, ?18)"}));
   insert_positions_ = db_.prepare(
       "INSERT INTO positions (job_id, realization, tap, data) VALUES (?1, ?2, ?3, ?4)");
   insert_floor_ =
@@ -1046,6 +1056,8 @@ void Store::insert_tap_rows(std::int64_t job, const engine::TapRecord& rec,
         .bind(14, rec.threads)
         .bind(15, rec.sink_steps >= 0 ? std::optional<std::int64_t>(rec.sink_steps) : std::nullopt)
         .bind(16, rec.rattlers)
+        .bind(17, rec.sleeping)
+        .bind(18, rec.sleeping_at_rest)
         .run();
   } catch (const StoreError& e) {
     if (e.code() == SQLITE_CONSTRAINT_PRIMARYKEY)

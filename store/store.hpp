@@ -169,7 +169,7 @@ std::vector<double> decode_doubles(std::span<const std::byte> bytes);
 
 // ---- The store.
 
-inline constexpr int kSchemaVersion = 6;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 7;  // the newest schema this build knows
 
 // Job status: queued -> running -> done | failed | cancelled; queued -> failed | cancelled.
 struct JobRow {

@@ -113,6 +113,10 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.protocol.min_settle_time, b.protocol.min_settle_time);
   EXPECT_EQ(a.protocol.max_settle_time, b.protocol.max_settle_time);
   EXPECT_EQ(a.protocol.rest_check_interval, b.protocol.rest_check_interval);
+  EXPECT_EQ(a.protocol.sleep_speed, b.protocol.sleep_speed);
+  EXPECT_EQ(a.protocol.sleep_force, b.protocol.sleep_force);
+  EXPECT_EQ(a.protocol.sleep_time, b.protocol.sleep_time);
+  EXPECT_EQ(a.protocol.wake_force, b.protocol.wake_force);
   EXPECT_EQ(a.protocol.prepare_fraction, b.protocol.prepare_fraction);
   EXPECT_EQ(a.protocol.prepare_max_time, b.protocol.prepare_max_time);
   EXPECT_EQ(a.integrator.dt_fraction, b.integrator.dt_fraction);
@@ -224,6 +228,10 @@ Scene full_scene() {
   s.protocol.min_settle_time = 0.01;
   s.protocol.max_settle_time = 9.99;
   s.protocol.rest_check_interval = 7;
+  s.protocol.sleep_speed = 1e-3;  // below rest_speed, and sleep + wake force below rest_force
+  s.protocol.sleep_force = 0.01;
+  s.protocol.sleep_time = 0.002;
+  s.protocol.wake_force = 0.015;
   s.protocol.prepare_fraction = 0.5;
   s.protocol.prepare_max_time = 1e3;
   s.integrator = {0.2, 1.0};
@@ -512,6 +520,10 @@ TEST(SceneJson, EveryRangeIsChecked) {
       {"/protocol/min_settle_time", -1.0},
       {"/protocol/max_settle_time", 0.0},
       {"/protocol/rest_check_interval", 0},
+      {"/protocol/sleep_speed", -1e-4},
+      {"/protocol/sleep_force", -0.01},
+      {"/protocol/sleep_time", 0.0},
+      {"/protocol/wake_force", -0.01},
       {"/protocol/prepare_fraction", 0.0},
       {"/protocol/prepare_fraction", 0.51},
       {"/protocol/prepare_max_time", 0.0},
@@ -621,6 +633,15 @@ TEST(SceneJson, ProtocolConsistency) {
   EXPECT_EQ(single_error(json{{"protocol", {{"min_settle_time", 5.0}, {"max_settle_time", 5.0}}}},
                          "/protocol/max_settle_time"),
             "must be > protocol.min_settle_time = 5 s, got 5");
+  // Sleeping grains must pass the strict bounds they are held at (not checked under "energy",
+  // nor when sleeping is off).
+  single_error(json{{"protocol", {{"sleep_speed", 1e-3}}}}, "/protocol/sleep_speed");
+  single_error(json{{"protocol", {{"sleep_speed", 3e-4}, {"sleep_force", 0.08}}}}, "/protocol/sleep_force");
+  single_error(json{{"protocol", {{"rest_criterion", "strict"}, {"sleep_speed", 3e-4}, {"wake_force", 0.06}}}},
+               "/protocol/sleep_force");
+  EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_speed", 3e-4}}}}).empty());
+  EXPECT_TRUE(errors_of(json{{"protocol", {{"rest_criterion", "energy"}, {"sleep_speed", 1e-2}}}}).empty());
+  EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_force", 0.5}}}}).empty());
 }
 
 TEST(SceneJson, InitialLengths) {
@@ -1023,7 +1044,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 42 + 24);
+  EXPECT_EQ(compared, 46 + 24);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.

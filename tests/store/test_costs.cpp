@@ -51,6 +51,8 @@ TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
     raw.exec("ALTER TABLE taps DROP COLUMN threads");
     raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
     raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
     raw.exec("PRAGMA user_version = 3");
     raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
              "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
@@ -150,6 +152,8 @@ TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
     raw.exec("ALTER TABLE taps DROP COLUMN threads");
     raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
     raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
     raw.exec("PRAGMA user_version = 4");
   }
   Store st(path);
@@ -181,6 +185,8 @@ TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
   }
   {
     Database raw(path);
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
     raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
     raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
     raw.exec("PRAGMA user_version = 5");
@@ -196,6 +202,37 @@ TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
   st.append_task_tap(job, next, test::grains(10, 0), "hostA/1/0", 60);
   EXPECT_EQ(st.taps(job).back().sink_steps, 1234);
   EXPECT_EQ(st.taps(job).back().rattlers, 5);
+}
+
+// Schema 7 adds the sleeping grains of a tap: taps stored before read as none asleep, and new
+// taps keep their counts.
+TEST(StoreMigration, Version6TapsHadNoSleepingGrains) {
+  TempDir dir;
+  const std::string path = dir.file("v6.db");
+  std::int64_t job = 0;
+  {
+    Store st(path);
+    job = st.create_job(one_realization(10));
+    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
+    st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
+  }
+  {
+    Database raw(path);
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
+    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
+    raw.exec("PRAGMA user_version = 6");
+  }
+  Store st(path);
+  EXPECT_EQ(st.schema_version(), kSchemaVersion);
+  ASSERT_EQ(st.taps(job).size(), 1u);
+  EXPECT_EQ(st.taps(job)[0].sleeping, 0.0);
+  EXPECT_EQ(st.taps(job)[0].sleeping_at_rest, 0);
+  TapRecord next = record(0, 1);
+  next.sleeping = 812.25;
+  next.sleeping_at_rest = 1530;
+  st.append_task_tap(job, next, test::grains(10, 0), "hostA/1/0", 60);
+  EXPECT_EQ(st.taps(job).back().sleeping, 812.25);
+  EXPECT_EQ(st.taps(job).back().sleeping_at_rest, 1530);
 }
 
 }  // namespace

@@ -28,13 +28,13 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion6WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion7WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     Store store(path);
-    EXPECT_EQ(store.schema_version(), 6);
-    EXPECT_EQ(kSchemaVersion, 6);
+    EXPECT_EQ(store.schema_version(), 7);
+    EXPECT_EQ(kSchemaVersion, 7);
   }
   Database raw(path);
   Statement c = raw.prepare("SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'prediction'");
@@ -42,9 +42,10 @@ TEST(StoreSchema, NewDatabaseIsAtVersion6WithAllTables) {
   EXPECT_EQ(c.column_int64(0), 1);
   c.reset();
   Statement t = raw.prepare(
-      "SELECT count(*) FROM pragma_table_info('taps') WHERE name IN ('threads', 'sink_steps', 'rattlers')");
+      "SELECT count(*) FROM pragma_table_info('taps') WHERE name IN ('threads', 'sink_steps', 'rattlers', "
+      "'sleeping', 'sleeping_at_rest')");
   ASSERT_TRUE(t.step());
-  EXPECT_EQ(t.column_int64(0), 3);
+  EXPECT_EQ(t.column_int64(0), 5);
   t.reset();
   Statement s = raw.prepare("SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name");
   std::vector<std::string> tables;
