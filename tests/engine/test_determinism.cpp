@@ -1,0 +1,85 @@
+// Committed state hashes: a change that is not meant to change the physics keeps every bit of
+// these runs, whatever the thread count and the contact kernel's instruction set. A change that
+// is meant to (a new law of motion, another integrator) updates the numbers here and says why in
+// its commit message.
+//
+// The numbers were recorded with GCC 12 (Debian 12) on x86-64 with glibc 2.36, whose libm picks
+// its exp and log by CPU (FMA variants): another compiler or C library may round a transcendental
+// differently in the last bit, which these tests would report as a changed state.
+#include <gtest/gtest.h>
+
+#include <bit>
+#include <cstdint>
+#include <cstdio>
+
+#include "engine/contact_kernel.hpp"
+#include "engine/protocol.hpp"
+#include "tests/engine/helpers.hpp"
+
+namespace taplab {
+namespace {
+
+std::string hex(std::uint64_t h) {
+  char s[24];
+  std::snprintf(s, sizeof s, "0x%016llx", static_cast<unsigned long long>(h));
+  return s;
+}
+
+// The instruction sets this CPU has, each set in turn; the widest again at the end.
+template <class F>
+void for_each_isa(F&& f) {
+  const engine::KernelIsa widest = engine::kernel_isa();
+  for (engine::KernelIsa isa : {engine::KernelIsa::baseline, engine::KernelIsa::avx2, engine::KernelIsa::avx512}) {
+    if (!engine::kernel_isa_available(isa)) continue;
+    engine::set_kernel_isa(isa);
+    f(isa);
+  }
+  engine::set_kernel_isa(widest);
+}
+
+// The stirred, compressed lattice above the rough floor (test::stirred_pack): dry collisions, then
+// a fluid that flows up and stops — drag with Phi_l refreshes, neighbour-list rebuilds, contacts
+// forming and sliding, run as the protocols call it (a few steps at a time).
+TEST(Determinism, StirredPackKeepsItsCommittedHash) {
+  constexpr std::uint64_t kCommitted = 0x1d59dbf64d1fd157ULL;
+  const test::StirredPack pack = test::stirred_pack();
+  for_each_isa([&](engine::KernelIsa isa) {
+    for (int threads = 1; threads <= 3; ++threads) {
+      engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
+      sim.set_threads(threads);
+      sim.set_drag_enabled(false);
+      sim.run(1500);
+      sim.set_drag_enabled(true);
+      sim.set_fluid_velocity(2.0);
+      sim.run(1000);
+      sim.set_fluid_velocity(0.0);
+      for (int k = 0; k < 20; ++k) sim.run(100);
+      std::uint64_t h = test::state_hash(sim.state());
+      for (const auto& sp : sim.springs())
+        for (double c : {sp.shear.x, sp.shear.y, sp.shear.z})
+          h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(c);
+      for (double phi : sim.local_fractions()) h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(phi);
+      EXPECT_EQ(hex(h), hex(kCommitted)) << engine::kernel_isa_name(isa) << ", " << threads << " threads";
+      EXPECT_EQ(sim.neighbor_builds(), 15);
+    }
+  });
+}
+
+// The protocols end to end: a dry pour of 80 grains from a loose column onto the rough floor
+// (seeded floor and column), settled, then one tap (a fluid pulse, settling by the energy bound).
+TEST(Determinism, PouredAndTappedPackKeepsItsCommittedHash) {
+  constexpr std::uint64_t kCommitted = 0xf8a1cc3994eba173ULL;
+  engine::Scene sc = test::small_pack(80, 4.0, 0.005, 1.0);
+  sc.seed = 5;
+  for (int threads = 1; threads <= 2; ++threads) {
+    engine::Realization r(sc, 0);
+    r.simulation().set_threads(threads);
+    r.prepare();
+    const engine::TapRecord rec = r.tap(1);
+    const std::uint64_t h = test::state_hash(r.simulation().state()) ^ std::bit_cast<std::uint64_t>(rec.phi);
+    EXPECT_EQ(hex(h), hex(kCommitted)) << threads << " threads";
+  }
+}
+
+}  // namespace
+}  // namespace taplab
