@@ -38,6 +38,16 @@ const Bed& bed() {
   return b;
 }
 
+// The scene's sleeping knobs as bed().sleepy has them but sleep_time, in engine units.
+engine::Simulation::SleepParams sleep_params(const engine::Model& md, std::int64_t steps) {
+  engine::Simulation::SleepParams sp;
+  sp.speed = 3e-4 * std::sqrt(md.g_unit * md.diameter);
+  sp.force = 0.05 * md.mass * md.g_unit;
+  sp.wake = 0.02 * md.mass * md.g_unit;
+  sp.steps = steps;
+  return sp;
+}
+
 // The same bits for any number of threads sharing the steps, with grains falling asleep, waking
 // and being skipped; and they did sleep.
 TEST(Sleeping, SameBitsForAnyThreadCount) {
@@ -118,12 +128,7 @@ TEST(Sleeping, AGrainLandingOnASleepingBedWakesIt) {
   sc.initial->positions.push_back({0.5 * sc.box.side, 0.5 * sc.box.side, drop_z});
   engine::Simulation sim(sc, sc.floor.positions, sc.initial->positions);
   const engine::Model& md = sim.model();
-  engine::Simulation::SleepParams sp;
-  sp.speed = 3e-4 * std::sqrt(md.g_unit * md.diameter);
-  sp.force = 0.05 * md.mass * md.g_unit;
-  sp.wake = 0.02 * md.mass * md.g_unit;
-  sp.steps = 200;
-  sim.set_sleep(sp);
+  sim.set_sleep(sleep_params(md, 200));
   const int dropped = sc.grains.count - 1;
   int asleep_before = 0, least_after = sc.grains.count;
   // The impact: the dropped grain's fall stops (its vertical speed below half the fastest seen).
@@ -157,12 +162,7 @@ TEST(Sleeping, OffAndANewFlowWakeEveryGrain) {
   engine::Realization r(b.plain, b.bed);
   engine::Simulation& sim = r.simulation();
   const engine::Model& md = sim.model();
-  engine::Simulation::SleepParams sp;
-  sp.speed = 3e-4 * std::sqrt(md.g_unit * md.diameter);
-  sp.force = 0.05 * md.mass * md.g_unit;
-  sp.wake = 0.02 * md.mass * md.g_unit;
-  sp.steps = 50;
-  sim.set_sleep(sp);
+  sim.set_sleep(sleep_params(md, 50));
   sim.run(3000);
   ASSERT_GT(sim.sleeping_grains(), 100);
   sim.set_fluid_velocity(0.5);

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -40,20 +41,32 @@ TEST(StoreCosts, PredictionRoundTripsAndMustBeJson) {
   EXPECT_EQ(st.count_jobs(std::nullopt), before);
 }
 
+// Takes a database written by this build back to schema `version`, as a build of that schema
+// left the file: the columns later migrations added are dropped (newest first).
+void roll_back_to(const std::string& path, int version) {
+  struct Added {
+    int version;
+    const char* table;
+    const char* column;
+  };
+  static constexpr Added kAdded[] = {
+      {7, "taps", "sleeping_at_rest"}, {7, "taps", "sleeping"}, {6, "taps", "rattlers"},
+      {6, "taps", "sink_steps"},       {5, "taps", "threads"},  {4, "jobs", "prediction"}};
+  static_assert(kAdded[0].version == kSchemaVersion, "a new migration needs its columns here");
+  Database raw(path);
+  for (const Added& a : kAdded)
+    if (a.version > version)
+      raw.exec(std::string("ALTER TABLE ") + a.table + " DROP COLUMN " + a.column);
+  raw.exec("PRAGMA user_version = " + std::to_string(version));
+}
+
 TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
   TempDir dir;
   const std::string path = dir.file("v3.db");
   { Store st(path); }
   {
-    // Back to schema 3: without the column, as a build of schema 3 left the file.
+    roll_back_to(path, 3);
     Database raw(path);
-    raw.exec("ALTER TABLE jobs DROP COLUMN prediction");
-    raw.exec("ALTER TABLE taps DROP COLUMN threads");
-    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
-    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
-    raw.exec("PRAGMA user_version = 3");
     raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
              "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
   }
@@ -136,26 +149,24 @@ TEST(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
   EXPECT_EQ(st.taps(a).size(), 5u);
 }
 
-TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
-  TempDir dir;
-  const std::string path = dir.file("v4.db");
+// A database of one job with one tap (realization 0, tap 0), taken back to schema `version` and
+// returned to this build: the job's id. Opening it (Store) migrates it.
+std::int64_t one_tap_at_version(const std::string& path, int version) {
   std::int64_t job = 0;
   {
     Store st(path);
     job = st.create_job(one_realization(10));
-    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
+    if (!st.claim_task("hostA/1/0", 60).has_value()) throw std::runtime_error("no task to claim");
     st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
   }
-  {
-    // Back to schema 4: the taps table without the column, as a build of schema 4 left the file.
-    Database raw(path);
-    raw.exec("ALTER TABLE taps DROP COLUMN threads");
-    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
-    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
-    raw.exec("PRAGMA user_version = 4");
-  }
+  roll_back_to(path, version);
+  return job;
+}
+
+TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
+  TempDir dir;
+  const std::string path = dir.file("v4.db");
+  const std::int64_t job = one_tap_at_version(path, 4);
   Store st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   const auto taps = st.taps(job);
@@ -176,21 +187,7 @@ TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
 TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
   TempDir dir;
   const std::string path = dir.file("v5.db");
-  std::int64_t job = 0;
-  {
-    Store st(path);
-    job = st.create_job(one_realization(10));
-    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
-    st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
-  }
-  {
-    Database raw(path);
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
-    raw.exec("ALTER TABLE taps DROP COLUMN sink_steps");
-    raw.exec("ALTER TABLE taps DROP COLUMN rattlers");
-    raw.exec("PRAGMA user_version = 5");
-  }
+  const std::int64_t job = one_tap_at_version(path, 5);
   Store st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_EQ(st.taps(job).size(), 1u);
@@ -209,19 +206,7 @@ TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
 TEST(StoreMigration, Version6TapsHadNoSleepingGrains) {
   TempDir dir;
   const std::string path = dir.file("v6.db");
-  std::int64_t job = 0;
-  {
-    Store st(path);
-    job = st.create_job(one_realization(10));
-    ASSERT_TRUE(st.claim_task("hostA/1/0", 60).has_value());
-    st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
-  }
-  {
-    Database raw(path);
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping");
-    raw.exec("ALTER TABLE taps DROP COLUMN sleeping_at_rest");
-    raw.exec("PRAGMA user_version = 6");
-  }
+  const std::int64_t job = one_tap_at_version(path, 6);
   Store st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_EQ(st.taps(job).size(), 1u);
