@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <cstdio>
 
+#include "engine/checkpoint.hpp"
 #include "engine/contact_kernel.hpp"
 #include "engine/protocol.hpp"
 #include "tests/engine/helpers.hpp"
@@ -79,6 +80,26 @@ TEST(Determinism, PouredAndTappedPackKeepsItsCommittedHash) {
     const std::uint64_t h = test::state_hash(r.simulation().state()) ^ std::bit_cast<std::uint64_t>(rec.phi);
     EXPECT_EQ(hex(h), hex(kCommitted)) << threads << " threads";
   }
+}
+
+// A tap with sleeping grains (0.3 rest_speed, a short sleep_time so that this small pack sleeps
+// before it rests) under the jammed rest criterion, from the pour above: grains fall asleep, wake
+// and are skipped, and their bits are pinned too (the thread counts are SameBitsForAnyThreadCount's).
+TEST(Determinism, SleepingPackKeepsItsCommittedHash) {
+  constexpr std::uint64_t kCommitted = 0x892ba3860c941fd4ULL;
+  engine::Scene sc = test::small_pack(80, 4.0, 0.005, 1.0);
+  sc.seed = 5;
+  engine::Realization poured(sc, 0);
+  poured.prepare();
+  sc.protocol.rest_criterion = engine::RestCriterion::jammed;
+  sc.protocol.sleep_speed = 3e-4;
+  sc.protocol.sleep_time = 5e-4;
+  engine::Realization r(sc, engine::make_checkpoint(poured, 0));
+  const engine::TapRecord rec = r.tap(1);
+  EXPECT_GT(r.simulation().skipped_grain_steps(), 0) << "nothing was skipped: the hash pins no sleeping";
+  const std::uint64_t h = test::state_hash(r.simulation().state()) ^ std::bit_cast<std::uint64_t>(rec.phi) ^
+                          static_cast<std::uint64_t>(r.simulation().skipped_grain_steps());
+  EXPECT_EQ(hex(h), hex(kCommitted));
 }
 
 }  // namespace
