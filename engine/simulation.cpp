@@ -511,7 +511,9 @@ void Simulation::restore(double time, std::int64_t steps, std::span<const Vec3> 
          " pair springs given, but the scene keeps no shear history (no friction effect)");
 
   // The pack renumbered and its list built fresh from the positions, the springs placed by pair
-  // (on a failure the current springs are placed back: nothing is lost).
+  // (on a failure the current springs are placed back: nothing is lost). Nobody sleeps in a
+  // checkpoint (taps end with every grain awake).
+  wake_all();
   if (needs_.neighbors) {
     const std::vector<Spring> current = this->springs();
     reorder_and_rebuild(springs, current);
