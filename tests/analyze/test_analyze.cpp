@@ -991,8 +991,17 @@ TEST(AnalyzeSeries, ADumpsRowOrderDoesNotMatter) {
   }
   Options o = observe({"displacements", "heterogeneity"});
   o.diameter = 0.5;
-  EXPECT_EQ(analyze_series(read_frames(shuffled), o).at("between_frames").dump(),
-            analyze_series(read_frames(sorted), o).at("between_frames").dump());
+  const json a = analyze_series(read_frames(shuffled), o).at("between_frames");
+  EXPECT_EQ(a.dump(), analyze_series(read_frames(sorted), o).at("between_frames").dump());
+  // Not two empty answers: every frame step of the six grains, with the motion in it.
+  ASSERT_EQ(a.at("steps").size(), 3u);
+  for (const auto& st : a.at("steps")) {
+    EXPECT_EQ(st.at("grains"), 6);
+    EXPECT_NEAR(st.at("mean_dz").get<double>(), v.z * 1.25 / 0.5, 1e-12);
+    EXPECT_TRUE(st.contains("xi")) << st.dump();
+  }
+  ASSERT_EQ(a.at("since_first").size(), 3u);
+  EXPECT_GT(a.at("since_first")[0].at("msd").get<double>(), 0.0);
 }
 
 // A run that inserts and removes grains: the grains in every frame are followed, with the same

@@ -35,7 +35,9 @@ void check_relaxation(const DragRun& run) {
   const double lambda = A / md.mass;
   const double terminal = V - (run.gravity ? md.mass * md.g / A : 0.0);
   const double z0 = 500;
-  const int steps = run.lambda_dt < 1 ? 4000 : 50;
+  // Long enough that the grain reaches the terminal velocity to round-off: lambda t = 40 at small
+  // stiffness, 5e4 at huge.
+  const int steps = run.lambda_dt < 1 ? 40000 : 50;
   for (int k = 1; k <= steps; ++k) {
     sim.step();
     const double t = sim.state().time;
@@ -49,7 +51,8 @@ void check_relaxation(const DragRun& run) {
     ASSERT_NEAR(sim.state().v[0].x, vx_exact, 1e-13);
     ASSERT_NEAR(sim.state().x[0].z, z_exact, 1e-11 * z0) << "step " << k;
   }
-  EXPECT_NEAR(sim.state().v[0].z, terminal, run.lambda_dt < 1 ? 3.1 : 1e-12);
+  EXPECT_NEAR(sim.state().v[0].z, terminal, 1e-12 * (std::abs(V) + 1));
+  EXPECT_NEAR(sim.state().v[0].x, 0.0, 1e-13);
 }
 
 }  // namespace
