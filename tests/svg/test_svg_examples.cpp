@@ -1,7 +1,7 @@
 // One plot of each of the paper's figure styles, from synthetic data of the paper's shapes (a
 // stretched-exponential compaction, k-Gamma Voronoi volumes, a g(r) with peaks at d, sqrt(3) d and
 // 2 d, an exponential force tail, fat-tailed displacements, diffusive MSDs). Each must be a
-// well-formed document; with TAPLAB_SVG_EXAMPLES=DIR set the documents are also written to DIR, to
+// well-formed document that draws its data, axes and labels (check_drawn); with TAPLAB_SVG_EXAMPLES=DIR set the documents are also written to DIR, to
 // be looked at (e.g. rsvg-convert -o fig.png fig.svg).
 #include <gtest/gtest.h>
 
@@ -54,10 +54,55 @@ std::vector<double> centres(const std::vector<double>& edges) {
   return c;
 }
 
+// The text between `open` (the start of an element) and the end of that element's group.
+std::string group_of(const std::string& svg, const std::string& open) {
+  const auto at = svg.find(open);
+  if (at == std::string::npos) return {};
+  const auto end = svg.find("</g>", at);
+  return svg.substr(at, end == std::string::npos ? std::string::npos : end - at);
+}
+
+std::size_t count(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + what.size())) ++n;
+  return n;
+}
+
+// What a reader must see: every series drawn (a line or steps as a path; points as markers, at
+// least half of those that can be drawn: the others may fall outside the ranges), tick labels on
+// both axes, the axis titles and the plot's title. A blank plot fails.
+void check_drawn(const std::string& name, const Plot& plot, const std::string& svg) {
+  for (std::size_t si = 0; si < plot.series.size(); ++si) {
+    const Series& s = plot.series[si];
+    const std::string index = std::to_string(si);
+    if (s.style == Series::points) {
+      std::size_t finite = 0;
+      for (std::size_t i = 0; i < s.y.size(); ++i) {
+        finite += std::isfinite(s.y[i]) && (!plot.y.log || s.y[i] > 0);
+      }
+      const std::string markers = group_of(svg, "<g class=\"markers\" data-index=\"" + index + "\"");
+      const std::size_t drawn = count(markers, "<circle") + count(markers, "<rect") + count(markers, "<path");
+      EXPECT_GE(2 * drawn, finite) << name << ": series " << si << " (" << s.label << ") draws "
+                                   << drawn << " of " << finite << " points";
+    } else {
+      const std::string group = group_of(svg, "<g class=\"series\" data-index=\"" + index + "\"");
+      EXPECT_NE(group.find("<path d=\"M"), std::string::npos)
+          << name << ": series " << si << " (" << s.label << ") draws no line";
+    }
+  }
+  EXPECT_GE(count(group_of(svg, "<g class=\"tick-labels\""), "<text"), 4u) << name << ": tick labels";
+  for (const std::string& label : {plot.title, plot.x.label, plot.y.label}) {
+    if (!label.empty() && label.find_first_of("&<>\"") == std::string::npos) {
+      EXPECT_NE(svg.find(label), std::string::npos) << name << ": \"" << label << "\" is not drawn";
+    }
+  }
+}
+
 void keep(const std::string& name, const Plot& plot) {
   const std::string svg = render(plot);
   const auto check = taplab::test::check_xml(svg);
   EXPECT_EQ(check.error, std::nullopt) << name << ": " << *check.error;
+  check_drawn(name, plot, svg);
   const char* dir = std::getenv("TAPLAB_SVG_EXAMPLES");
   if (!dir || !*dir) return;
   std::filesystem::create_directories(dir);
