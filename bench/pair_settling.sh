@@ -37,12 +37,11 @@ awk '
   END {
     printf "%-13s %-12s %-10s %-10s %-10s %-10s %-42s %s\n", "crit", "taps (beds)", "median", "mean", "work med", "work mean", "every tap - strict: mean +- se (n), largest", "phi(T) - strict by bed: mean +- se (beds, T)"
     for (c in crits) {
-      n = 0; nb = 0; delete s; delete w; ssum = 0; wsum = 0
+      n = 0; delete s; delete w; ssum = 0; wsum = 0
       for (key in phi) {
         split(key, k, SUBSEP)
         if (k[1] != c) continue
         s[++n] = steps[key]; w[n] = work[key]; ssum += steps[key]; wsum += work[key]
-        if (!(k[2] in seen)) { seen[k[2]] = 1 }
       }
       nbeds = 0
       for (b in beds) if ((c SUBSEP b) in maxtap) ++nbeds

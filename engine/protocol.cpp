@@ -511,14 +511,7 @@ TapRecord Realization::prepare() {
   sim.restart_bookkeeping();
   sim.check_sane("preparation");
   TapRecord rec = record(0, seconds_since(t0));
-  rec.settle_steps = settled.steps;
-  rec.settle_time = settled.time;
-  if (!scene_.initial) {
-    rec.sink_steps = settled.sink_steps;
-    rec.rattlers = settled.rattlers;
-    rec.sleeping = settled.sleeping;
-    rec.sleeping_at_rest = settled.sleeping_at_rest;
-  }
+  settled.into(rec);  // a given pack: no settling (sink_steps -1)
   return rec;
 }
 
@@ -544,12 +537,7 @@ TapRecord Realization::tap(int n) {
                                       scene_.protocol.max_settle_time, false);
   TapRecord rec = record(n, seconds_since(t0));
   rec.pulse_steps = pulse_steps;
-  rec.settle_steps = settled.steps;
-  rec.settle_time = settled.time;
-  rec.sink_steps = settled.sink_steps;
-  rec.rattlers = settled.rattlers;
-  rec.sleeping = settled.sleeping;
-  rec.sleeping_at_rest = settled.sleeping_at_rest;
+  settled.into(rec);
   return rec;
 }
 

@@ -86,6 +86,14 @@ class Realization {
     int rattlers = 0;              // TapRecord::rattlers
     double sleeping = 0;           // TapRecord::sleeping
     int sleeping_at_rest = 0;      // TapRecord::sleeping_at_rest
+    void into(TapRecord& rec) const {  // the record's settle_* fields
+      rec.settle_steps = steps;
+      rec.settle_time = time;
+      rec.sink_steps = sink_steps;
+      rec.rattlers = rattlers;
+      rec.sleeping = sleeping;
+      rec.sleeping_at_rest = sleeping_at_rest;
+    }
   };
   SettleResult settle(const std::string& context, double min_time, double max_time,
                       bool sinking_from_start);

@@ -1185,9 +1185,8 @@ std::vector<int> Simulation::engine_contact_counts() const {
 }
 
 std::vector<int> Simulation::contact_counts() const {
-  const std::vector<int> engine = engine_contact_counts();
-  std::vector<int> out(engine.size());
-  for (std::size_t k = 0; k < engine.size(); ++k) out[static_cast<std::size_t>(order_[k])] = engine[k];
+  std::vector<int> out;
+  to_caller_order(engine_contact_counts(), out, order_);
   return out;
 }
 

@@ -237,7 +237,7 @@ class Simulation {
   // A group quiet now and at the last search is marked kSkip, one quiet only now kQuiet (it is
   // computed once more, at rest). Adds the grains asleep, in kSkip groups and in kQuiet groups.
   static constexpr std::uint8_t kAwake = 0, kQuiet = 1, kSkip = 2;
-  static constexpr int kGroup = 8;  // == kCutAlign: a group never straddles two members
+  static constexpr int kGroup = kCutAlign;  // a group never straddles two members
   void find_quiet(int g0, int g1, int& asleep, int& skipped, int& newly);
   // f(a, b) for each maximal run [a, b) of grains in [g0, g1) outside kSkip groups.
   template <class F> void for_each_unskipped(int g0, int g1, F&& f) const {

@@ -82,4 +82,48 @@ inline std::uint64_t state_hash(const engine::State& s) {
   return h;
 }
 
+// state_hash, then the bits of every pair spring and (with `local_fractions`) every Phi_l.
+inline std::uint64_t simulation_hash(const engine::Simulation& sim, bool local_fractions = true) {
+  std::uint64_t h = state_hash(sim.state());
+  auto mix = [&](double c) {
+    std::uint64_t bits;
+    std::memcpy(&bits, &c, sizeof bits);
+    h = h * 1099511628211ULL ^ bits;
+  };
+  for (const auto& sp : sim.springs())
+    for (double c : {sp.shear.x, sp.shear.y, sp.shear.z}) mix(c);
+  if (local_fractions)
+    for (double phi : sim.local_fractions()) mix(phi);
+  return h;
+}
+
+// The stirred pack run as the protocols call the engine: dry collisions (1500 steps), then a fluid
+// that flows up (1000 steps) and stops (20 x 100 steps) -- drag with Phi_l refreshes, list
+// rebuilds, contacts forming and sliding -- on `threads` threads.
+struct StirredRun {
+  std::uint64_t hash = 0;           // simulation_hash at the end
+  std::size_t springs_mid = 0;      // springs after the dry part
+  std::int64_t neighbor_builds = 0;
+  double max_overlap = 0;
+  friend bool operator==(const StirredRun&, const StirredRun&) = default;
+};
+
+inline StirredRun run_stirred(const StirredPack& pack, int threads) {
+  engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
+  sim.set_threads(threads);
+  sim.set_drag_enabled(false);  // stirred grains collide before any drag slows them
+  sim.run(1500);
+  StirredRun r;
+  r.springs_mid = sim.springs().size();
+  sim.set_drag_enabled(true);
+  sim.set_fluid_velocity(2.0);
+  sim.run(1000);
+  sim.set_fluid_velocity(0.0);
+  for (int k = 0; k < 20; ++k) sim.run(100);  // as the protocols call it: a few steps at a time
+  r.hash = simulation_hash(sim);
+  r.neighbor_builds = sim.neighbor_builds();
+  r.max_overlap = sim.max_overlap();
+  return r;
+}
+
 }  // namespace taplab::test

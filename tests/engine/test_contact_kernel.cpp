@@ -287,30 +287,11 @@ TEST(ContactKernel, APairsResultsDoNotDependOnTheOtherPairsOfItsBlock) {
 // and sliding): the same bits with 1, 2 and 3 threads for positions, velocities, spins and springs.
 TEST(Threads, ResultsAreTheSameBitsForAnyThreadCount) {
   const test::StirredPack pack = test::stirred_pack();
-  auto run = [&](int threads) {
-    engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
-    sim.set_threads(threads);
-    EXPECT_EQ(sim.threads(), threads);
-    sim.set_drag_enabled(false);  // stirred grains collide before any drag slows them
-    sim.run(1500);
-    const std::size_t springs_mid = sim.springs().size();
-    sim.set_drag_enabled(true);
-    sim.set_fluid_velocity(2.0);
-    sim.run(1000);
-    sim.set_fluid_velocity(0.0);
-    for (int k = 0; k < 20; ++k) sim.run(100);  // as the protocols call it: a few steps at a time
-    std::uint64_t h = test::state_hash(sim.state());
-    for (const auto& sp : sim.springs())
-      for (double c : {sp.shear.x, sp.shear.y, sp.shear.z})
-        h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(c);
-    for (double phi : sim.local_fractions()) h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(phi);
-    return std::tuple{h, springs_mid, sim.neighbor_builds(), sim.max_overlap()};
-  };
-  const auto one = run(1);
-  EXPECT_GT(std::get<1>(one), 20u);  // contacts with springs at mid-run
-  EXPECT_GT(std::get<2>(one), 5);     // the list was rebuilt many times
-  EXPECT_EQ(run(2), one);
-  EXPECT_EQ(run(3), one);
+  const test::StirredRun one = test::run_stirred(pack, 1);
+  EXPECT_GT(one.springs_mid, 20u);     // contacts with springs at mid-run
+  EXPECT_GT(one.neighbor_builds, 5);   // the list was rebuilt many times
+  EXPECT_EQ(test::run_stirred(pack, 2), one);
+  EXPECT_EQ(test::run_stirred(pack, 3), one);
 }
 
 // However the team cuts the work (here far from even, and different in the two phases, while the
@@ -330,11 +311,8 @@ TEST(Threads, ResultsDoNotDependOnHowTheWorkIsCut) {
       }
     }
     sim.run(800);
-    std::uint64_t h = test::state_hash(sim.state());
-    for (const auto& sp : sim.springs())
-      for (double c : {sp.shear.x, sp.shear.y, sp.shear.z})
-        h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(c);
-    return std::tuple{h, sim.neighbor_builds(), sim.max_overlap()};
+    return std::tuple{test::simulation_hash(sim, /*local_fractions=*/false), sim.neighbor_builds(),
+                      sim.max_overlap()};
   };
   const auto one = run(1, {}, {});
   EXPECT_GT(std::get<1>(one), 2);  // rebuilds, which cut the work anew

@@ -46,22 +46,9 @@ TEST(Determinism, StirredPackKeepsItsCommittedHash) {
   const test::StirredPack pack = test::stirred_pack();
   for_each_isa([&](engine::KernelIsa isa) {
     for (int threads = 1; threads <= 3; ++threads) {
-      engine::Simulation sim(pack.scene, pack.floor, pack.x, pack.v, pack.w);
-      sim.set_threads(threads);
-      sim.set_drag_enabled(false);
-      sim.run(1500);
-      sim.set_drag_enabled(true);
-      sim.set_fluid_velocity(2.0);
-      sim.run(1000);
-      sim.set_fluid_velocity(0.0);
-      for (int k = 0; k < 20; ++k) sim.run(100);
-      std::uint64_t h = test::state_hash(sim.state());
-      for (const auto& sp : sim.springs())
-        for (double c : {sp.shear.x, sp.shear.y, sp.shear.z})
-          h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(c);
-      for (double phi : sim.local_fractions()) h = h * 1099511628211ULL ^ std::bit_cast<std::uint64_t>(phi);
-      EXPECT_EQ(hex(h), hex(kCommitted)) << engine::kernel_isa_name(isa) << ", " << threads << " threads";
-      EXPECT_EQ(sim.neighbor_builds(), 15);
+      const test::StirredRun run = test::run_stirred(pack, threads);
+      EXPECT_EQ(hex(run.hash), hex(kCommitted)) << engine::kernel_isa_name(isa) << ", " << threads << " threads";
+      EXPECT_EQ(run.neighbor_builds, 15);
     }
   });
 }
