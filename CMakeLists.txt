@@ -73,9 +73,18 @@ target_link_libraries(taplab_api PUBLIC taplab_engine nlohmann_json::nlohmann_js
 target_compile_definitions(taplab_api PRIVATE
   TAPLAB_SCENE_SCHEMA_PATH="${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json")
 
-# store/: persistence, the only code that includes sqlite3.h.
+# store/: persistence behind two interfaces (store/job_store.hpp, store/task_queue.hpp); the
+# SQLite backend in store/sqlite/ is the only code that includes sqlite3.h.
 add_library(taplab_store
-  store/store.cpp
+  store/checks.cpp
+  store/codec.cpp
+  store/open.cpp
+  store/sqlite/database.cpp
+  store/sqlite/job_store.cpp
+  store/sqlite/migrations.cpp
+  store/sqlite/rows.cpp
+  store/sqlite/sqlite_store.cpp
+  store/sqlite/task_queue.cpp
 )
 target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)

@@ -46,7 +46,8 @@
 #include "engine/scene.hpp"
 #include "server/observe.hpp"
 #include "server/worker_pool.hpp"
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 namespace eng = taplab::engine;
 namespace store = taplab::store;
@@ -275,7 +276,7 @@ int main(int argc, char** argv) {
     namespace fs = std::filesystem;
     for (const bool daemon_way : {true, false}) {
       for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(db_path + suffix);
-      store::Store db(db_path);
+      store::SqliteStore db(db_path);
       std::printf("The store: %s (journal %s, schema %d), %d taps per job, checkpoint every %d taps\n",
                   db_path.c_str(), db.journal_mode().c_str(), db.schema_version(), taps,
                   kCheckpointEvery);
@@ -297,11 +298,11 @@ int main(int argc, char** argv) {
                     "own checkpoints all along)\n",
                     server::kDaemonWalAutocheckpointPages);
         wal_thread = std::thread([&] {
-          store::Store ck(db_path);
+          store::SqliteStore ck(db_path);
           for (;;) {
             const bool last = stored.load();
             const auto t0 = Clock::now();
-            const store::Store::WalCheckpoint c = ck.checkpoint_wal();
+            const store::SqliteStore::WalCheckpoint c = ck.checkpoint_wal();
             if (!c.busy && c.log_frames > 0) {
               ++wal_checkpoints;
               wal_seconds += seconds_since(t0);

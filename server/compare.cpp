@@ -38,7 +38,7 @@ std::string list_text(const std::vector<std::int64_t>& ids) {
   return s;
 }
 
-std::optional<ComparedDiffusion> diffusion_of(store::Store& st, const store::JobRow& job,
+std::optional<ComparedDiffusion> diffusion_of(store::JobStore& st, const store::JobRow& job,
                                               const engine::Scene& scene, std::string& note) {
   if (!scene.observe.msd) {
     note = "the scene has no msd";
@@ -106,7 +106,7 @@ std::vector<std::int64_t> parse_job_list(std::string_view text) {
   return ids;
 }
 
-std::vector<ComparedJob> load_comparison(store::Store& st, const std::vector<std::int64_t>& ids,
+std::vector<ComparedJob> load_comparison(store::JobStore& st, const std::vector<std::int64_t>& ids,
                                          const CompareFitOptions& options) {
   if (options.from < 0 || (options.to && *options.to < options.from))
     throw CompareError(400, "bad parameter", "need 0 <= from <= to");

@@ -13,7 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "server/results.hpp"
-#include "store/store.hpp"
+#include "store/job_store.hpp"
 
 namespace taplab::server {
 
@@ -70,7 +70,7 @@ struct ComparedJob {
 // Reads and fits every job in `ids`, in that order. Throws CompareError: 404 for an unknown job,
 // 422 for a job of another protocol, 409 for one that is not done (queued, running, failed or
 // cancelled: a comparison needs every tap). Fits that do not converge are returned as such.
-std::vector<ComparedJob> load_comparison(store::Store& st, const std::vector<std::int64_t>& ids,
+std::vector<ComparedJob> load_comparison(store::JobStore& st, const std::vector<std::int64_t>& ids,
                                          const CompareFitOptions& options);
 
 // Throws CompareError (422) naming the first job whose fit did not converge, with its message.

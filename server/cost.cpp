@@ -104,7 +104,7 @@ struct History {
 
 // Settle times of earlier tap jobs with this grain count and rest criterion (and, for tap 0, the
 // same pour: no initial positions, same base and column fraction).
-History history_of(const engine::Scene& scene, store::Store& st) {
+History history_of(const engine::Scene& scene, store::JobStore& st) {
   History h;
   for (const auto& job : st.jobs(std::nullopt, kHistoryJobs, 0)) {
     if (job.grains != scene.grains.count || job.status == "queued") continue;
@@ -183,7 +183,7 @@ Throughput calibrate_throughput(int threads, int grains_per_side, int layers, in
   return t;
 }
 
-std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains,
+std::optional<Throughput> measured_throughput(store::JobStore& st, std::string_view host_prefix, int grains,
                                               int threads) {
   for (const bool same_grains : {true, false}) {
     const auto taps = st.recent_tap_costs(host_prefix, same_grains ? std::optional<int>(grains) : std::nullopt,
@@ -216,7 +216,7 @@ std::optional<Throughput> measured_throughput(store::Store& st, std::string_view
   return std::nullopt;
 }
 
-json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput& throughput, int workers,
+json predict_cost(const engine::Scene& scene, store::JobStore& st, const Throughput& throughput, int workers,
                   double now_unix) {
   const engine::Model md = engine::derive_model(scene);
   const double dt = md.dt;

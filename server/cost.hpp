@@ -14,7 +14,7 @@
 
 #include "engine/records.hpp"
 #include "engine/scene.hpp"
-#include "store/store.hpp"
+#include "store/job_store.hpp"
 
 namespace taplab::server {
 
@@ -49,7 +49,7 @@ Throughput calibrate_throughput(int threads = 1, int grains_per_side = 8, int la
 // `host_prefix` ("host/"), up to 50 taps stepped by `threads` threads of jobs with `grains`
 // grains, or, when there are none, of any grain count: sum of grains x steps over sum of wall
 // seconds. nullopt when there are none (taps run with another thread count are no evidence).
-std::optional<Throughput> measured_throughput(store::Store& st, std::string_view host_prefix, int grains,
+std::optional<Throughput> measured_throughput(store::JobStore& st, std::string_view host_prefix, int grains,
                                               int threads = 1);
 
 // The cost of a scene about to be submitted (JSON, docs/API.md): dt, pulse steps (exact:
@@ -59,7 +59,7 @@ std::optional<Throughput> measured_throughput(store::Store& st, std::string_view
 // the throughput used, wall seconds per tap, for the preparation, for all realizations (as
 // cost.wall_seconds counts them) and elapsed with `workers` workers free; each estimate names its
 // basis.
-nlohmann::json predict_cost(const engine::Scene& scene, store::Store& st, const Throughput& throughput,
+nlohmann::json predict_cost(const engine::Scene& scene, store::JobStore& st, const Throughput& throughput,
                             int workers, double now_unix);
 
 // The cost measured from a job's tap records (steps, wall seconds and throughput per tap, the

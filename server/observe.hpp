@@ -23,7 +23,7 @@
 #include "engine/scene.hpp"
 #include "engine/simulation.hpp"
 #include "engine/vec3.hpp"
-#include "store/store.hpp"
+#include "store/records.hpp"
 
 namespace taplab::server {
 
@@ -73,8 +73,8 @@ TapObservables compute_observables(const engine::Scene& scene, int tap,
                                    const engine::Model& model,
                                    std::span<const engine::Vec3> before_previous_mobile = {});
 
-// The results as the store takes them (store::Store::append_task_tap / append_tap): the JSON
-// text of each result with its per-grain values.
+// The results as the store takes them (TaskQueue::append_task_tap, JobStore::append_tap): the
+// JSON text of each result with its per-grain values.
 std::vector<store::ObservableInput> to_store(const TapObservables& observables);
 
 // The scene's msd from stored positions: mobile_by_tap[k] = the unwrapped mobile positions after

@@ -113,27 +113,29 @@ json fit_json(std::int64_t job, const PhiFit& f) {
           {"iterations", r.iterations}};
 }
 
-std::vector<json> from_stored_positions(store::Store& st, std::int64_t id, const engine::Scene& scene_in,
+std::vector<json> from_stored_positions(store::JobStore& st, std::int64_t id, const engine::Scene& scene_in,
                                         const std::string& name, std::optional<int> realization,
                                         std::optional<int> waiting_taps) {
   engine::Scene scene = scene_in;
   if (name == "msd" && waiting_taps) scene.observe.msd = engine::MsdObserve{*waiting_taps};
   std::vector<json> results;
   const int first = name == "msd" && scene.observe.msd ? scene.observe.msd->waiting_taps : 0;
-  for (const auto& t : st.tasks(id)) {
-    if (realization && t.realization != *realization) continue;
+  const std::optional<store::JobRow> job = st.job(id);
+  for (int r = 0; job && r < job->realizations; ++r) {
+    if (realization && r != *realization) continue;
+    // The taps recorded so far: positions are stored with each tap record, in tap order.
     std::vector<std::vector<engine::Vec3>> by_tap;
-    for (int n = first; n <= t.taps_done; ++n) {
-      auto p = st.positions(id, t.realization, n);
+    for (int n = first;; ++n) {
+      auto p = st.positions(id, r, n);
       if (!p) break;
       by_tap.push_back(std::move(*p));
     }
     if (name == "msd") {
-      const auto floor = st.floor(id, t.realization).value_or(std::vector<engine::Vec3>{});
+      const auto floor = st.floor(id, r).value_or(std::vector<engine::Vec3>{});
       results.push_back(msd_from_positions(scene, by_tap, first, floor));
     } else {
       json tr = trajectories_from_positions(scene, by_tap, first);
-      tr["realization"] = t.realization;
+      tr["realization"] = r;
       results.push_back(std::move(tr));
     }
   }
@@ -529,7 +531,7 @@ std::string fast_grains_plot_svg(std::int64_t job, int tap, int realization,
                                 ": the grains that moved most in tap " + std::to_string(tap) + " (x–z projection)");
 }
 
-std::string stored_fast_grains_svg(store::Store& st, const store::JobRow& job, const engine::Scene& scene,
+std::string stored_fast_grains_svg(store::JobStore& st, const store::JobRow& job, const engine::Scene& scene,
                                    int realization, std::optional<int> tap) {
   if (!tap)
     for (const auto& k : st.observable_index(job.id))

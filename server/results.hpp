@@ -11,7 +11,7 @@
 
 #include "engine/scene.hpp"
 #include "observables/compaction_fit.hpp"
-#include "store/store.hpp"
+#include "store/job_store.hpp"
 
 namespace taplab::server {
 
@@ -79,7 +79,7 @@ std::string fast_grains_plot_svg(std::int64_t job, int tap, int realization,
 // one realization at `tap` (default: its last tap with them), the bulk grains those of the slab
 // that result was computed in, the scene's heterogeneity fractions (or the default ones). Throws
 // std::invalid_argument, saying what is missing, when there is nothing to draw.
-std::string stored_fast_grains_svg(store::Store& st, const store::JobRow& job, const engine::Scene& scene,
+std::string stored_fast_grains_svg(store::JobStore& st, const store::JobRow& job, const engine::Scene& scene,
                                    int realization, std::optional<int> tap);
 
 // The excess kurtosis alpha_2^h, alpha_2^z of the total displacement r(n) - r(n0) against
@@ -91,7 +91,7 @@ std::string kurtosis_plot_svg(std::int64_t job, const nlohmann::json& pooled_msd
 // `waiting_taps` replaces the scene's msd waiting time (or gives one to a scene without msd).
 // Throws std::invalid_argument when not enough taps are recorded yet, or the scene does not ask
 // for the observable (and no waiting time is given for msd).
-std::vector<nlohmann::json> from_stored_positions(store::Store& st, std::int64_t job,
+std::vector<nlohmann::json> from_stored_positions(store::JobStore& st, std::int64_t job,
                                                   const engine::Scene& scene,
                                                   const std::string& name,
                                                   std::optional<int> realization,

@@ -89,7 +89,8 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   const int taps = tap_protocol ? scene.protocol.taps : 1;
   const engine::Model md = engine::derive_model(scene);
 
-  store::Store db(opt.db);
+  const std::unique_ptr<store::Store> opened = store::open_store(opt.db);
+  store::Store& db = *opened;
   // The cost predicted before the run, as the daemon predicts it (server/cost.hpp).
   char host[256] = "host";
   gethostname(host, sizeof host - 1);

@@ -28,6 +28,7 @@
 #include "server/observe.hpp"
 #include "server/results.hpp"
 #include "server/utf8.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -46,9 +47,8 @@ store::Store& reader(const std::string& path) {
   thread_local std::unique_ptr<store::Store> db;
   thread_local std::string db_path;
   if (!db || db_path != path) {
-    db = std::make_unique<store::Store>(path);
+    db = store::open_store(path, {.wal_autocheckpoint = g_reader_wal_pages.load()});
     db_path = path;
-    if (const int pages = g_reader_wal_pages.load(); pages >= 0) db->set_wal_autocheckpoint(pages);
   }
   return *db;
 }
@@ -276,7 +276,9 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
 Service::~Service() { stop(); }
 
 int Service::start() {
-  store::Store db(opt_.db);  // creates and migrates the file before anyone else opens it
+  // Creates and migrates the store before anyone else opens it.
+  const std::unique_ptr<store::Store> opened = store::open_store(opt_.db);
+  store::Store& db = *opened;
   // A daemon that died on this host left its tasks leased to workers that no longer exist.
   // Before our workers start, no task can be held by this process: one marked with our own pid
   // belongs to an earlier daemon that had the same pid (a container's daemon is pid 1 on every
@@ -372,9 +374,9 @@ void Service::stop() {
 // the log into the database file and its fsyncs happen here, not in a worker's commit. An error
 // is logged once until the next success (a full disk, say) and the thread goes on trying.
 void Service::checkpoint_wal_loop() {
-  std::unique_ptr<store::Store> db;
+  std::unique_ptr<store::SqliteStore> db;
   std::string last_error;
-  store::Store::WalCheckpoint seen;  // the log as the last checkpoint left it
+  store::SqliteStore::WalCheckpoint seen;  // the log as the last checkpoint left it
   const auto period = std::chrono::duration<double>(opt_.wal_checkpoint_seconds);
   for (bool last = false; !last;) {
     {
@@ -383,9 +385,9 @@ void Service::checkpoint_wal_loop() {
       last = wal_stop_;
     }
     try {
-      if (!db) db = std::make_unique<store::Store>(opt_.db);
+      if (!db) db = std::make_unique<store::SqliteStore>(opt_.db);
       const auto t0 = Clock::now();
-      const store::Store::WalCheckpoint c = db->checkpoint_wal();
+      const store::SqliteStore::WalCheckpoint c = db->checkpoint_wal();
       // Counted when it found something to do: a log that grew or started again since the last
       // one (an idle daemon's checkpoints find everything copied already and cost nothing).
       if (!c.busy && c.log_frames > 0 &&

@@ -66,8 +66,7 @@ void WorkerPool::stop() {
     if (t.joinable()) t.join();
   threads_.clear();
   try {
-    store::Store db(opt_.db);
-    const int released = db.release_tasks_of(opt_.id_prefix);
+    const int released = store::open_store(opt_.db)->release_tasks_of(opt_.id_prefix);
     if (released > 0)
       log_line("released " + std::to_string(released) + " running task(s) for the next start");
   } catch (const std::exception& e) {
@@ -80,10 +79,7 @@ void WorkerPool::work(int k) {
   std::unique_ptr<store::Store> db;
   while (!stopping_) {
     try {
-      if (!db) {
-        db = std::make_unique<store::Store>(opt_.db);
-        if (opt_.wal_autocheckpoint >= 0) db->set_wal_autocheckpoint(opt_.wal_autocheckpoint);
-      }
+      if (!db) db = store::open_store(opt_.db, {.wal_autocheckpoint = opt_.wal_autocheckpoint});
       std::optional<store::Claim> claim = db->claim_task(worker, opt_.lease_seconds);
       if (!claim) {
         std::unique_lock lock(mu_);

@@ -38,7 +38,8 @@
 #include <nlohmann/json.hpp>
 
 #include "server/service.hpp"
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 namespace taplab::server::test {
 
@@ -449,7 +450,7 @@ inline Daemon start_daemon(const std::string& db, const std::string& log_path,
 
 inline std::vector<engine::TapRecord> store_taps(const std::string& db, std::int64_t job,
                                                  std::optional<int> realization = {}) {
-  store::Store st(db);
+  store::SqliteStore st(db);
   return st.taps(job, realization);
 }
 

@@ -46,7 +46,7 @@ TEST(Daemon, SigtermStopsCleanlyAndTheNextDaemonFinishesTheJob) {
   EXPECT_NE(first.child->log().find("received SIGTERM"), std::string::npos);
 
   {
-    store::Store st(db);
+    store::SqliteStore st(db);
     EXPECT_EQ(st.job(id)->status, "running");
     const auto tasks = st.tasks(id);
     ASSERT_EQ(tasks.size(), 1u);
@@ -110,7 +110,7 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   bool past = false, over = false;
   ASSERT_TRUE(wait_until(
       [&] {
-        store::Store st(db);
+        store::SqliteStore st(db);
         over = st.job(id)->status != "running" && st.job(id)->status != "queued";
         for (const auto& t : st.tasks(id))
           if (t.status == "running" && t.taps_done >= 4 && t.taps_done % every == 1) past = true;
@@ -122,7 +122,7 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
 
   int beyond = 0;  // realizations with records after their checkpoint: the resume drops them
   {
-    store::Store st(db);
+    store::SqliteStore st(db);
     ASSERT_EQ(st.job(id)->status, "running");
     for (int r = 0; r < reals; ++r) {
       int ck = -1;
@@ -146,7 +146,7 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   second.child->signal(SIGTERM);
   EXPECT_TRUE(exited_with(second.child->wait_exit(30), 0));
 
-  store::Store a(db), b(ref_db);
+  store::SqliteStore a(db), b(ref_db);
   const auto got = a.taps(id), want = b.taps(1);
   expect_every_tap_once(got, reals, taps);
   expect_every_tap_once(want, reals, taps);
@@ -188,7 +188,7 @@ TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
   const std::string db_path = dir.file("run.db");
   Child run({taplab_binary(), "run", scene_path, "--db", db_path}, dir.file("run.log"));
   ASSERT_TRUE(exited_with(run.wait_exit(120), 0)) << run.log();
-  taplab::store::Store db(db_path);
+  taplab::store::SqliteStore db(db_path);
   const auto job = db.job(1);
   ASSERT_TRUE(job);
   std::int64_t steps = 0;
@@ -209,7 +209,7 @@ TEST(RunCommand, SpareThreadsShareARealizationsSteps) {
     Child child({taplab_binary(), "run", scene_path, "--db", db_path, "--threads", std::to_string(threads)},
                 dir.file("run.log"));
     EXPECT_TRUE(exited_with(child.wait_exit(120), 0)) << child.log();
-    taplab::store::Store db(db_path);
+    taplab::store::SqliteStore db(db_path);
     return db.taps(1);
   };
   const auto one = run(1, 1), shared = run(1, 2), side_by_side = run(2, 2);

@@ -3,7 +3,8 @@
 
 #include <cmath>
 
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 #include "tests/server/helpers.hpp"
 
 namespace taplab::server::test {
@@ -41,7 +42,7 @@ TEST(HttpObservables, StoredWithTheTapsPooledAndExported) {
   ASSERT_EQ(csv.status, 200);
   EXPECT_EQ(csv.body.rfind("grain,x,y,z,voronoi\n", 0), 0u);
   EXPECT_EQ(std::count(csv.body.begin(), csv.body.end(), '\n'), 41);
-  store::Store st(svc.db());
+  store::SqliteStore st(svc.db());
   const auto pos = st.positions(id, 1, 2);
   ASSERT_TRUE(pos);
   char first[128];

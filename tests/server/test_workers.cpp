@@ -68,7 +68,7 @@ TEST(Workers, ConcurrentClientsSubmitAndReadWhileTwoWorkersRun) {
   }
   // Both workers took part.
   std::set<std::string> workers;
-  store::Store st(svc.db());
+  store::SqliteStore st(svc.db());
   for (const auto id : jobs)
     for (const auto& t : st.tasks(id))
       if (t.worker) workers.insert(*t.worker);
@@ -106,7 +106,7 @@ TEST(Workers, CancellingAQueuedJobEndsItBeforeItStarts) {
   const std::int64_t after = submit(port, tiny_scene(1));
   EXPECT_EQ(wait_ended(port, after, 60), "done");  // the worker is idle again and takes new work
   svc.shutdown();
-  store::Store st(svc.db());
+  store::SqliteStore st(svc.db());
   EXPECT_TRUE(st.taps(queued).empty());
   EXPECT_FALSE(st.floor(queued, 0));
   for (const auto& t : st.tasks(queued)) {
@@ -151,7 +151,7 @@ TEST(Workers, CancellingARunningJobStopsItWithinOneTap) {
   // Once the workers are gone, nothing more was written for it.
   svc.shutdown();
   for (int r = 0; r < reals; ++r) EXPECT_EQ(taps_recorded(svc.db(), id, r), after[r]);
-  store::Store st(svc.db());
+  store::SqliteStore st(svc.db());
   EXPECT_FALSE(st.checkpoint(id, 0));  // an ended job keeps no checkpoint
 }
 
@@ -169,14 +169,14 @@ TEST(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
     // Stop as soon as the worker has claimed the task, far inside the preparation.
     ASSERT_TRUE(wait_until(
         [&] {
-          store::Store st(db);
+          store::SqliteStore st(db);
           const auto tasks = st.tasks(id);
           return !tasks.empty() && tasks[0].status == "running" && tasks[0].worker;
         },
         30, std::chrono::milliseconds(2)));
     EXPECT_EQ(taps_recorded(db, id, 0), 0);
     svc.shutdown();
-    store::Store st(db);
+    store::SqliteStore st(db);
     const auto recs = st.taps(id);
     ASSERT_EQ(recs.size(), 1u) << "only the prepared pack should be recorded";
     EXPECT_EQ(recs[0].tap, 0);
@@ -221,7 +221,7 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
   const std::string resolved = api::scene_to_json(scene).dump();
   std::int64_t same_pid = 0, dead = 0, live = 0;
   {
-    store::Store st(db);
+    store::SqliteStore st(db);
     for (std::int64_t* id : {&same_pid, &dead, &live})
       *id = st.create_job({tiny_scene(1).dump(), resolved, scene.seed, 1, 1, 40, std::nullopt});
     ASSERT_EQ(st.claim_task(prefix + std::to_string(getpid()) + "/0", 3600)->job, same_pid);
@@ -236,7 +236,7 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
     EXPECT_EQ(r.doc.value("status", ""), "running");
     EXPECT_EQ(r.doc["progress"]["realizations"][0].value("attempts", 0), 1);
   }
-  store::Store st(db);
+  store::SqliteStore st(db);
   EXPECT_EQ(st.tasks(live)[0].worker.value_or(""), prefix + "1/0");
   EXPECT_EQ(static_cast<int>(st.taps(same_pid).size()), 2);
   int status = 0;
@@ -283,7 +283,7 @@ TEST(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
   const std::int64_t id1 = run(1, db1);
   const std::int64_t id2 = run(2, db2);
 
-  store::Store a(db1), b(db2);
+  store::SqliteStore a(db1), b(db2);
   const auto ta = a.taps(id1), tb = b.taps(id2);
   ASSERT_EQ(ta.size(), static_cast<std::size_t>(reals * (taps + 1)));
   ASSERT_EQ(tb.size(), ta.size());

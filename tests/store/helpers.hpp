@@ -18,7 +18,8 @@
 
 #include "engine/records.hpp"
 #include "engine/vec3.hpp"
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 namespace taplab::store::test {
 

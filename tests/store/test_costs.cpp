@@ -1,7 +1,8 @@
 // Schema 4: the cost predicted for a job when it was submitted, and the tap costs of one machine's
 // workers that the next prediction reads (recent_tap_costs). Schema 5: how many threads stepped
 // each tap.
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -25,7 +26,7 @@ NewJob one_realization(int grains) {
 }
 
 TEST(StoreCosts, PredictionRoundTripsAndMustBeJson) {
-  Store st(":memory:");
+  SqliteStore st(":memory:");
   NewJob j = new_job();
   j.prediction = R"({"steps_per_tap": 22014, "settle_basis": {"kind": "rough"}})";
   const std::int64_t id = st.create_job(j);
@@ -63,14 +64,14 @@ void roll_back_to(const std::string& path, int version) {
 TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
   TempDir dir;
   const std::string path = dir.file("v3.db");
-  { Store st(path); }
+  { SqliteStore st(path); }
   {
     roll_back_to(path, 3);
     Database raw(path);
     raw.exec("INSERT INTO jobs (id, created_at, status, scene_given, scene_resolved, seed, realizations, taps, "
              "grains) VALUES (1, 1.7e9, 'done', '{}', '{}', '7', 1, 5, 10)");
   }
-  Store st(path);
+  SqliteStore st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_TRUE(st.job(1).has_value());
   EXPECT_FALSE(st.job(1)->prediction.has_value());
@@ -81,7 +82,7 @@ TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
 }
 
 TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
-  Store st(":memory:");
+  SqliteStore st(":memory:");
   const std::int64_t a = st.create_job(one_realization(100));
   const std::int64_t b = st.create_job(one_realization(100));
   const std::int64_t c = st.create_job(one_realization(50));
@@ -125,7 +126,7 @@ TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
 }
 
 TEST(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
-  Store st(":memory:");
+  SqliteStore st(":memory:");
   const std::int64_t a = st.create_job(one_realization(100));
   ASSERT_TRUE(st.claim_task("hostA/11/0", 60).has_value());
   // helpers' record(): threads 1, 2, 3, 1, 2 for taps 0..4 of realization 0
@@ -154,7 +155,7 @@ TEST(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
 std::int64_t one_tap_at_version(const std::string& path, int version) {
   std::int64_t job = 0;
   {
-    Store st(path);
+    SqliteStore st(path);
     job = st.create_job(one_realization(10));
     if (!st.claim_task("hostA/1/0", 60).has_value()) throw std::runtime_error("no task to claim");
     st.append_task_tap(job, record(0, 0), test::grains(10, 0), "hostA/1/0", 60);
@@ -167,7 +168,7 @@ TEST(StoreMigration, Version4TapsKeepAnUnknownThreadCount) {
   TempDir dir;
   const std::string path = dir.file("v4.db");
   const std::int64_t job = one_tap_at_version(path, 4);
-  Store st(path);
+  SqliteStore st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   const auto taps = st.taps(job);
   ASSERT_EQ(taps.size(), 1u);
@@ -188,7 +189,7 @@ TEST(StoreMigration, Version5TapsKeepAnUnknownSink) {
   TempDir dir;
   const std::string path = dir.file("v5.db");
   const std::int64_t job = one_tap_at_version(path, 5);
-  Store st(path);
+  SqliteStore st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_EQ(st.taps(job).size(), 1u);
   EXPECT_EQ(st.taps(job)[0].sink_steps, -1);
@@ -207,7 +208,7 @@ TEST(StoreMigration, Version6TapsHadNoSleepingGrains) {
   TempDir dir;
   const std::string path = dir.file("v6.db");
   const std::int64_t job = one_tap_at_version(path, 6);
-  Store st(path);
+  SqliteStore st(path);
   EXPECT_EQ(st.schema_version(), kSchemaVersion);
   ASSERT_EQ(st.taps(job).size(), 1u);
   EXPECT_EQ(st.taps(job)[0].sleeping, 0.0);

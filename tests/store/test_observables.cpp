@@ -2,7 +2,8 @@
 // and their per-grain values bit for bit, what is refused (and that a refusal writes nothing),
 // storing them with a tap in one transaction, and the deletion of a resumed task's observables
 // beyond its checkpoint.
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -64,7 +65,7 @@ TEST(StoreObservables, PerGrainValuesAreLittleEndianBinary64) {
 // ---- Storing and reading
 
 TEST(StoreObservables, ResultAndPerGrainValuesRoundTripExactly) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t job = job_with_taps(store, 3);
   const std::string text = R"({"tap": 2, "histogram": {"edges": [0.6, 0.61], "counts": [3]}, "k": null})";
   // Subnormals, -0.0, a NaN (undefined for that grain), the extremes.
@@ -88,7 +89,7 @@ TEST(StoreObservables, ResultAndPerGrainValuesRoundTripExactly) {
 }
 
 TEST(StoreObservables, FiltersOrderAndIndex) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t job = job_with_taps(store, 3, true);
   const std::int64_t other = job_with_taps(store, 1);
   // Stored out of order on purpose.
@@ -134,7 +135,7 @@ TEST(StoreObservables, FiltersOrderAndIndex) {
 // ---- What is refused
 
 TEST(StoreObservables, DuplicateIsRefusedAndTheFirstStays) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t job = job_with_taps(store, 1);
   store.put_observable(job, 0, 0, "forces", "{\"first\":1}", std::vector<double>{1.5});
   expect_store_error([&] { store.put_observable(job, 0, 0, "forces", "{\"second\":2}", std::vector<double>{2.5}); },
@@ -148,7 +149,7 @@ TEST(StoreObservables, DuplicateIsRefusedAndTheFirstStays) {
 TEST(StoreObservables, RefusalsWriteNothing) {
   TempDir dir;
   const std::string path = dir.file("o.db");
-  Store store(path);
+  SqliteStore store(path);
   const std::int64_t job = job_with_taps(store, 2);
   // A tap that is not recorded, a job that does not exist.
   expect_store_error([&] { store.put_observable(job, 0, 2, "voronoi", "{}"); }, "not recorded");
@@ -179,7 +180,7 @@ TEST(StoreObservables, RefusalsWriteNothing) {
 // ---- With the tap, in one transaction
 
 TEST(StoreObservables, AppendTapStoresTheTapsObservablesOrNothing) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t job = store.create_job(new_job());
   const std::vector<ObservableInput> good = {{"voronoi", "{\"v\":1}", {0.9, 1.1}}, {"gr", "{\"g\":[]}", {}}};
   store.append_tap(job, record(0, 0), grains(2, 0), good);
@@ -200,7 +201,7 @@ TEST(StoreObservables, AppendTapStoresTheTapsObservablesOrNothing) {
 }
 
 TEST(StoreObservables, AppendTaskTapStoresThemUnderTheLease) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t job = store.create_job(new_job());
   const auto claim = store.claim_task("w1", 60);
   ASSERT_TRUE(claim.has_value());
@@ -222,7 +223,7 @@ TEST(StoreObservables, AppendTaskTapStoresThemUnderTheLease) {
 // ---- Resuming
 
 TEST(StoreObservables, ResumedClaimDeletesTheObservablesBeyondTheCheckpoint) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   double clock = 1000;
   store.set_clock_for_tests([&] { return clock; });
   NewJob nj = new_job();
@@ -305,7 +306,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
         .run();
   }
   {
-    Store store(path);
+    SqliteStore store(path);
     EXPECT_EQ(store.schema_version(), kSchemaVersion);
     // The old job, task and tap read as before; no observables.
     EXPECT_EQ(store.job(1)->seed, 7u);
@@ -336,7 +337,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
   EXPECT_EQ(fk2.column_text(0), "observables");
   EXPECT_EQ(fk2.column_text(1), "CASCADE");
   fk2.reset();
-  Store again(path);
+  SqliteStore again(path);
   EXPECT_EQ(again.schema_version(), kSchemaVersion);
   EXPECT_EQ(again.observable_index(1).size(), 2u);
 }
@@ -346,7 +347,7 @@ TEST(StoreObservables, DeletingTheTapOrTheJobDeletesItsObservables) {
   const std::string path = dir.file("c.db");
   std::int64_t job = 0;
   {
-    Store store(path);
+    SqliteStore store(path);
     job = job_with_taps(store, 2);
     store.put_observable(job, 0, 0, "voronoi", "{}", std::vector<double>{1});
     store.put_observable(job, 0, 1, "voronoi", "{}", std::vector<double>{2});

@@ -1,7 +1,8 @@
 // Tests of the job queue of schema 2: migration from schema 1, tasks, claims and leases (with a
 // test clock, never a sleep), resuming from a checkpoint, the derivation of a job's status from
 // its tasks', cancellation, releasing a dead daemon's tasks, counts, and concurrent claims.
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -47,7 +48,7 @@ struct ClockedStore {
     store.set_clock_for_tests([this] { return clock; });
   }
   double clock = kT0;
-  Store store;
+  SqliteStore store;
 };
 
 // Runs f, expects exactly a LeaseLost whose message contains `needle`.
@@ -95,7 +96,7 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
   }
 
   {
-    Store store(path);
+    SqliteStore store(path);
     EXPECT_EQ(store.schema_version(), kSchemaVersion);  // through 2 to the newest
     // The old jobs read as before.
     const auto old = store.job(1);
@@ -136,7 +137,7 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
   ASSERT_TRUE(v.step());
   EXPECT_EQ(v.column_int64(0), kSchemaVersion);
   // Opening again does not migrate again.
-  Store again(path);
+  SqliteStore again(path);
   EXPECT_EQ(again.schema_version(), kSchemaVersion);
   EXPECT_EQ(again.job(1)->status, "running");
 }
@@ -144,7 +145,7 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
 // ---- Tasks --------------------------------------------------------------------------------
 
 TEST(StoreQueue, CreateJobMakesOneQueuedTaskPerRealization) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(3));
   const auto tasks = store.tasks(id);
   ASSERT_EQ(tasks.size(), 3u);
@@ -460,7 +461,7 @@ TEST(StoreQueue, OneFailedTaskFailsTheJobAndCancelsTheOthers) {
 }
 
 TEST(StoreQueue, FailureWithoutAReasonIsStillExplained) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   EXPECT_EQ(store.finish_task(id, 0, "a", "failed", std::nullopt), "failed");
@@ -524,7 +525,7 @@ TEST(StoreQueue, CancellingARunningJobWaitsForItsWorkers) {
 }
 
 TEST(StoreQueue, CancellingARunningJobWithOnlyQueuedTasksLeftEndsIt) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_EQ(store.claim_task("a", 10)->realization, 0);
   EXPECT_EQ(store.finish_task(id, 0, "a", "done", std::nullopt), "running");
@@ -535,7 +536,7 @@ TEST(StoreQueue, CancellingARunningJobWithOnlyQueuedTasksLeftEndsIt) {
 }
 
 TEST(StoreQueue, RequestCancelOnAnEndedJobReturnsFalseAndChangesNothing) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t done = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   ASSERT_EQ(store.finish_task(done, 0, "a", "done", std::nullopt), "done");
@@ -552,7 +553,7 @@ TEST(StoreQueue, RequestCancelOnAnEndedJobReturnsFalseAndChangesNothing) {
 }
 
 TEST(StoreQueue, TaskMayEndCancelledOnlyWhenItsJobWasCancelled) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   try {
@@ -626,7 +627,7 @@ TEST(StoreQueue, SingleProcessRunKeepsItsTasksOutOfTheQueue) {
 }
 
 TEST(StoreQueue, FinishJobEndsAQueueJobsTasksAndCheckpoints) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   store.append_task_tap(id, record(0, 0), grains(2, 0.0), "a", 10, bytes("ckpt"));
@@ -671,7 +672,7 @@ TEST(StoreQueue, ReleaseTasksOfMakesAPrefixsTasksClaimableNow) {
 // ---- Counts -------------------------------------------------------------------------------
 
 TEST(StoreQueue, CountsAndJobTotals) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   Counts c = store.counts();
   EXPECT_EQ(c.queued_tasks, 0);
   EXPECT_EQ(c.running_tasks, 0);
@@ -711,7 +712,7 @@ TEST(StoreQueue, CountsAndJobTotals) {
 // ---- Arguments ----------------------------------------------------------------------------
 
 TEST(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(job_with(1));
   expect_store_error([&] { store.claim_task("", 10); }, "worker must not be empty");
   expect_store_error([&] { store.claim_task("w", 0); }, "lease_seconds must be > 0");
@@ -728,7 +729,7 @@ TEST(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
 // ---- Concurrent claims --------------------------------------------------------------------
 
 TEST(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
-  Store st(":memory:");
+  SqliteStore st(":memory:");
   const auto a = st.create_job_if_room(job_with(2), 2);
   ASSERT_TRUE(a.has_value());
   EXPECT_EQ(st.tasks(*a).size(), 2u);
@@ -754,7 +755,7 @@ TEST(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
 TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
   TempDir dir;
   const std::string path = dir.file("limit.db");
-  { Store setup(path); }
+  { SqliteStore setup(path); }
   constexpr int kThreads = 8, kLimit = 5;
   std::vector<int> created(kThreads, 0);
   std::vector<std::string> errors(kThreads);
@@ -762,7 +763,7 @@ TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
   for (int k = 0; k < kThreads; ++k) {
     threads.emplace_back([&, k] {
       try {
-        Store store(path);
+        SqliteStore store(path);
         for (int i = 0; i < kLimit + 1; ++i)
           if (store.create_job_if_room(job_with(1), kLimit)) ++created[static_cast<std::size_t>(k)];
       } catch (const std::exception& e) {
@@ -777,7 +778,7 @@ TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
     total += created[static_cast<std::size_t>(k)];
   }
   EXPECT_EQ(total, kLimit);
-  Store check(path);
+  SqliteStore check(path);
   EXPECT_EQ(check.count_jobs(std::nullopt), kLimit);
 }
 
@@ -789,7 +790,7 @@ TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   constexpr int kThreads = 4;
   std::vector<std::int64_t> ids;
   {
-    Store setup(path);
+    SqliteStore setup(path);
     for (int j = 0; j < kJobs; ++j) ids.push_back(setup.create_job(job_with(kRealizations)));
   }
 
@@ -799,7 +800,7 @@ TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   for (int k = 0; k < kThreads; ++k) {
     threads.emplace_back([&, k] {
       try {
-        Store store(path);  // a connection per thread
+        SqliteStore store(path);  // a connection per thread
         const std::string worker = "w" + std::to_string(k) + "/";
         // Bounded: never more claims than there are tasks, plus the one that finds none.
         for (int i = 0; i <= kJobs * kRealizations; ++i) {
@@ -830,7 +831,7 @@ TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   EXPECT_EQ(total, static_cast<std::size_t>(kJobs * kRealizations));
   EXPECT_EQ(seen.size(), static_cast<std::size_t>(kJobs * kRealizations));
 
-  Store check(path);
+  SqliteStore check(path);
   for (std::int64_t id : ids) {
     EXPECT_EQ(check.job(id)->status, "done") << "job " << id;
     EXPECT_EQ(check.taps(id).size(), static_cast<std::size_t>(kRealizations));

@@ -1,6 +1,7 @@
 // Tests of store/: schema and pragmas, job lifecycle, exact round trips, what is refused, that a
 // refused or failed write leaves nothing behind, and several connections sharing one file.
-#include "store/store.hpp"
+#include "store/codec.hpp"
+#include "store/sqlite/sqlite_store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -32,7 +33,7 @@ TEST(StoreSchema, NewDatabaseIsAtVersion7WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
-    Store store(path);
+    SqliteStore store(path);
     EXPECT_EQ(store.schema_version(), 7);
     EXPECT_EQ(kSchemaVersion, 7);
   }
@@ -60,7 +61,7 @@ TEST(StoreSchema, NewDatabaseIsAtVersion7WithAllTables) {
 }
 
 TEST(StoreSchema, InMemoryDatabaseWorks) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   EXPECT_EQ(store.schema_version(), kSchemaVersion);
   EXPECT_EQ(store.journal_mode(), "memory");
   EXPECT_TRUE(store.job(store.create_job(new_job())).has_value());
@@ -68,8 +69,32 @@ TEST(StoreSchema, InMemoryDatabaseWorks) {
 
 TEST(StoreSchema, FileDatabaseUsesWal) {
   TempDir dir;
-  Store store(dir.file("wal.db"));
+  SqliteStore store(dir.file("wal.db"));
   EXPECT_EQ(store.journal_mode(), "wal");
+}
+
+// A caller that holds only the interfaces (store/store.hpp) runs a job's whole life: the job store
+// writes and reads it, the task queue hands out its task and takes its tap, both on one store.
+TEST(OpenStore, AFileOpensTheEmbeddedStoreBehindBothInterfaces) {
+  TempDir dir;
+  const std::string path = dir.file("opened.db");
+  const std::unique_ptr<Store> opened = open_store(path, {.wal_autocheckpoint = 0});
+  JobStore& jobs = *opened;
+  TaskQueue& queue = *opened;
+  EXPECT_EQ(jobs.schema_version(), kSchemaVersion);
+  const std::int64_t id = jobs.create_job(new_job());
+  const std::optional<Claim> claim = queue.claim_task("w/1", 30);
+  ASSERT_TRUE(claim.has_value());
+  EXPECT_EQ(claim->job, id);
+  queue.append_task_tap(id, record(claim->realization, 0), grains(3, 0), "w/1", 30);
+  ASSERT_EQ(jobs.taps(id, claim->realization).size(), 1u);
+  // One of its two realizations done: the job runs on.
+  EXPECT_EQ(queue.finish_task(id, claim->realization, "w/1", "done", std::nullopt), "running");
+  EXPECT_EQ(jobs.job(id)->status, "running");
+  // The same file through a second object sees what the first wrote.
+  EXPECT_EQ(open_store(path)->taps(id).size(), 1u);
+  // Where a store cannot be opened, the error names the location.
+  expect_store_error([&] { open_store(dir.file("no/such/dir/x.db")); }, "no/such/dir/x.db");
 }
 
 TEST(StoreSchema, ReopeningKeepsTheData) {
@@ -79,13 +104,13 @@ TEST(StoreSchema, ReopeningKeepsTheData) {
   const std::vector<Vec3> pos = grains(5, 2.0);
   const std::vector<Vec3> floor = grains(3, -1.0);
   {
-    Store store(path);
+    SqliteStore store(path);
     id = store.create_job(new_job(7));
     store.mark_running(id);
     store.append_tap(id, record(0, 0), pos);
     store.put_floor(id, 0, floor);
   }
-  Store store(path);
+  SqliteStore store(path);
   EXPECT_EQ(store.schema_version(), kSchemaVersion);
   const auto job = store.job(id);
   ASSERT_TRUE(job.has_value());
@@ -101,12 +126,12 @@ TEST(StoreSchema, ReopeningKeepsTheData) {
 TEST(StoreSchema, FutureVersionIsRefused) {
   TempDir dir;
   const std::string path = dir.file("future.db");
-  { Store store(path); }
+  { SqliteStore store(path); }
   {
     Database raw(path);
     raw.exec("PRAGMA user_version = " + std::to_string(kSchemaVersion + 1));
   }
-  expect_store_error([&] { Store store(path); }, "newer than this build knows");
+  expect_store_error([&] { SqliteStore store(path); }, "newer than this build knows");
   Database raw(path);  // and the refusal changed nothing
   Statement s = raw.prepare("PRAGMA user_version");
   ASSERT_TRUE(s.step());
@@ -118,12 +143,12 @@ TEST(StoreSchema, FileThatIsNotADatabaseIsRefused) {
   const std::string path = dir.file("text.db");
   std::ofstream(path) << "this is not an SQLite database, just enough text to fill a header......"
                          "..............................................................\n";
-  EXPECT_THROW(Store store(path), StoreError);
+  EXPECT_THROW(SqliteStore store(path), StoreError);
 }
 
 TEST(StoreSchema, MissingDirectoryIsAnError) {
   TempDir dir;
-  expect_store_error([&] { Store store(dir.file("no/such/dir/x.db")); }, "cannot open database");
+  expect_store_error([&] { SqliteStore store(dir.file("no/such/dir/x.db")); }, "cannot open database");
 }
 
 // ---- Point encoding -----------------------------------------------------------------------
@@ -150,7 +175,7 @@ TEST(StoreEncoding, TruncatedDataIsAnError) {
 // ---- Jobs ---------------------------------------------------------------------------------
 
 TEST(StoreJobs, LifecycleSetsStatusAndOrderedTimes) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   auto job = store.job(id);
   ASSERT_TRUE(job.has_value());
@@ -185,7 +210,7 @@ TEST(StoreJobs, LifecycleSetsStatusAndOrderedTimes) {
 }
 
 TEST(StoreJobs, FailedJobKeepsItsReason) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   store.mark_running(id);
   store.finish_job(id, "failed", "grain 17 left the box");
@@ -195,7 +220,7 @@ TEST(StoreJobs, FailedJobKeepsItsReason) {
 }
 
 TEST(StoreJobs, QueuedJobMayBeCancelledButNotDone) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t a = store.create_job(new_job());
   expect_store_error([&] { store.finish_job(a, "done", std::nullopt); }, "is 'queued'");
   EXPECT_EQ(store.job(a)->status, "queued");
@@ -208,7 +233,7 @@ TEST(StoreJobs, QueuedJobMayBeCancelledButNotDone) {
 }
 
 TEST(StoreJobs, IllegalTransitionsAreRefused) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   expect_store_error([&] { store.finish_job(id, "running", std::nullopt); }, "not one of");
   expect_store_error([&] { store.finish_job(id, "bogus", std::nullopt); }, "not one of");
@@ -223,7 +248,7 @@ TEST(StoreJobs, IllegalTransitionsAreRefused) {
 }
 
 TEST(StoreJobs, UnknownJobIsAbsentOrAnError) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   EXPECT_FALSE(store.job(99).has_value());
   expect_store_error([&] { store.mark_running(99); }, "no job 99");
   expect_store_error([&] { store.finish_job(99, "done", std::nullopt); }, "no job 99");
@@ -231,7 +256,7 @@ TEST(StoreJobs, UnknownJobIsAbsentOrAnError) {
 }
 
 TEST(StoreJobs, CostAccumulates) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   store.add_cost(id, 1000, 100000, 0.5);
   store.add_cost(id, 3000, std::int64_t{1} << 40, 0.25);
@@ -245,7 +270,7 @@ TEST(StoreJobs, CostAccumulates) {
 }
 
 TEST(StoreJobs, LargestUint64SeedRoundTrips) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::uint64_t seed = 18446744073709551615ull;
   static_assert(seed == std::numeric_limits<std::uint64_t>::max());
   const std::int64_t id = store.create_job(new_job(seed));
@@ -254,7 +279,7 @@ TEST(StoreJobs, LargestUint64SeedRoundTrips) {
 }
 
 TEST(StoreJobs, FilterByStatusAndPageNewestFirst) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   std::vector<std::int64_t> ids;
   for (int i = 0; i < 6; ++i) ids.push_back(store.create_job(new_job(i)));
   store.mark_running(ids[1]);
@@ -293,7 +318,7 @@ TEST(StoreJobs, FilterByStatusAndPageNewestFirst) {
 // ---- Taps, positions, floors --------------------------------------------------------------
 
 TEST(StoreTaps, RecordAndPositionsRoundTripBitExact) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> pos = {{1e-300, -0.0, 0.1 + 0.2},
                                  {5e-324, std::numeric_limits<double>::max(), -1.5e10},
@@ -314,7 +339,7 @@ TEST(StoreTaps, RecordAndPositionsRoundTripBitExact) {
 }
 
 TEST(StoreTaps, EmptyPositionsArePresentAndEmpty) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   store.append_tap(id, record(0, 0), {});
   const auto got = store.positions(id, 0, 0);
@@ -323,7 +348,7 @@ TEST(StoreTaps, EmptyPositionsArePresentAndEmpty) {
 }
 
 TEST(StoreTaps, FilteredAndOrderedByRealizationThenTap) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   const std::int64_t other = store.create_job(new_job());
   // Appended out of order; read back sorted.
@@ -350,7 +375,7 @@ TEST(StoreTaps, FilteredAndOrderedByRealizationThenTap) {
 }
 
 TEST(StoreTaps, DuplicateTapIsRefusedAndTheFirstStays) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> first = grains(4, 1.0);
   store.append_tap(id, record(0, 5), first);
@@ -366,7 +391,7 @@ TEST(StoreTaps, DuplicateTapIsRefusedAndTheFirstStays) {
 }
 
 TEST(StoreTaps, NonFiniteRecordFieldIsRefusedByName) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   const double bad[] = {std::nan(""), std::numeric_limits<double>::infinity(),
                         -std::numeric_limits<double>::infinity()};
@@ -394,7 +419,7 @@ TEST(StoreTaps, NonFiniteRecordFieldIsRefusedByName) {
 }
 
 TEST(StoreTaps, NonFinitePositionIsRefusedByIndex) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   std::vector<Vec3> pos = grains(4, 0.0);
   pos[2].y = std::numeric_limits<double>::infinity();
@@ -407,7 +432,7 @@ TEST(StoreTaps, NonFinitePositionIsRefusedByIndex) {
 }
 
 TEST(StoreTaps, TapOfUnknownJobIsRefused) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   expect_store_error([&] { store.append_tap(5, record(0, 0), grains(1, 0)); }, "no job 5");
   expect_store_error([&] { store.put_floor(5, 0, grains(1, 0)); }, "no job 5");
   EXPECT_TRUE(store.taps(5).empty());
@@ -416,7 +441,7 @@ TEST(StoreTaps, TapOfUnknownJobIsRefused) {
 TEST(StoreTaps, FailedPositionsInsertRollsBackTheTapRow) {
   TempDir dir;
   const std::string path = dir.file("atomic.db");
-  Store store(path);
+  SqliteStore store(path);
   const std::int64_t id = store.create_job(new_job());
   store.append_tap(id, record(0, 6), grains(2, 0.0));
 
@@ -449,7 +474,7 @@ TEST(StoreTaps, FailedPositionsInsertRollsBackTheTapRow) {
 }
 
 TEST(StoreFloors, RoundTripDuplicateAndNonFinite) {
-  Store store(":memory:");
+  SqliteStore store(":memory:");
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> floor = {{0.5, 0.25, -0.0}, {1e-300, 2.0 / 3.0, 0.1 + 0.2}};
   store.put_floor(id, 1, floor);
@@ -466,11 +491,11 @@ TEST(StoreFloors, RoundTripDuplicateAndNonFinite) {
 }
 
 TEST(StoreMove, MovedStoreKeepsWorking) {
-  Store a(":memory:");
+  SqliteStore a(":memory:");
   const std::int64_t id = a.create_job(new_job());
-  Store b(std::move(a));
+  SqliteStore b(std::move(a));
   b.append_tap(id, record(0, 0), grains(1, 0.0));
-  Store c(":memory:");
+  SqliteStore c(":memory:");
   c = std::move(b);
   EXPECT_EQ(c.taps(id).size(), 1u);
   EXPECT_EQ(c.job(id)->status, "queued");
@@ -481,8 +506,8 @@ TEST(StoreMove, MovedStoreKeepsWorking) {
 TEST(StoreConcurrency, ReaderSeesAConsistentPrefixWhileAWriterAppends) {
   TempDir dir;
   const std::string path = dir.file("shared.db");
-  Store writer(path);
-  Store reader(path);
+  SqliteStore writer(path);
+  SqliteStore reader(path);
   const std::int64_t id = writer.create_job(new_job());
   constexpr int kTaps = 150;
   constexpr int kGrains = 20;
@@ -541,8 +566,8 @@ TEST(StoreConcurrency, ReaderSeesAConsistentPrefixWhileAWriterAppends) {
 TEST(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
   TempDir dir;
   const std::string path = dir.file("writers.db");
-  Store a(path);
-  Store b(path);
+  SqliteStore a(path);
+  SqliteStore b(path);
   const std::int64_t id = a.create_job(new_job());
   constexpr int kTaps = 100;
 
@@ -564,7 +589,7 @@ TEST(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
 
   EXPECT_EQ(errors[0], "");
   EXPECT_EQ(errors[1], "");
-  Store check(path);
+  SqliteStore check(path);
   EXPECT_EQ(check.taps(id, 0).size(), static_cast<std::size_t>(kTaps));
   EXPECT_EQ(check.taps(id, 1).size(), static_cast<std::size_t>(kTaps));
   const auto job = check.job(id);
@@ -584,32 +609,32 @@ TEST(StoreWal, CheckpointsMoveToTheConnectionThatAsks) {
     for (int t = 0; t < kTaps; ++t) w.append_tap(id, record(realization, t), grains(kGrains, t));
   };
   {
-    Store w(path);  // SQLite's default: the writer checkpoints at 1000 pages
+    SqliteStore w(path);  // SQLite's default: the writer checkpoints at 1000 pages
     const std::int64_t id = w.create_job(new_job());
     fill(w, id, 0);
-    const auto after = Store(path).checkpoint_wal();
+    const auto after = SqliteStore(path).checkpoint_wal();
     EXPECT_FALSE(after.busy);
     EXPECT_GT(after.log_frames, 0);
     EXPECT_LT(after.log_frames, 1000 + 100) << "the writer checkpointed (and restarted the log) itself";
   }
-  Store w(path);
+  SqliteStore w(path);
   w.set_wal_autocheckpoint(0);
   const std::int64_t id = w.create_job(new_job(7));
   fill(w, id, 0);
-  Store checkpointer(path);
+  SqliteStore checkpointer(path);
   const auto done = checkpointer.checkpoint_wal();
   EXPECT_FALSE(done.busy);
   EXPECT_GT(done.log_frames, 1000 + 100) << "the writer left the log alone";
   EXPECT_EQ(done.checkpointed, done.log_frames);
   // Everything is in the database file: a fresh connection reads it, and the next commit
   // restarts the log.
-  EXPECT_EQ(Store(path).taps(id).size(), static_cast<std::size_t>(kTaps));
+  EXPECT_EQ(SqliteStore(path).taps(id).size(), static_cast<std::size_t>(kTaps));
   w.append_tap(id, record(1, 0), grains(10, 0));
   const auto next = checkpointer.checkpoint_wal();
   EXPECT_GT(next.log_frames, 0);
   EXPECT_LT(next.log_frames, 20);
   EXPECT_THROW(w.set_wal_autocheckpoint(-1), StoreError);
-  const auto memory = Store(":memory:").checkpoint_wal();
+  const auto memory = SqliteStore(":memory:").checkpoint_wal();
   EXPECT_FALSE(memory.busy);
   EXPECT_EQ(memory.log_frames, -1);
 }
