@@ -41,7 +41,7 @@ class JobStore {
     std::vector<TaskRow> tasks;
   };
   virtual std::optional<std::int64_t> create_job_if_room(const NewJob& job, std::int64_t max_queued,
-                                                 Created* created = nullptr) = 0;
+                                                         Created* created = nullptr) = 0;
 
   // ---- The single-process path (`taplab run`): create_job, mark_running, append_tap,
   // ---- finish_job. Its tasks are 'running' with no worker and no lease, so the queue never
@@ -56,10 +56,10 @@ class JobStore {
   // done) and its checkpoints are deleted. Throws for any other status, or if the job already
   // finished.
   virtual void finish_job(std::int64_t job, std::string_view status,
-                  const std::optional<std::string>& error) = 0;
+                          const std::optional<std::string>& error) = 0;
   // Adds to the job's cost counters. Counts must be >= 0, wall_seconds finite and >= 0.
   virtual void add_cost(std::int64_t job, std::int64_t steps, std::int64_t particle_steps,
-                double wall_seconds) = 0;
+                        double wall_seconds) = 0;
   // The tap's record and the unwrapped positions of every mobile grain after it, together or
   // not at all. Throws if (job, realization, tap) is already recorded (the first record stays),
   // if the job does not exist, or if any double of the record or the positions is not finite
@@ -67,11 +67,12 @@ class JobStore {
   // `observables` are stored in the same transaction, with put_observable's checks (all of them
   // made before anything is written).
   virtual void append_tap(std::int64_t job, const engine::TapRecord& rec,
-                  std::span<const engine::Vec3> positions,
-                  std::span<const ObservableInput> observables = {}) = 0;
+                          std::span<const engine::Vec3> positions,
+                          std::span<const ObservableInput> observables = {}) = 0;
   // The centres of a realization's frozen floor grains. Throws if already stored for
   // (job, realization), if the job does not exist, or if any value is not finite.
-  virtual void put_floor(std::int64_t job, int realization, std::span<const engine::Vec3> floor) = 0;
+  virtual void put_floor(std::int64_t job, int realization,
+                         std::span<const engine::Vec3> floor) = 0;
 
   // ---- Observables (schema 3): one JSON result per (job, realization, tap, name), stored with
   // ---- the tap row and deleted with it (also by claim_task, beyond a checkpoint).
@@ -84,15 +85,17 @@ class JobStore {
   // is not recorded (or the job does not exist), for an empty name, a negative realization or
   // tap, or JSON that is not valid.
   virtual void put_observable(std::int64_t job, int realization, int tap, std::string_view name,
-                      std::string_view json, std::span<const double> per_grain = {}) = 0;
+                              std::string_view json, std::span<const double> per_grain = {}) = 0;
   // The stored results of a job, each filter optional; ordered by name, then tap, then
   // realization (the results one endpoint pools across realizations are adjacent).
-  virtual std::vector<ObservableRow> observables(std::int64_t job, std::optional<int> realization = {},
-                                         std::optional<std::string> name = {},
-                                         std::optional<int> tap = {}) const = 0;
+  virtual std::vector<ObservableRow> observables(std::int64_t job,
+                                                 std::optional<int> realization = {},
+                                                 std::optional<std::string> name = {},
+                                                 std::optional<int> tap = {}) const = 0;
   // The per-grain values of one result; nullopt when none were stored (or no such result).
-  virtual std::optional<std::vector<double>> observable_grains(std::int64_t job, int realization, int tap,
-                                                       std::string_view name) const = 0;
+  virtual std::optional<std::vector<double>> observable_grains(std::int64_t job, int realization,
+                                                               int tap,
+                                                               std::string_view name) const = 0;
   // What is stored for a job: (name, realization, tap, per_grain), ordered as observables().
   virtual std::vector<ObservableKey> observable_index(std::int64_t job) const = 0;
 
@@ -104,20 +107,23 @@ class JobStore {
 
   virtual std::optional<JobRow> job(std::int64_t id) const = 0;
   // Newest first; status (if given) must be one of the five statuses. limit, offset >= 0.
-  virtual std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit, int offset) const = 0;
+  virtual std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit,
+                                   int offset) const = 0;
   // Ordered by realization, then tap; from_tap and to_tap are inclusive bounds.
   virtual std::vector<engine::TapRecord> taps(std::int64_t job, std::optional<int> realization = {},
-                                      std::optional<int> from_tap = {},
-                                      std::optional<int> to_tap = {}) const = 0;
+                                              std::optional<int> from_tap = {},
+                                              std::optional<int> to_tap = {}) const = 0;
   virtual std::optional<std::vector<engine::Vec3>> positions(std::int64_t job, int realization,
-                                                     int tap) const = 0;
-  virtual std::optional<std::vector<engine::Vec3>> floor(std::int64_t job, int realization) const = 0;
+                                                             int tap) const = 0;
+  virtual std::optional<std::vector<engine::Vec3>> floor(std::int64_t job,
+                                                         int realization) const = 0;
   // The most recent tap records -- highest job id first, then the highest taps -- of the tasks
   // whose worker string starts with worker_prefix (non-empty; e.g. "host/" for the daemons of one
   // machine), at most `limit` (>= 0). `grains`, when given, keeps only jobs of that grain count;
   // `threads`, only taps stepped by that many threads (a wall time means nothing without it).
-  virtual std::vector<TapCost> recent_tap_costs(std::string_view worker_prefix, std::optional<int> grains,
-                                        int limit, std::optional<int> threads = {}) const = 0;
+  virtual std::vector<TapCost> recent_tap_costs(std::string_view worker_prefix,
+                                                std::optional<int> grains, int limit,
+                                                std::optional<int> threads = {}) const = 0;
 
   // The newest schema migration applied to the store.
   virtual int schema_version() const = 0;

@@ -30,20 +30,20 @@ class TaskQueue {
   // ---- worker holds a task while the task is 'running' with its name, lease or no lease.
   // ---- lease_seconds must be finite and > 0; worker must not be empty.
 
-  // Atomically (one IMMEDIATE transaction) picks the first claimable task -- 'queued', or
+  // Atomically (one write transaction) picks the first claimable task -- 'queued', or
   // 'running' with lease_until < now -- of a job that is neither ended nor cancel_requested,
   // ordered by job id then realization; sets it 'running', worker, lease_until = now +
   // lease_seconds, attempts += 1, started_at if unset; marks the job 'running' (started_at) if
   // it was 'queued'. Deletes the task's tap, positions and observables rows (with their per-grain
   // values) with tap > the checkpoint's tap (all of them, and the realization's floor, when there
-  // is no checkpoint): they will be recomputed, so no tap is ever recorded twice. Also ends, as 'cancelled', every expired task
-  // of a cancel_requested job (its worker died before it could stop), deriving the job's status.
-  // Returns nullopt when nothing is claimable.
+  // is no checkpoint): they will be recomputed, so no tap is ever recorded twice. Also ends, as
+  // 'cancelled', every expired task of a cancel_requested job (its worker died before it could
+  // stop), deriving the job's status. Returns nullopt when nothing is claimable.
   virtual std::optional<Claim> claim_task(std::string_view worker, double lease_seconds) = 0;
   // lease_until = now + lease_seconds. Throws LeaseLost if this worker no longer holds the task,
   // StoreError if there is no such task.
   virtual void renew_lease(std::int64_t job, int realization, std::string_view worker,
-                   double lease_seconds) = 0;
+                           double lease_seconds) = 0;
   // One transaction: the tap's record and positions (as append_tap, with the same checks),
   // taps_done = max(taps_done, rec.tap), the lease renewed, and -- when checkpoint is not empty
   // -- the task's checkpoint replaced by (rec.tap, checkpoint), and the tap's `observables`
@@ -52,9 +52,9 @@ class TaskQueue {
   // A worker stores a tap's observables here rather than with put_observable afterwards: a tap
   // is then never recorded without them, and a worker that lost its lease writes none.
   virtual void append_task_tap(std::int64_t job, const engine::TapRecord& rec,
-                       std::span<const engine::Vec3> positions, std::string_view worker,
-                       double lease_seconds, std::span<const std::byte> checkpoint = {},
-                       std::span<const ObservableInput> observables = {}) = 0;
+                               std::span<const engine::Vec3> positions, std::string_view worker,
+                               double lease_seconds, std::span<const std::byte> checkpoint = {},
+                               std::span<const ObservableInput> observables = {}) = 0;
 
   // Ends the task this worker holds as 'done', 'failed' or 'cancelled' (the task keeps error)
   // and deletes its checkpoint; then, in the same transaction, derives the job: a failed task ->
@@ -65,7 +65,8 @@ class TaskQueue {
   // should let its lease lapse or call release_tasks_of. Throws LeaseLost if this worker no
   // longer holds the task.
   virtual std::string finish_task(std::int64_t job, int realization, std::string_view worker,
-                          std::string_view status, const std::optional<std::string>& error) = 0;
+                                  std::string_view status,
+                                  const std::optional<std::string>& error) = 0;
   // Sets cancel_requested and cancels the job's queued tasks; if then no task is running (a
   // queued job, or one whose remaining tasks were all waiting), the job is 'cancelled' at once.
   // Otherwise it stays 'running' until its workers, which poll cancel_requested, stop within a
@@ -86,7 +87,7 @@ class TaskQueue {
   virtual std::vector<TaskRow> tasks(std::int64_t job) const = 0;
   // The task's latest checkpoint, and (if tap_out is not null) the tap it was taken after.
   virtual std::optional<std::vector<std::byte>> checkpoint(std::int64_t job, int realization,
-                                                   int* tap_out = nullptr) const = 0;
+                                                           int* tap_out = nullptr) const = 0;
 };
 
 }  // namespace taplab::store

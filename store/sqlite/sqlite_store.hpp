@@ -70,7 +70,8 @@ class SqliteStore final : public Store {
   std::int64_t count_jobs(std::optional<std::string_view> status) const override;
 
   std::optional<JobRow> job(std::int64_t id) const override;
-  std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit, int offset) const override;
+  std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit,
+                           int offset) const override;
   std::vector<engine::TapRecord> taps(std::int64_t job, std::optional<int> realization = {},
                                       std::optional<int> from_tap = {},
                                       std::optional<int> to_tap = {}) const override;
@@ -93,7 +94,8 @@ class SqliteStore final : public Store {
                        std::span<const ObservableInput> observables = {}) override;
 
   std::string finish_task(std::int64_t job, int realization, std::string_view worker,
-                          std::string_view status, const std::optional<std::string>& error) override;
+                          std::string_view status,
+                          const std::optional<std::string>& error) override;
   bool request_cancel(std::int64_t job) override;
   bool cancel_requested(std::int64_t job) const override;
   int release_tasks_of(std::string_view worker_prefix) override;
@@ -115,9 +117,9 @@ class SqliteStore final : public Store {
   // Pages past which a commit made through this connection checkpoints the WAL itself (0: never).
   void set_wal_autocheckpoint(int pages);
   struct WalCheckpoint {
-    bool busy = false;         // another connection was checkpointing: nothing was done
-    int log_frames = -1;       // frames in the WAL (-1: no WAL, e.g. ":memory:")
-    int checkpointed = -1;     // of which are now in the database file
+    bool busy = false;      // another connection was checkpointing: nothing was done
+    int log_frames = -1;    // frames in the WAL (-1: no WAL, e.g. ":memory:")
+    int checkpointed = -1;  // of which are now in the database file
   };
   // A PASSIVE checkpoint now: copies as much of the WAL as it can without waiting for readers
   // or writers (they go on meanwhile). Throws StoreError on an I/O error.
