@@ -89,33 +89,38 @@ add_library(taplab_store
 target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)
 
-# server/: the process: command line, HTTP daemon, worker pool, client.
+# server/: the process, one folder per concern: http/ (the daemon), jobs/ (running taps),
+# figures/ (plots), cli/ (the command line).
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/api/openapi.yaml TAPLAB_OPENAPI_TEXT)
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json TAPLAB_SCHEMA_TEXT)
-configure_file(server/embedded.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/server/embedded.hpp @ONLY)
+configure_file(server/http/embedded.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/server/http/embedded.hpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/api/openapi.yaml ${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json)
 
 add_library(taplab_server
-  server/run_job.cpp
-  server/service.cpp
-  server/worker_pool.cpp
-  server/metrics.cpp
   server/log.cpp
-  server/client.cpp
-  server/svg.cpp
-  server/results.cpp
-  server/analyze.cpp
-  server/observe.cpp
-  server/compare.cpp
-  server/cost.cpp
+  # http/: the daemon's routes and metrics
+  server/http/service.cpp
+  server/http/metrics.cpp
+  # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
+  server/jobs/worker_pool.cpp
+  server/jobs/run_job.cpp
+  server/jobs/observe.cpp
+  server/jobs/cost.cpp
+  # figures/: SVG plots, the results pages, the comparison of jobs
+  server/figures/svg.cpp
+  server/figures/results.cpp
+  server/figures/compare.cpp
+  # cli/: the client commands and `taplab analyze`
+  server/cli/client.cpp
+  server/cli/analyze.cpp
 )
 target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(taplab_server PUBLIC taplab_engine taplab_api taplab_store taplab_observables
   PkgConfig::HTTPLIB)
 
-add_executable(taplab server/main.cpp)
+add_executable(taplab server/cli/main.cpp)
 target_link_libraries(taplab PRIVATE taplab_server)
 
 if(TAPLAB_BUILD_TESTS)

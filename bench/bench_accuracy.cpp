@@ -43,7 +43,7 @@
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
 #include "engine/simulation.hpp"
-#include "server/svg.hpp"
+#include "server/figures/svg.hpp"
 
 namespace eng = taplab::engine;
 namespace svg = taplab::server::svg;

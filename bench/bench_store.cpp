@@ -7,7 +7,7 @@
 //    (the dry pour) and tapped K times (default 3); the wall time of each tap is the engine's own
 //    TapRecord::wall_seconds (pulse plus settling to rest). --strict-tap also taps once with the
 //    stricter rest criterion of scenes/paper.json from the same prepared bed.
-// 2. The store: what a worker does after a tap (server/worker_pool.cpp, WorkerPool::run_task's
+// 2. The store: what a worker does after a tap (server/jobs/worker_pool.cpp, WorkerPool::run_task's
 //    `record`), with the real store on a file (WAL, synchronous=NORMAL, as the daemon opens it):
 //    copy the mobile positions, encode a checkpoint when due (every 5 taps, the daemon's default),
 //    then Store::append_task_tap (record + positions + observables + checkpoint, one transaction)
@@ -44,8 +44,8 @@
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "engine/scene.hpp"
-#include "server/observe.hpp"
-#include "server/worker_pool.hpp"
+#include "server/jobs/observe.hpp"
+#include "server/jobs/worker_pool.hpp"
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
 

@@ -8,7 +8,7 @@
 // same domain, compares the volumes grain by grain, then times both codes R times each (default
 // 5), alternately, in this process, and prints every run, the medians and their ratio.
 //
-// The domain is the service's (server/observe.cpp): x and y periodic with period L, flat walls
+// The domain is the service's (server/jobs/observe.cpp): x and y periodic with period L, flat walls
 // at z_lo = 0 (lower if a centre is below 0) and z_hi = d above the highest centre. taplab bounds
 // z by the mirror images of the generators across both walls, which is the tessellation clipped
 // by the planes z = z_lo and z = z_hi; voro++'s `container` with x and y periodic and z not
@@ -74,7 +74,7 @@ struct Packing {
   double phi = 0;             // the engine's bulk volume fraction (PHYSICS.md §4)
 };
 
-// The service's domain (server/observe.cpp, TapContext::volumes).
+// The service's domain (server/jobs/observe.cpp, TapContext::volumes).
 void set_domain(Packing& p) {
   double z_min = std::numeric_limits<double>::infinity(), z_max = -z_min;
   for (const auto& g : p.grains) {

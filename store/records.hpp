@@ -53,7 +53,7 @@ struct JobRow {
   std::int64_t steps = 0;                 // integration steps so far, all realizations
   std::int64_t particle_steps = 0;        // sum over steps of mobile grains
   double wall_seconds = 0;                // [s] wall time spent simulating
-  // Schema 4: the cost predicted when the job was submitted (JSON text, server/cost.hpp); none
+  // Schema 4: the cost predicted when the job was submitted (JSON text, server/jobs/cost.hpp); none
   // for jobs submitted before, or by a build that made no prediction.
   std::optional<std::string> prediction;
 };
@@ -109,7 +109,7 @@ struct Claim {
   bool resumed = false;                   // claimed before (attempts > 1 now)
 };
 
-// An observable computed after one tap of one realization (server/observe.hpp): its result as
+// An observable computed after one tap of one realization (server/jobs/observe.hpp): its result as
 // JSON text, exactly as stored.
 struct ObservableRow {
   int realization = 0;

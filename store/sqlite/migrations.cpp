@@ -107,7 +107,7 @@ CREATE TABLE checkpoints (
 );
 )sql",
 
-    // 3: observables computed after a tap (server/observe.hpp): one JSON result per tap and
+    // 3: observables computed after a tap (server/jobs/observe.hpp): one JSON result per tap and
     // observable, stored with its tap row and deleted with it (or with the job), and the
     // per-grain values behind a result, for export.
     R"sql(
@@ -135,7 +135,7 @@ CREATE TABLE observable_grains (
 );
 )sql",
 
-    // 4: the cost a job was predicted to take when it was submitted (server/cost.hpp), JSON.
+    // 4: the cost a job was predicted to take when it was submitted (server/jobs/cost.hpp), JSON.
     R"sql(
 ALTER TABLE jobs ADD COLUMN prediction TEXT CHECK (prediction IS NULL OR json_valid(prediction));
 )sql",

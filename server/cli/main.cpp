@@ -1,0 +1,176 @@
+// taplab: the command line.
+#include <cstdlib>
+#include <functional>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "server/cli/analyze.hpp"
+#include "server/cli/client.hpp"
+#include "server/jobs/run_job.hpp"
+#include "server/http/service.hpp"
+
+namespace {
+
+const char* kUsage =
+    "usage:\n"
+    "  taplab run SCENE.json [--db FILE] [--dump FINAL.xyz] [--threads N]\n"
+    "      run a tap-protocol job in this process; one progress line per tap on stderr,\n"
+    "      a JSON summary on stdout; --threads N (default 1): up to N realizations side by\n"
+    "      side, one per thread, and threads beyond the realizations' number share their\n"
+    "      steps (N = 2 with one realization: two threads step it; the same bits either way)\n"
+    "  taplab validate SCENE.json\n"
+    "      check a scene; prints every problem with its JSON pointer, exit 2 if any\n"
+    "  taplab analyze PACKING --observe voronoi,gr,forces [--box XMIN XMAX YMIN YMAX ZMIN ZMAX]\n"
+    "               [--slab ZLO ZHI] [--per-grain OUT.csv] [--diameter D] [--stiffness KN]\n"
+    "               [--bins N] [--frozen-type T[,T...]] [--timestep T|last|all]\n"
+    "               [--walls pack | --walls ZMIN ZMAX] [--series-only]\n"
+    "      the service's analyses on a packing you bring (PACKING -: standard input): `x y z`\n"
+    "      rows, extended XYZ, a CSV whose header names x, y, z (as --per-grain writes; radius\n"
+    "      or diameter, type, frozen columns honoured), or a LAMMPS text dump or data file\n"
+    "      (whose box is the box unless --box is given); x and y periodic (any rectangular\n"
+    "      base), flat walls at ZMIN and ZMAX; JSON on stdout, exit 2 for a bad file (with its\n"
+    "      line); --frozen-type: grains of these species/types (a LAMMPS floor's type) are\n"
+    "      generators, not bulk, and their pairs are no contacts; --timestep: the frame of a\n"
+    "      many-frame LAMMPS dump or XYZ trajectory (all: each frame in turn, and --observe\n"
+    "      displacements or heterogeneity between them; --series-only: the frames' numbers in\n"
+    "      arrays, without each frame's report); --walls: the z walls instead of\n"
+    "      the box's (pack: at the lowest grain's bottom and d above the highest grain's\n"
+    "      centre, as the service places them)\n"
+    "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
+    "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
+    "      the HTTP service: a job queue on the SQLite store and W workers\n"
+    "  taplab submit SCENE.json [--server URL] [--follow]\n"
+    "  taplab status [ID] [--server URL]\n"
+    "  taplab cancel ID [--server URL]\n"
+    "      the service's client (default server " "http://127.0.0.1:8080" ")\n";
+
+int usage_error(const std::string& why) {
+  std::cerr << "taplab: " << why << "\n" << kUsage;
+  return 2;
+}
+
+// Minimal flag parser: --name VALUE options and bare positionals, with clear errors.
+struct Args {
+  std::map<std::string, std::string> options;
+  std::vector<std::string> positional;
+  std::vector<std::string> switches;
+};
+
+Args parse(const std::vector<std::string>& args, const std::vector<std::string>& valued,
+           const std::vector<std::string>& flags) {
+  Args out;
+  for (std::size_t k = 0; k < args.size(); ++k) {
+    const std::string& a = args[k];
+    if (a.rfind("--", 0) == 0) {
+      if (std::find(flags.begin(), flags.end(), a) != flags.end()) {
+        out.switches.push_back(a);
+      } else if (std::find(valued.begin(), valued.end(), a) != valued.end()) {
+        if (k + 1 >= args.size()) throw std::invalid_argument(a + " needs a value");
+        out.options[a] = args[++k];
+      } else {
+        throw std::invalid_argument("unknown option " + a);
+      }
+    } else {
+      out.positional.push_back(a);
+    }
+  }
+  return out;
+}
+
+long whole_number(const std::string& flag, const std::string& v, long lo, long hi) {
+  std::size_t used = 0;
+  long n = 0;
+  try {
+    n = std::stol(v, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != v.size() || n < lo || n > hi)
+    throw std::invalid_argument(flag + " needs a whole number in [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "], got '" + v + "'");
+  return n;
+}
+
+int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
+  using namespace taplab::server;
+  if (cmd == "validate") {
+    const Args a = parse(rest, {}, {});
+    if (a.positional.size() != 1) return usage_error("validate takes one scene file");
+    return validate_command(a.positional[0]);
+  }
+  if (cmd == "run") {
+    const Args a = parse(rest, {"--db", "--dump", "--threads"}, {});
+    if (a.positional.size() != 1) return usage_error("run takes one scene file");
+    RunOptions opt;
+    if (a.options.count("--db")) opt.db = a.options.at("--db");
+    if (a.options.count("--dump")) opt.dump = a.options.at("--dump");
+    if (a.options.count("--threads"))
+      opt.threads = static_cast<int>(whole_number("--threads", a.options.at("--threads"), 1, 1024));
+    return run_command(a.positional[0], opt);
+  }
+  if (cmd == "analyze") return analyze::analyze_command(rest);
+  if (cmd == "serve") {
+    const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
+                                "--checkpoint-every", "--lease"}, {});
+    if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
+    ServeOptions opt;
+    if (a.options.count("--db")) opt.db = a.options.at("--db");
+    if (a.options.count("--bind")) opt.bind = a.options.at("--bind");
+    if (a.options.count("--port"))
+      opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
+    if (a.options.count("--workers"))
+      opt.workers = static_cast<int>(whole_number("--workers", a.options.at("--workers"), 1, 256));
+    if (a.options.count("--threads-per-worker"))
+      opt.threads_per_worker = static_cast<int>(
+          whole_number("--threads-per-worker", a.options.at("--threads-per-worker"), 1, 256));
+    if (a.options.count("--checkpoint-every"))
+      opt.checkpoint_every = static_cast<int>(
+          whole_number("--checkpoint-every", a.options.at("--checkpoint-every"), 1, 1000000));
+    if (a.options.count("--lease"))
+      opt.lease_seconds = static_cast<double>(
+          whole_number("--lease", a.options.at("--lease"), 2, 86400));
+    return serve_command(opt);
+  }
+  if (cmd == "submit" || cmd == "status" || cmd == "cancel") {
+    const Args a = parse(rest, {"--server"}, cmd == "submit" ? std::vector<std::string>{"--follow"}
+                                                            : std::vector<std::string>{});
+    const std::string server = a.options.count("--server") ? a.options.at("--server") : kDefaultServer;
+    if (cmd == "submit") {
+      if (a.positional.size() != 1) return usage_error("submit takes one scene file");
+      return submit_command(a.positional[0], server, !a.switches.empty());
+    }
+    if (cmd == "status") {
+      if (a.positional.size() > 1) return usage_error("status takes at most one job id");
+      std::optional<std::int64_t> id;
+      if (!a.positional.empty()) id = whole_number("job id", a.positional[0], 1, INT64_MAX);
+      return status_command(id, server);
+    }
+    if (a.positional.size() != 1) return usage_error("cancel takes one job id");
+    return cancel_command(whole_number("job id", a.positional[0], 1, INT64_MAX), server);
+  }
+  return usage_error("unknown command " + cmd);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty()) {
+    std::cerr << kUsage;
+    return 2;
+  }
+  if (args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
+    std::cout << kUsage;
+    return 0;
+  }
+  try {
+    return dispatch(args[0], {args.begin() + 1, args.end()});
+  } catch (const std::invalid_argument& e) {
+    return usage_error(e.what());
+  } catch (const std::exception& e) {
+    std::cerr << "taplab: " << e.what() << '\n';
+    return 1;
+  }
+}

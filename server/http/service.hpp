@@ -1,0 +1,89 @@
+// `taplab serve`: the HTTP daemon. Routes are thin: they validate, read or write the store, and
+// answer JSON; simulations run only in the worker pool.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstddef>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <regex>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "server/jobs/cost.hpp"
+#include "server/http/metrics.hpp"
+#include "server/jobs/worker_pool.hpp"
+
+namespace httplib {
+class Server;
+}
+
+namespace taplab::server {
+
+struct ServeOptions {
+  std::string db = "taplab.db";
+  std::string bind = "127.0.0.1";
+  int port = 8080;                       // 0: an ephemeral port (tests)
+  int workers = 1;
+  int threads_per_worker = 1;
+  int checkpoint_every = 5;
+  double lease_seconds = 30.0;
+  std::size_t max_body_bytes = 64u << 20;
+  int max_queued_jobs = 1000;
+  int http_threads = 16;                 // event streams hold one each (all but kReservedHttpThreads)
+  // The store's WAL is checkpointed by a thread of the daemon this often [s] (a PASSIVE
+  // checkpoint: workers and readers go on meanwhile), instead of inside whichever commit takes
+  // the log past 1000 pages (15-35 ms of a worker's tap, measured); 0: SQLite's own way.
+  double wal_checkpoint_seconds = 1.0;
+};
+
+class Service {
+ public:
+  explicit Service(ServeOptions options);
+  ~Service();
+
+  // Binds the socket and starts the workers; returns the port. Requests are served by run().
+  int start();
+  void run();   // blocks until stop()
+  void stop();  // stops accepting, lets running taps reach a checkpoint, stops the workers
+  bool running() const;
+
+ private:
+  void routes();
+  void checkpoint_wal_loop();  // the WAL checkpoint thread
+  // This machine's throughput for a prediction: its recent taps in the store, else the engine
+  // calibration made at start (or now, if start found taps that have since gone).
+  Throughput throughput(store::Store& st, int grains);
+
+  ServeOptions opt_;
+  std::string host_prefix_;  // "host/": the workers of every daemon on this machine
+  std::mutex calibration_mu_;
+  std::optional<Throughput> calibration_;
+  Metrics metrics_;
+  std::unique_ptr<WorkerPool> workers_;
+  std::unique_ptr<httplib::Server> http_;
+  // Every route as registered (method, path pattern): a path that matches a pattern under another
+  // method is answered 405 with the methods it has, not 404.
+  std::vector<std::pair<std::string, std::regex>> route_methods_;
+  std::atomic<bool> stopping_{false};
+  // Open /events streams: each holds an HTTP thread for as long as it is open, so at most
+  // http_threads - kReservedHttpThreads may be (at least 1): the rest of the API keeps answering.
+  static constexpr int kReservedHttpThreads = 4;
+  std::atomic<int> event_streams_{0};
+  int cores_ = 1;  // CPUs this process may run on (its affinity mask), read at construction
+  std::atomic<bool> serving_{false};
+  int port_ = 0;
+  std::thread wal_thread_;
+  std::mutex wal_mu_;
+  std::condition_variable wal_cv_;
+  bool wal_stop_ = false;  // under wal_mu_
+};
+
+// `taplab serve ...` with signal handling (SIGTERM, SIGINT: clean stop). Returns the exit code.
+int serve_command(const ServeOptions& options);
+
+}  // namespace taplab::server

@@ -1,0 +1,277 @@
+#include "server/jobs/run_job.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "api/scene_json.hpp"
+#include "engine/protocol.hpp"
+#include "engine/xyz.hpp"
+#include "server/jobs/cost.hpp"
+#include "server/jobs/observe.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string format_duration(double s) {
+  char buf[32];
+  if (s < 120) std::snprintf(buf, sizeof buf, "%.1f s", s);
+  else if (s < 7200) std::snprintf(buf, sizeof buf, "%.1f min", s / 60);
+  else std::snprintf(buf, sizeof buf, "%.1f h", s / 3600);
+  return buf;
+}
+
+void print_errors(const api::SceneErrors& e, const std::string& path) {
+  for (const auto& fe : e.errors)
+    std::cerr << path << ": " << (fe.pointer.empty() ? "/" : fe.pointer) << ": " << fe.message
+              << '\n';
+}
+
+}  // namespace
+
+int validate_command(const std::string& scene_path) {
+  try {
+    const engine::Scene scene = api::parse_scene(read_file(scene_path));
+    const engine::Model md = engine::derive_model(scene);
+    std::cerr << scene_path << ": valid (" << scene.grains.count << " grains, dt = " << md.dt
+              << " s = t_c * " << scene.integrator.dt_fraction << ")\n";
+    return 0;
+  } catch (const api::SceneErrors& e) {
+    print_errors(e, scene_path);
+    std::cerr << scene_path << ": " << e.errors.size() << " problem"
+              << (e.errors.size() == 1 ? "" : "s") << '\n';
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << scene_path << ": " << e.what() << '\n';
+    return 2;
+  }
+}
+
+int run_command(const std::string& scene_path, const RunOptions& opt) {
+  std::string text;
+  engine::Scene scene;
+  try {
+    text = read_file(scene_path);
+    scene = api::parse_scene(text);
+  } catch (const api::SceneErrors& e) {
+    print_errors(e, scene_path);
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << scene_path << ": " << e.what() << '\n';
+    return 2;
+  }
+
+  const bool tap_protocol = scene.protocol.type == engine::ProtocolType::tap;
+  const int taps = tap_protocol ? scene.protocol.taps : 1;
+  const engine::Model md = engine::derive_model(scene);
+
+  const std::unique_ptr<store::Store> opened = store::open_store(opt.db);
+  store::Store& db = *opened;
+  // The cost predicted before the run, as the daemon predicts it (server/jobs/cost.hpp).
+  char host[256] = "host";
+  gethostname(host, sizeof host - 1);
+  // Realizations run side by side, one per worker, as many workers as there are threads (at
+  // most one per realization); threads left over share the steps of the workers' realizations
+  // (Simulation::set_threads: the same bits for any count), worker k taking
+  // threads_of(k) of them. One realization with --threads 2: both threads step it.
+  const int total_threads = std::max(1, opt.threads);
+  const int threads = std::clamp(total_threads, 1, std::max(1, scene.realizations));
+  auto threads_of = [&](int worker) {
+    return total_threads / threads + (worker < total_threads % threads ? 1 : 0);
+  };
+  std::optional<Throughput> measured =
+      measured_throughput(db, std::string(host) + "/", scene.grains.count, threads_of(0));
+  const Throughput rate = measured ? *measured : calibrate_throughput(threads_of(0));
+  const json prediction = predict_cost(scene, db, rate, threads,
+                                       std::chrono::duration<double>(
+                                           std::chrono::system_clock::now().time_since_epoch())
+                                           .count());
+  const std::int64_t job = db.create_job({text, api::scene_to_json(scene).dump(), scene.seed,
+                                          scene.realizations, taps, scene.grains.count,
+                                          prediction.dump()});
+  db.mark_running(job);
+  std::cerr << "job " << job << " in " << opt.db << ": " << scene.grains.count << " grains, "
+            << scene.realizations << " realization(s), " << taps << " tap(s); dt = " << md.dt
+            << " s (t_c / " << 1.0 / scene.integrator.dt_fraction << "), e against the floor "
+            << md.restitution_frozen << '\n';
+  if (prediction["wall_seconds_per_tap"].is_number())
+    std::cerr << "job " << job << ": predicted " << prediction["steps_per_tap"].get<std::int64_t>()
+              << " steps and " << format_duration(prediction["wall_seconds_per_tap"].get<double>())
+              << " per tap, " << format_duration(prediction["elapsed_seconds"].get<double>())
+              << " in all (settling: " << prediction["settle_basis"]["kind"].get<std::string>()
+              << ", throughput: " << prediction["throughput_basis"]["kind"].get<std::string>() << ")\n";
+
+  std::mutex mu;  // guards db, stderr and the shared tallies below
+  std::atomic<int> next_realization{0};
+  std::atomic<bool> failed{false};
+  std::string failure;
+  std::vector<std::vector<double>> phis(scene.realizations);
+  std::int64_t total_steps = 0, total_particle_steps = 0;
+  int taps_done = 0;
+  const int taps_total = scene.realizations * (taps + (tap_protocol ? 1 : 0));
+  const auto t_start = Clock::now();
+  std::unique_ptr<engine::Realization> first;  // kept for --dump
+
+  auto worker = [&](int k) {
+    for (;;) {
+      const int r = next_realization.fetch_add(1);
+      if (r >= scene.realizations || failed) return;
+      try {
+        auto real = std::make_unique<engine::Realization>(scene, r);
+        real->simulation().set_threads(threads_of(k));
+        real->set_cancel_check([&] { return failed.load(); });
+        {
+          std::lock_guard lock(mu);
+          db.put_floor(job, r, real->floor());
+        }
+        // Mobile positions after the last two taps: displacements need tap n-1, cos alpha n-2.
+        std::vector<engine::Vec3> previous, before_previous;
+        auto emit = [&](const engine::TapRecord& rec, std::int64_t steps) {
+          std::vector<engine::Vec3> mobile = real->mobile_positions();
+          // The scene's observables, computed outside the lock, stored with the tap's record.
+          std::vector<store::ObservableInput> observed;
+          if (!observables_due(scene, rec.tap).empty()) {
+            const engine::State& st = real->simulation().state();
+            observed = to_store(compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
+                                                    real->simulation().model(), before_previous));
+          }
+          std::lock_guard lock(mu);
+          db.append_tap(job, rec, mobile, observed);
+          before_previous = std::move(previous);
+          previous = std::move(mobile);
+          db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
+          total_steps += steps;
+          total_particle_steps += steps * scene.grains.count;
+          phis[r].push_back(rec.phi);
+          ++taps_done;
+          const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
+          const double eta = wall / taps_done * (taps_total - taps_done);
+          char line[320];
+          std::snprintf(line, sizeof line,
+                        "[job %lld r%d] %s %d/%d  phi=%.5f  settle %.4f s (%lld steps)  "
+                        "overlap %.2e d  wall %.2f s  ETA %s\n",
+                        static_cast<long long>(job), r, rec.tap == 0 ? "prepared" : "tap",
+                        rec.tap, taps, rec.phi, rec.settle_time,
+                        static_cast<long long>(rec.settle_steps), rec.max_overlap,
+                        rec.wall_seconds, format_duration(eta).c_str());
+          std::cerr << line;
+          // Linear contacts are only meaningful for small overlaps (PHYSICS.md §2).
+          if (rec.max_overlap > 0.02)
+            std::cerr << "[job " << job << " r" << r << "] warning: largest overlap "
+                      << rec.max_overlap << " d exceeds 2% of d; raise contact.normal_stiffness "
+                      << "or lower the impact speeds\n";
+          std::cerr << std::flush;
+        };
+        std::int64_t steps_before = 0;
+        auto steps_now = [&] {
+          const std::int64_t s = real->simulation().steps() - steps_before;
+          steps_before = real->simulation().steps();
+          return s;
+        };
+        // The record first, then its steps: function arguments have no evaluation order, and
+        // steps_now() before the tap would count the previous tap's steps.
+        if (tap_protocol) {
+          {
+            const engine::TapRecord rec = real->prepare();
+            emit(rec, steps_now());
+          }
+          if (r == 0) {
+            const double a = real->simulation().mean_drag_coefficient();
+            if (a > 0) {
+              std::lock_guard lock(mu);
+              std::cerr << "[job " << job << " r0] lift threshold V* = m g / <A> = "
+                        << md.mass * md.g_unit / a << " cm/s (pulse V = "
+                        << scene.protocol.fluid_velocity << " cm/s)\n";
+            }
+          }
+          for (int n = 1; n <= taps; ++n) {
+            const engine::TapRecord rec = real->tap(n);
+            emit(rec, steps_now());
+          }
+        } else {
+          const engine::TapRecord rec = real->run_for_duration();
+          emit(rec, steps_now());
+        }
+        if (r == 0) {
+          std::lock_guard lock(mu);
+          first = std::move(real);
+        }
+      } catch (const engine::Cancelled&) {
+        return;
+      } catch (const std::exception& e) {
+        std::lock_guard lock(mu);
+        if (!failed.exchange(true))
+          failure = "realization " + std::to_string(r) + ": " + e.what();
+        return;
+      }
+    }
+  };
+
+  std::vector<std::thread> pool;
+  for (int k = 1; k < threads; ++k) pool.emplace_back(worker, k);
+  worker(0);
+  for (auto& t : pool) t.join();
+
+  const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
+  if (failed) {
+    db.finish_job(job, "failed", failure);
+    std::cerr << "job " << job << " failed: " << failure << '\n';
+    json out{{"job", job}, {"status", "failed"}, {"error", failure}};
+    std::cout << out.dump(2) << std::endl;
+    return 1;
+  }
+  db.finish_job(job, "done", std::nullopt);
+
+  if (opt.dump && first) {
+    std::ofstream out(*opt.dump);
+    engine::write_extended_xyz(out, first->simulation(),
+                               "taplab job " + std::to_string(job) + " realization 0");
+    if (!out) std::cerr << "cannot write " << *opt.dump << '\n';
+  }
+
+  json summary;
+  summary["job"] = job;
+  summary["status"] = "done";
+  summary["db"] = opt.db;
+  json reals = json::array();
+  for (int r = 0; r < scene.realizations; ++r) reals.push_back({{"realization", r}, {"phi", phis[r]}});
+  summary["realizations"] = reals;
+  if (first) {
+    const auto phi = first->simulation().bulk_phi();
+    summary["slab"] = {phi.slab_lo, phi.slab_hi};
+  }
+  summary["cost"] = {{"steps", total_steps},
+                     {"particle_steps", total_particle_steps},
+                     {"wall_seconds", wall},
+                     {"particle_steps_per_second", wall > 0 ? total_particle_steps / wall : 0.0}};
+  std::cout << summary.dump(2) << std::endl;
+  std::cerr << "job " << job << " done in " << format_duration(wall) << " ("
+            << total_particle_steps / std::max(wall, 1e-9) << " particle-steps/s)\n";
+  return 0;
+}
+
+}  // namespace taplab::server

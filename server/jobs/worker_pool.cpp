@@ -1,0 +1,238 @@
+#include "server/jobs/worker_pool.hpp"
+
+#include <chrono>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "api/scene_json.hpp"
+#include "engine/checkpoint.hpp"
+#include "engine/protocol.hpp"
+#include "server/log.hpp"
+#include "server/jobs/observe.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// A task claimed this many times without finishing keeps killing its workers: fail it.
+constexpr int kMaxAttempts = 4;
+
+}  // namespace
+
+WorkerPool::WorkerPool(WorkerOptions options, Metrics& metrics)
+    : opt_(std::move(options)), metrics_(metrics) {}
+
+WorkerPool::~WorkerPool() { stop(); }
+
+void WorkerPool::start() {
+  for (int k = 0; k < opt_.workers; ++k) threads_.emplace_back([this, k] { work(k); });
+}
+
+void WorkerPool::notify() {
+  {
+    std::lock_guard lock(mu_);
+    ++wakeups_;
+  }
+  cv_.notify_all();
+}
+
+void WorkerPool::cancel(std::int64_t job) {
+  std::lock_guard lock(mu_);
+  cancelled_.insert(job);
+}
+
+bool WorkerPool::job_cancelled(std::int64_t job) {
+  std::lock_guard lock(mu_);
+  return cancelled_.count(job) > 0;
+}
+
+void WorkerPool::stop() {
+  if (stopping_.exchange(true)) {
+    for (auto& t : threads_)
+      if (t.joinable()) t.join();
+    return;
+  }
+  // Taking the lock orders this after any worker's check of the wait predicate: without it a
+  // worker between its check and its wait missed the notification and slept out its timeout.
+  { std::lock_guard lock(mu_); }
+  cv_.notify_all();
+  for (auto& t : threads_)
+    if (t.joinable()) t.join();
+  threads_.clear();
+  try {
+    const int released = store::open_store(opt_.db)->release_tasks_of(opt_.id_prefix);
+    if (released > 0)
+      log_line("released " + std::to_string(released) + " running task(s) for the next start");
+  } catch (const std::exception& e) {
+    log_line(std::string("could not release tasks: ") + e.what());
+  }
+}
+
+void WorkerPool::work(int k) {
+  const std::string worker = opt_.id_prefix + std::to_string(k);
+  std::unique_ptr<store::Store> db;
+  while (!stopping_) {
+    try {
+      if (!db) db = store::open_store(opt_.db, {.wal_autocheckpoint = opt_.wal_autocheckpoint});
+      std::optional<store::Claim> claim = db->claim_task(worker, opt_.lease_seconds);
+      if (!claim) {
+        std::unique_lock lock(mu_);
+        const std::uint64_t seen = wakeups_;
+        cv_.wait_for(lock, std::chrono::milliseconds(500),
+                     [&] { return stopping_ || wakeups_ != seen; });
+        continue;
+      }
+      run_task(worker, *db, *claim);
+    } catch (const std::exception& e) {
+      log_line(worker + ": " + e.what());
+      db.reset();  // reopen on the next round
+      std::unique_lock lock(mu_);
+      cv_.wait_for(lock, std::chrono::seconds(1), [&] { return stopping_.load(); });
+    }
+  }
+}
+
+void WorkerPool::run_task(const std::string& worker, store::Store& db, const store::Claim& claim) {
+  const std::int64_t job = claim.job;
+  const int r = claim.realization;
+  const std::string who = "job " + std::to_string(job) + " r" + std::to_string(r);
+  const engine::Scene scene = api::parse_scene(claim.scene_resolved);
+  const bool tap_protocol = scene.protocol.type == engine::ProtocolType::tap;
+  const int taps = tap_protocol ? scene.protocol.taps : 1;
+
+  // Renew the lease and look for a cancellation about once a second, from inside the engine's
+  // loops, so a running task stops within a tap.
+  auto last_poll = Clock::now();
+  auto cancel_check = [&]() -> bool {
+    if (job_cancelled(job)) return true;
+    const auto now = Clock::now();
+    if (now - last_poll < std::chrono::seconds(1)) return false;
+    last_poll = now;
+    db.renew_lease(job, r, worker, opt_.lease_seconds);  // store::LeaseLost: abandon the task
+    return db.cancel_requested(job);
+  };
+
+  auto checkpoint_bytes = [&](const engine::Realization& real, int tap) {
+    const auto t0 = Clock::now();
+    std::vector<std::byte> bytes = engine::encode_checkpoint(engine::make_checkpoint(real, tap));
+    metrics_.checkpoint_written(seconds(Clock::now() - t0), bytes.size());
+    return bytes;
+  };
+
+  // Mobile positions after the last two recorded taps: displacements need tap n-1, cos alpha n-2.
+  std::vector<engine::Vec3> previous, before_previous;
+  std::int64_t steps_before = 0;
+  auto record = [&](engine::Realization& real, const engine::TapRecord& rec, bool checkpoint) {
+    const std::int64_t steps = real.simulation().steps() - steps_before;
+    steps_before = real.simulation().steps();
+    std::vector<engine::Vec3> mobile = real.mobile_positions();
+    // The scene's observables for this tap go into the same transaction as its record.
+    std::vector<store::ObservableInput> observed;
+    if (!observables_due(scene, rec.tap).empty()) {
+      const engine::State& st = real.simulation().state();
+      const TapObservables obs = compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
+                                                     real.simulation().model(), before_previous);
+      for (const auto& [name, result] : obs.results)
+        if (result.contains("error"))
+          log_line(who + ": tap " + std::to_string(rec.tap) + ": " + name + ": " +
+                   result.at("error").get<std::string>());
+      observed = to_store(obs);
+    }
+    const std::vector<std::byte> ck = checkpoint ? checkpoint_bytes(real, rec.tap)
+                                                 : std::vector<std::byte>{};
+    db.append_task_tap(job, rec, mobile, worker, opt_.lease_seconds, ck, observed);
+    db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
+    metrics_.tap_finished(steps * scene.grains.count, rec.wall_seconds);
+    before_previous = std::move(previous);
+    previous = std::move(mobile);
+  };
+
+  try {
+    for (const auto& t : db.tasks(job))
+      if (t.realization == r && t.attempts > kMaxAttempts) {
+        const std::string why = "claimed " + std::to_string(t.attempts) +
+                                " times without finishing (its workers died)";
+        log_line(who + ": " + why);
+        db.finish_task(job, r, worker, "failed", why);
+        return;
+      }
+    std::unique_ptr<engine::Realization> real;
+    int next_tap = 1;
+    if (claim.checkpoint_tap) {
+      const engine::Checkpoint ck = engine::decode_checkpoint(claim.checkpoint);
+      if (ck.realization != r || ck.tap != *claim.checkpoint_tap)
+        throw std::runtime_error("checkpoint of realization " + std::to_string(ck.realization) +
+                                 " after tap " + std::to_string(ck.tap) + " stored for realization " +
+                                 std::to_string(r) + " after tap " +
+                                 std::to_string(*claim.checkpoint_tap));
+      real = std::make_unique<engine::Realization>(scene, ck);
+      const int c = *claim.checkpoint_tap;
+      if (auto p = db.positions(job, r, c)) previous = std::move(*p);
+      if (c >= 1)
+        if (auto p = db.positions(job, r, c - 1)) before_previous = std::move(*p);
+      next_tap = *claim.checkpoint_tap + 1;
+      log_line(who + ": resumed from the checkpoint after tap " +
+               std::to_string(*claim.checkpoint_tap) + " (" + worker + ")");
+    } else {
+      log_line(who + (claim.resumed ? ": restarted from the beginning (" : ": started (") +
+               worker + ")");
+      real = std::make_unique<engine::Realization>(scene, r);
+      if (!db.floor(job, r)) db.put_floor(job, r, real->floor());
+    }
+    real->set_cancel_check(cancel_check);
+    // The realization's steps are shared by this many threads: the same bits for any count.
+    real->simulation().set_threads(opt_.threads_per_worker);
+    steps_before = real->simulation().steps();
+    if (!tap_protocol) {
+      if (next_tap <= 1) record(*real, real->run_for_duration(), false);
+    } else {
+      if (!claim.checkpoint_tap) record(*real, real->prepare(), true);
+      // The state the next tap starts from is in a checkpoint: after tap 0, after a resume, and
+      // after every checkpointed tap. A stop that finds it so returns at once; it used to start
+      // one more tap first (a stop during the preparation waited for the preparation and then a
+      // whole tap).
+      bool checkpointed = true;
+      for (int n = next_tap; n <= taps; ++n) {
+        if (stopping_ && checkpointed) {
+          log_line(who + ": stopping before tap " + std::to_string(n) + " (tap " +
+                   std::to_string(n - 1) + " is checkpointed)");
+          return;  // released by stop(); the next daemon resumes it
+        }
+        const engine::TapRecord rec = real->tap(n);
+        const bool last = n == taps;
+        // Read once: a stop arriving between two reads returned after a tap recorded without
+        // its checkpoint (and logged "checkpointed").
+        const bool stop_now = stopping_;
+        const bool checkpoint = !last && (stop_now || n % opt_.checkpoint_every == 0);
+        record(*real, rec, checkpoint);
+        checkpointed = checkpoint;
+        if (stop_now && !last) {
+          log_line(who + ": stopping after tap " + std::to_string(n) + " (checkpointed)");
+          return;  // released by stop(); the next daemon resumes it
+        }
+      }
+    }
+    const std::string status = db.finish_task(job, r, worker, "done", std::nullopt);
+    log_line(who + ": done; job " + std::to_string(job) + " is " + status);
+  } catch (const engine::Cancelled&) {
+    try {
+      const std::string status = db.finish_task(job, r, worker, "cancelled", std::nullopt);
+      log_line(who + ": cancelled; job " + std::to_string(job) + " is " + status);
+    } catch (const store::LeaseLost&) {
+      log_line(who + ": cancelled (the job had already ended)");
+    }
+  } catch (const store::LeaseLost& e) {
+    log_line(who + ": lost its lease, abandoned (" + e.what() + ")");
+  } catch (const std::exception& e) {
+    const std::string status = db.finish_task(job, r, worker, "failed", std::string(e.what()));
+    log_line(who + ": failed: " + e.what() + "; job " + std::to_string(job) + " is " + status);
+  }
+}
+
+}  // namespace taplab::server

@@ -1,0 +1,69 @@
+// The worker pool: threads that claim tasks (one realization of one job) from the store, run them
+// on the engine tap by tap, and append every tap's record (and, every few taps, a checkpoint of
+// the full state) in one transaction. Never runs on an HTTP thread.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <mutex>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "server/http/metrics.hpp"
+
+namespace taplab::store {
+class Store;
+struct Claim;
+}  // namespace taplab::store
+
+namespace taplab::server {
+
+// The bound past which one of the daemon's own commits checkpoints the store's WAL itself, when
+// the daemon's checkpoint thread runs (ServeOptions::wal_checkpoint_seconds): 64 MB of log, which
+// only a stalled checkpoint thread lets it reach.
+inline constexpr int kDaemonWalAutocheckpointPages = 16384;
+
+struct WorkerOptions {
+  std::string db;
+  int workers = 1;
+  int threads_per_worker = 1;
+  int checkpoint_every = 5;     // taps between checkpoints (tap 0 is always checkpointed)
+  double lease_seconds = 30.0;  // a task whose worker stops renewing is claimed again after this
+  std::string id_prefix;        // "host/pid/": worker k is id_prefix + k
+  // Pages past which a worker's own commit checkpoints the store's WAL (Store::
+  // set_wal_autocheckpoint); -1 leaves SQLite's 1000. The daemon, which checkpoints on a
+  // thread of its own, sets a high bound that only a stalled checkpoint thread lets a log reach.
+  int wal_autocheckpoint = -1;
+};
+
+class WorkerPool {
+ public:
+  WorkerPool(WorkerOptions options, Metrics& metrics);
+  ~WorkerPool();
+
+  void start();
+  void notify();                      // new work may be queued
+  void cancel(std::int64_t job);      // prompt in-process cancellation (the store holds the flag too)
+  // Stops claiming; running tasks finish their current tap, write a checkpoint and are released
+  // for the next daemon to resume. Blocks until every worker has stopped.
+  void stop();
+
+ private:
+  void work(int k);
+  void run_task(const std::string& worker, store::Store& db, const store::Claim& claim);
+  bool job_cancelled(std::int64_t job);
+
+  WorkerOptions opt_;
+  Metrics& metrics_;
+  std::vector<std::thread> threads_;
+  std::atomic<bool> stopping_{false};
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::set<std::int64_t> cancelled_;
+  std::uint64_t wakeups_ = 0;
+};
+
+}  // namespace taplab::server
