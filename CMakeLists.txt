@@ -105,6 +105,7 @@ add_library(taplab_server
   # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
   server/jobs/worker_pool.cpp
   server/jobs/run_job.cpp
+  server/jobs/tap_runner.cpp
   server/jobs/observe.cpp
   server/jobs/cost.cpp
   # figures/: SVG plots, the results pages, the comparison of jobs

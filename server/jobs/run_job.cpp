@@ -19,7 +19,7 @@
 #include "engine/protocol.hpp"
 #include "engine/xyz.hpp"
 #include "server/jobs/cost.hpp"
-#include "server/jobs/observe.hpp"
+#include "server/jobs/tap_runner.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -148,24 +148,15 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           std::lock_guard lock(mu);
           db.put_floor(job, r, real->floor());
         }
-        // Mobile positions after the last two taps: displacements need tap n-1, cos alpha n-2.
-        std::vector<engine::Vec3> previous, before_previous;
-        auto emit = [&](const engine::TapRecord& rec, std::int64_t steps) {
-          std::vector<engine::Vec3> mobile = real->mobile_positions();
-          // The scene's observables, computed outside the lock, stored with the tap's record.
-          std::vector<store::ObservableInput> observed;
-          if (!observables_due(scene, rec.tap).empty()) {
-            const engine::State& st = real->simulation().state();
-            observed = to_store(compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
-                                                    real->simulation().model(), before_previous));
-          }
+        TapRunner runner(scene, *real);
+        while (!runner.done()) {
+          const TapResult t = runner.next();  // computed outside the lock
+          const engine::TapRecord& rec = t.record;
           std::lock_guard lock(mu);
-          db.append_tap(job, rec, mobile, observed);
-          before_previous = std::move(previous);
-          previous = std::move(mobile);
-          db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
-          total_steps += steps;
-          total_particle_steps += steps * scene.grains.count;
+          db.append_tap(job, rec, t.mobile, t.observables);
+          db.add_cost(job, t.steps, t.steps * scene.grains.count, rec.wall_seconds);
+          total_steps += t.steps;
+          total_particle_steps += t.steps * scene.grains.count;
           phis[r].push_back(rec.phi);
           ++taps_done;
           const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
@@ -179,42 +170,21 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                         static_cast<long long>(rec.settle_steps), rec.max_overlap,
                         rec.wall_seconds, format_duration(eta).c_str());
           std::cerr << line;
+          for (const std::string& e : t.observable_errors)
+            std::cerr << "[job " << job << " r" << r << "] tap " << rec.tap << ": " << e << '\n';
           // Linear contacts are only meaningful for small overlaps (PHYSICS.md §2).
           if (rec.max_overlap > 0.02)
             std::cerr << "[job " << job << " r" << r << "] warning: largest overlap "
                       << rec.max_overlap << " d exceeds 2% of d; raise contact.normal_stiffness "
                       << "or lower the impact speeds\n";
-          std::cerr << std::flush;
-        };
-        std::int64_t steps_before = 0;
-        auto steps_now = [&] {
-          const std::int64_t s = real->simulation().steps() - steps_before;
-          steps_before = real->simulation().steps();
-          return s;
-        };
-        // The record first, then its steps: function arguments have no evaluation order, and
-        // steps_now() before the tap would count the previous tap's steps.
-        if (tap_protocol) {
-          {
-            const engine::TapRecord rec = real->prepare();
-            emit(rec, steps_now());
-          }
-          if (r == 0) {
+          if (tap_protocol && rec.tap == 0 && r == 0) {
             const double a = real->simulation().mean_drag_coefficient();
-            if (a > 0) {
-              std::lock_guard lock(mu);
+            if (a > 0)
               std::cerr << "[job " << job << " r0] lift threshold V* = m g / <A> = "
                         << md.mass * md.g_unit / a << " cm/s (pulse V = "
                         << scene.protocol.fluid_velocity << " cm/s)\n";
-            }
           }
-          for (int n = 1; n <= taps; ++n) {
-            const engine::TapRecord rec = real->tap(n);
-            emit(rec, steps_now());
-          }
-        } else {
-          const engine::TapRecord rec = real->run_for_duration();
-          emit(rec, steps_now());
+          std::cerr << std::flush;
         }
         if (r == 0) {
           std::lock_guard lock(mu);

@@ -9,7 +9,7 @@
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "server/log.hpp"
-#include "server/jobs/observe.hpp"
+#include "server/jobs/tap_runner.hpp"
 #include "store/store.hpp"
 
 namespace taplab::server {
@@ -104,7 +104,6 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
   const std::string who = "job " + std::to_string(job) + " r" + std::to_string(r);
   const engine::Scene scene = api::parse_scene(claim.scene_resolved);
   const bool tap_protocol = scene.protocol.type == engine::ProtocolType::tap;
-  const int taps = tap_protocol ? scene.protocol.taps : 1;
 
   // Renew the lease and look for a cancellation about once a second, from inside the engine's
   // loops, so a running task stops within a tap.
@@ -125,32 +124,15 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     return bytes;
   };
 
-  // Mobile positions after the last two recorded taps: displacements need tap n-1, cos alpha n-2.
-  std::vector<engine::Vec3> previous, before_previous;
-  std::int64_t steps_before = 0;
-  auto record = [&](engine::Realization& real, const engine::TapRecord& rec, bool checkpoint) {
-    const std::int64_t steps = real.simulation().steps() - steps_before;
-    steps_before = real.simulation().steps();
-    std::vector<engine::Vec3> mobile = real.mobile_positions();
-    // The scene's observables for this tap go into the same transaction as its record.
-    std::vector<store::ObservableInput> observed;
-    if (!observables_due(scene, rec.tap).empty()) {
-      const engine::State& st = real.simulation().state();
-      const TapObservables obs = compute_observables(scene, rec.tap, st.x, st.n_mobile, previous,
-                                                     real.simulation().model(), before_previous);
-      for (const auto& [name, result] : obs.results)
-        if (result.contains("error"))
-          log_line(who + ": tap " + std::to_string(rec.tap) + ": " + name + ": " +
-                   result.at("error").get<std::string>());
-      observed = to_store(obs);
-    }
-    const std::vector<std::byte> ck = checkpoint ? checkpoint_bytes(real, rec.tap)
+  // A tap's record, positions, observables and checkpoint go into one transaction.
+  auto store_tap = [&](engine::Realization& real, const TapResult& t, bool checkpoint) {
+    for (const std::string& e : t.observable_errors)
+      log_line(who + ": tap " + std::to_string(t.record.tap) + ": " + e);
+    const std::vector<std::byte> ck = checkpoint ? checkpoint_bytes(real, t.record.tap)
                                                  : std::vector<std::byte>{};
-    db.append_task_tap(job, rec, mobile, worker, opt_.lease_seconds, ck, observed);
-    db.add_cost(job, steps, steps * scene.grains.count, rec.wall_seconds);
-    metrics_.tap_finished(steps * scene.grains.count, rec.wall_seconds);
-    before_previous = std::move(previous);
-    previous = std::move(mobile);
+    db.append_task_tap(job, t.record, t.mobile, worker, opt_.lease_seconds, ck, t.observables);
+    db.add_cost(job, t.steps, t.steps * scene.grains.count, t.record.wall_seconds);
+    metrics_.tap_finished(t.steps * scene.grains.count, t.record.wall_seconds);
   };
 
   try {
@@ -163,22 +145,22 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
         return;
       }
     std::unique_ptr<engine::Realization> real;
-    int next_tap = 1;
+    std::unique_ptr<TapRunner> runner;
     if (claim.checkpoint_tap) {
+      const int c = *claim.checkpoint_tap;
       const engine::Checkpoint ck = engine::decode_checkpoint(claim.checkpoint);
-      if (ck.realization != r || ck.tap != *claim.checkpoint_tap)
+      if (ck.realization != r || ck.tap != c)
         throw std::runtime_error("checkpoint of realization " + std::to_string(ck.realization) +
                                  " after tap " + std::to_string(ck.tap) + " stored for realization " +
-                                 std::to_string(r) + " after tap " +
-                                 std::to_string(*claim.checkpoint_tap));
+                                 std::to_string(r) + " after tap " + std::to_string(c));
       real = std::make_unique<engine::Realization>(scene, ck);
-      const int c = *claim.checkpoint_tap;
-      if (auto p = db.positions(job, r, c)) previous = std::move(*p);
+      std::vector<engine::Vec3> after, before;
+      if (auto p = db.positions(job, r, c)) after = std::move(*p);
       if (c >= 1)
-        if (auto p = db.positions(job, r, c - 1)) before_previous = std::move(*p);
-      next_tap = *claim.checkpoint_tap + 1;
-      log_line(who + ": resumed from the checkpoint after tap " +
-               std::to_string(*claim.checkpoint_tap) + " (" + worker + ")");
+        if (auto p = db.positions(job, r, c - 1)) before = std::move(*p);
+      runner = std::make_unique<TapRunner>(scene, *real, c, std::move(after), std::move(before));
+      log_line(who + ": resumed from the checkpoint after tap " + std::to_string(c) + " (" +
+               worker + ")");
     } else {
       log_line(who + (claim.resumed ? ": restarted from the beginning (" : ": started (") +
                worker + ")");
@@ -188,34 +170,30 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     real->set_cancel_check(cancel_check);
     // The realization's steps are shared by this many threads: the same bits for any count.
     real->simulation().set_threads(opt_.threads_per_worker);
-    steps_before = real->simulation().steps();
-    if (!tap_protocol) {
-      if (next_tap <= 1) record(*real, real->run_for_duration(), false);
-    } else {
-      if (!claim.checkpoint_tap) record(*real, real->prepare(), true);
-      // The state the next tap starts from is in a checkpoint: after tap 0, after a resume, and
-      // after every checkpointed tap. A stop that finds it so returns at once; it used to start
-      // one more tap first (a stop during the preparation waited for the preparation and then a
-      // whole tap).
-      bool checkpointed = true;
-      for (int n = next_tap; n <= taps; ++n) {
-        if (stopping_ && checkpointed) {
-          log_line(who + ": stopping before tap " + std::to_string(n) + " (tap " +
-                   std::to_string(n - 1) + " is checkpointed)");
-          return;  // released by stop(); the next daemon resumes it
-        }
-        const engine::TapRecord rec = real->tap(n);
-        const bool last = n == taps;
-        // Read once: a stop arriving between two reads returned after a tap recorded without
-        // its checkpoint (and logged "checkpointed").
-        const bool stop_now = stopping_;
-        const bool checkpoint = !last && (stop_now || n % opt_.checkpoint_every == 0);
-        record(*real, rec, checkpoint);
-        checkpointed = checkpoint;
-        if (stop_now && !last) {
-          log_line(who + ": stopping after tap " + std::to_string(n) + " (checkpointed)");
-          return;  // released by stop(); the next daemon resumes it
-        }
+    if (!runner) runner = std::make_unique<TapRunner>(scene, *real);
+    // The state the next tap starts from is in a checkpoint: after tap 0, after a resume, and
+    // after every checkpointed tap. A stop that finds it so returns at once, before the next tap.
+    bool checkpointed = true;
+    while (!runner->done()) {
+      const int n = runner->next_tap();
+      if (n >= 1 && stopping_ && checkpointed) {
+        log_line(who + ": stopping before tap " + std::to_string(n) + " (tap " +
+                 std::to_string(n - 1) + " is checkpointed)");
+        return;  // released by stop(); the next daemon resumes it
+      }
+      const TapResult t = runner->next();
+      const bool last = runner->done();
+      // Read once: a stop arriving between two reads would return after a tap recorded without
+      // its checkpoint.
+      const bool stop_now = stopping_;
+      // Tap 0 always; a run protocol's one record never (nothing follows it).
+      const bool checkpoint =
+          tap_protocol && (n == 0 || (!last && (stop_now || n % opt_.checkpoint_every == 0)));
+      store_tap(*real, t, checkpoint);
+      checkpointed = checkpoint;
+      if (n >= 1 && stop_now && !last) {
+        log_line(who + ": stopping after tap " + std::to_string(n) + " (checkpointed)");
+        return;  // released by stop(); the next daemon resumes it
       }
     }
     const std::string status = db.finish_task(job, r, worker, "done", std::nullopt);
