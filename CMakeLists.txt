@@ -101,6 +101,10 @@ add_library(taplab_server
   server/log.cpp
   # http/: the daemon's routes and metrics
   server/http/service.cpp
+  server/http/routes_jobs.cpp
+  server/http/routes_results.cpp
+  server/http/routes_service.cpp
+  server/http/support.cpp
   server/http/metrics.cpp
   # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
   server/jobs/worker_pool.cpp

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "server/figures/results.hpp"
+#include "server/status_error.hpp"
 #include "store/job_store.hpp"
 
 namespace taplab::server {
@@ -21,16 +22,9 @@ namespace taplab::server {
 // parameter, 404 an unknown job, 409 a job not finished, 422 a job that cannot be compared (not
 // a tap job, a fit that did not converge, no msd). `error` is the short reason, what() the detail
 // naming the job.
-class CompareError : public std::runtime_error {
+class CompareError : public StatusError {
  public:
-  CompareError(int status, std::string error, const std::string& detail)
-      : std::runtime_error(detail), status_(status), error_(std::move(error)) {}
-  int status() const { return status_; }
-  const std::string& error() const { return error_; }
-
- private:
-  int status_;
-  std::string error_;
+  using StatusError::StatusError;
 };
 
 // At most this many jobs in one comparison.

@@ -1,5 +1,7 @@
 // `taplab serve`: the HTTP daemon. Routes are thin: they validate, read or write the store, and
-// answer JSON; simulations run only in the worker pool.
+// answer JSON; simulations run only in the worker pool. Each route is one named handler below
+// (routes_jobs.cpp, routes_results.cpp, routes_service.cpp); a handler throws what it refuses
+// (StatusError, api::SceneErrors, std::invalid_argument) and routes() answers it in one place.
 #pragma once
 
 #include <atomic>
@@ -20,6 +22,8 @@
 
 namespace httplib {
 class Server;
+struct Request;
+struct Response;
 }
 
 namespace taplab::server {
@@ -53,7 +57,33 @@ class Service {
   bool running() const;
 
  private:
-  void routes();
+  void routes();  // the route table and the error answers
+
+  // routes_jobs.cpp
+  void post_job(const httplib::Request& rq, httplib::Response& rs);
+  void list_jobs(const httplib::Request& rq, httplib::Response& rs);
+  void get_job(const httplib::Request& rq, httplib::Response& rs);
+  void cancel_job(const httplib::Request& rq, httplib::Response& rs);
+  void get_taps(const httplib::Request& rq, httplib::Response& rs);
+  void job_events(const httplib::Request& rq, httplib::Response& rs);
+  // routes_results.cpp
+  void get_phi(const httplib::Request& rq, httplib::Response& rs);
+  void get_fit(const httplib::Request& rq, httplib::Response& rs);
+  void phi_svg(const httplib::Request& rq, httplib::Response& rs);
+  void list_observables(const httplib::Request& rq, httplib::Response& rs);
+  void observable_csv(const httplib::Request& rq, httplib::Response& rs);
+  void get_observable(const httplib::Request& rq, httplib::Response& rs);
+  void observable_svg(const httplib::Request& rq, httplib::Response& rs);
+  void get_compare(const httplib::Request& rq, httplib::Response& rs);
+  void compare_phi_plot(const httplib::Request& rq, httplib::Response& rs);
+  void compare_tau_plot(const httplib::Request& rq, httplib::Response& rs);
+  // routes_service.cpp
+  void index_page(const httplib::Request& rq, httplib::Response& rs);
+  void health(const httplib::Request& rq, httplib::Response& rs);
+  void metrics_text(const httplib::Request& rq, httplib::Response& rs);
+  void effects(const httplib::Request& rq, httplib::Response& rs);
+  void openapi(const httplib::Request& rq, httplib::Response& rs);
+  void scene_schema(const httplib::Request& rq, httplib::Response& rs);
   void checkpoint_wal_loop();  // the WAL checkpoint thread
   // This machine's throughput for a prediction: its recent taps in the store, else the engine
   // calibration made at start (or now, if start found taps that have since gone).

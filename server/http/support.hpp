@@ -1,0 +1,74 @@
+// What the routes share: the store connection of the HTTP thread, the JSON replies, the views
+// of a job and a tap, and the query parameters read strictly (a malformed one is the client's
+// mistake: std::invalid_argument, answered 400; a missing job is StatusError 404). Internal to
+// server/http/.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
+#include "api/scene_json.hpp"
+#include "engine/records.hpp"
+#include "server/status_error.hpp"
+#include "store/store.hpp"
+
+namespace taplab::server::http {
+
+// The store through this HTTP thread's own connection (one connection per thread), opened on
+// first use with the WAL bound set_reader_wal_pages gave (-1: SQLite's default).
+store::Store& reader(const std::string& path);
+void set_reader_wal_pages(int pages);
+
+void reply(httplib::Response& rs, int code, const nlohmann::json& body);
+void error_reply(httplib::Response& rs, int code, const std::string& error,
+                 const std::string& detail, const std::string& field = "");
+
+std::string iso_time(std::optional<double> unix_seconds);  // "" for none
+double now_unix();
+
+// A job as the API shows it. `taps` (the job's tap records), when given, adds the measured cost
+// and the accuracy indicators (the single-job views); the list leaves them out.
+nlohmann::json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks,
+                        const std::vector<engine::TapRecord>* taps = nullptr);
+nlohmann::json tap_view(const engine::TapRecord& t);
+
+// The 422 body of an invalid scene: every problem's field and detail, the first one's on top.
+nlohmann::json scene_errors_body(const api::SceneErrors& e);
+
+// The job a /v1/jobs/{id}... route names; StatusError 404 "no such job" when there is none.
+store::JobRow require_job(const httplib::Request& rq, store::JobStore& st);
+
+// Metrics group requests by route, not by job id: "/v1/jobs/{id}/phi".
+std::string route_of(const std::string& path);
+
+// A query parameter that must be a whole number (32-bit); nullopt when absent.
+std::optional<int> int_param(const httplib::Request& rq, const char* name);
+// ?c=: the fixed exponent of the compaction fit, a positive number.
+std::optional<double> exponent_param(const httplib::Request& rq);
+// A waiting time (t_w, n0): a tap in [0, protocol.taps).
+std::optional<int> waiting_param(const httplib::Request& rq, const char* name,
+                                 const store::JobRow& job);
+// "1,10,100": taps >= 0.
+std::set<int> tap_list_param(const httplib::Request& rq, const char* name);
+
+// Runs f; a std::invalid_argument it throws becomes StatusError(status, error): for a call whose
+// refusal means something more specific than a bad parameter (a plot that does not exist: 404,
+// positions not recorded yet: 409).
+template <class F>
+auto or_status(int status, const char* error, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::invalid_argument& e) {
+    throw StatusError(status, error, e.what());
+  }
+}
+
+}  // namespace taplab::server::http
