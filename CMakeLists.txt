@@ -64,9 +64,15 @@ target_include_directories(taplab_observables PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
 # The headers expose neither Eigen nor CGAL, so users of the library do not compile with them.
 target_link_libraries(taplab_observables PUBLIC taplab_engine PRIVATE Eigen3::Eigen CGAL::CGAL)
 
-# api/: the wire format (JSON scenes, validation with JSON pointers).
+# api/: the wire formats: JSON scenes (validation with JSON pointers) and, in api/formats/, the
+# packing files of other codes (XYZ, extended XYZ, CSV, LAMMPS dump and data).
 add_library(taplab_api
   api/scene_json.cpp
+  api/formats/packing.cpp
+  api/formats/text.cpp
+  api/formats/xyz.cpp
+  api/formats/csv.cpp
+  api/formats/lammps.cpp
 )
 target_include_directories(taplab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_api PUBLIC taplab_engine nlohmann_json::nlohmann_json)
