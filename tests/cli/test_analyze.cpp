@@ -1,6 +1,6 @@
-// `taplab analyze` (its readers are tested in tests/api/test_formats.cpp): the per-grain CSV (a simple-cubic packing has every Voronoi
-// cell a^3; header and row order exact), the contact analysis of a lattice, and errors that name
-// the line.
+// `taplab analyze` (its readers are tested in tests/api/test_formats.cpp): the per-grain CSV (a
+// simple-cubic packing has every Voronoi cell a^3; header and row order exact), the contact
+// analysis of a lattice, series of frames, and errors that name the line.
 #include <gtest/gtest.h>
 
 #include <algorithm>
