@@ -504,14 +504,17 @@ Ticks log_ticks(double lo, double hi, bool extend) {
 
 // --- the document ------------------------------------------------------------------------------
 
-std::string render(const Plot& plot) {
-  if (plot.width < 200 || plot.height < 150 || plot.width > 20000 || plot.height > 20000)
-    throw std::invalid_argument("svg: the plot must be between 200 x 150 and 20000 x 20000 px");
-  for (std::size_t i = 0; i < plot.series.size(); ++i) check_series(plot.series[i], i);
+namespace {
 
-  // Data extents and the points a log axis cannot show.
+// The data's extents on both axes, and the points a log axis cannot show.
+struct Extents {
   Extent ex, ey;
   std::size_t hidden_x = 0, hidden_y = 0;
+};
+Extents data_extents(const Plot& plot) {
+  Extents e;
+  Extent &ex = e.ex, &ey = e.ey;
+  std::size_t &hidden_x = e.hidden_x, &hidden_y = e.hidden_y;
   for (const auto& s : plot.series) {
     const bool edges = s.x.size() == s.y.size() + 1;
     if (edges)
@@ -533,88 +536,49 @@ std::string render(const Plot& plot) {
       }
     }
   }
-  std::vector<std::string> notes;
-  auto note = [&](std::size_t count, const char* axis) {
-    if (count == 0) return;
-    notes.push_back("note: " + std::to_string(count) + (count == 1 ? " point" : " points") +
-                    " with " + axis + " \xE2\x89\xA4 0 not shown (log " + axis + " axis)");
-  };
-  note(hidden_x, "x");
-  note(hidden_y, "y");
-  notes.insert(notes.end(), plot.notes.begin(), plot.notes.end());
-  // Notes are wrapped at spaces to the width under the plot area (its left margin is at most
-  // about 90 px), so a long one does not run off the document.
-  {
-    std::vector<std::string> lines;
-    const double room = std::max(100.0, plot.width - 90.0);
-    for (const auto& n : notes) {
-      std::string line;
-      std::size_t at = 0;
-      while (at <= n.size()) {
-        const std::size_t space = std::min(n.find(' ', at), n.size());
-        const std::string word = n.substr(at, space - at);
-        const std::string longer = line.empty() ? word : line + ' ' + word;
-        if (!line.empty() && text_width(longer, kNoteFontSize) > room) {
-          lines.push_back(line);
-          line = "  " + word;
-        } else {
-          line = longer;
-        }
-        at = space + 1;
+  return e;
+}
+
+// Notes are wrapped at spaces to the width under the plot area (its left margin is at most
+// about 90 px), so a long one does not run off the document.
+std::vector<std::string> wrap_notes(const std::vector<std::string>& notes, double width) {
+  std::vector<std::string> lines;
+  const double room = std::max(100.0, width - 90.0);
+  for (const auto& n : notes) {
+    std::string line;
+    std::size_t at = 0;
+    while (at <= n.size()) {
+      const std::size_t space = std::min(n.find(' ', at), n.size());
+      const std::string word = n.substr(at, space - at);
+      const std::string longer = line.empty() ? word : line + ' ' + word;
+      if (!line.empty() && text_width(longer, kNoteFontSize) > room) {
+        lines.push_back(line);
+        line = "  " + word;
+      } else {
+        line = longer;
       }
-      if (!line.empty()) lines.push_back(line);
+      at = space + 1;
     }
-    notes = std::move(lines);
+    if (!line.empty()) lines.push_back(line);
   }
+  return lines;
+}
 
-  // Layout: vertical margins first (they fix the y ticks), then the y labels fix the left margin.
-  const double W = plot.width, H = plot.height;
-  const double top = plot.title.empty() ? 14 : 36;
-  const double bottom = 6 + 17 + (plot.x.label.empty() && plot.x.unit.empty() ? 0 : 20) +
-                        14.0 * notes.size() + 8;
-  const double ph = H - top - bottom;
-  if (ph < 40) throw std::invalid_argument("svg: the plot is too short for its notes");
-  const Ticks ty = axis_ticks(plot.y, ey, std::clamp(static_cast<int>(ph / 55), 3, 9), "y");
-  const std::vector<std::string> ly = tick_labels(ty, plot.y.log);
-  double ly_width = 0;
-  for (const auto& l : ly) ly_width = std::max(ly_width, text_width(l, kFontSize));
-  const double left =
-      (plot.y.label.empty() && plot.y.unit.empty() ? 8 : 26) + ly_width + 6 + 6;
-  const double right = 22;
-  const double pw = W - left - right;
-  if (pw < 40) throw std::invalid_argument("svg: the plot is too narrow for its labels");
-  const Ticks tx = axis_ticks(plot.x, ex, std::clamp(static_cast<int>(pw / 90), 3, 9), "x");
-  const std::vector<std::string> lx = tick_labels(tx, plot.x.log);
-  const Scale sx{tx.lo, tx.hi, left, left + pw, plot.x.log};
-  const Scale sy{ty.lo, ty.hi, top + ph, top, plot.y.log};
-  const std::string id = plot_id(plot);
+// Where the plot area is and how data maps onto it.
+struct Frame {
+  double left, top, pw, ph;
+  Ticks tx, ty;
+  std::vector<std::string> lx, ly;  // the major ticks' labels
+  Scale sx, sy;
+};
 
+// The series, clipped to the plot area: error bars, then lines, then markers (drawn whole on the
+// frame, after the clipped group). `occupied` gets the pixels the data covers.
+std::string series_svg(const Plot& plot, const Frame& f, const std::string& id,
+                       std::vector<Pt>& occupied) {
+  const double left = f.left, top = f.top, pw = f.pw, ph = f.ph;
+  const Scale &sx = f.sx, &sy = f.sy;
   std::string o;
-  o.reserve(16384);
-  o += "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
-  o += "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"" +
-       std::to_string(plot.width) + "\" height=\"" + std::to_string(plot.height) +
-       "\" viewBox=\"0 0 " + std::to_string(plot.width) + ' ' + std::to_string(plot.height) +
-       "\" font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" font-size=\"" +
-       fixed(kFontSize, 0) + "\">\n";
-  o += "<title>" + escape(plot.title.empty() ? "plot" : plot.title) + "</title>\n";
-  o += "<defs><clipPath id=\"" + id + "\"><rect x=\"" + px(left) + "\" y=\"" + px(top) +
-       "\" width=\"" + px(pw) + "\" height=\"" + px(ph) + "\"/></clipPath></defs>\n";
-  o += "<rect x=\"0\" y=\"0\" width=\"" + std::to_string(plot.width) + "\" height=\"" +
-       std::to_string(plot.height) + "\" fill=\"#ffffff\"/>\n";
-
-  // Grid at the major ticks.
-  o += "<g stroke=\"#e3e3e3\" stroke-width=\"1\">\n";
-  for (double v : tx.major)
-    if (const double x = sx(v); x > left + 0.5 && x < left + pw - 0.5)
-      o += "<path d=\"M" + px(x) + ' ' + px(top) + " L" + px(x) + ' ' + px(top + ph) + "\"/>\n";
-  for (double v : ty.major)
-    if (const double y = sy(v); y > top + 0.5 && y < top + ph - 0.5)
-      o += "<path d=\"M" + px(left) + ' ' + px(y) + " L" + px(left + pw) + ' ' + px(y) + "\"/>\n";
-  o += "</g>\n";
-
-  // The series, clipped to the plot area: error bars, then lines, then markers.
-  std::vector<Pt> occupied;  // pixels the data covers, for the legend's placement
   std::string markers;
   o += "<g clip-path=\"url(#" + id + ")\">\n";
   for (std::size_t si = 0; si < plot.series.size(); ++si) {
@@ -671,7 +635,16 @@ std::string render(const Plot& plot) {
   }
   o += "</g>\n" + markers;
 
-  // Frame, ticks and their labels.
+  return o;
+}
+
+// Frame, ticks and their labels, the axis titles, the plot title and the notes.
+std::string axes_svg(const Plot& plot, const Frame& f, const std::vector<std::string>& notes) {
+  const double left = f.left, top = f.top, pw = f.pw, ph = f.ph, H = plot.height;
+  const Scale &sx = f.sx, &sy = f.sy;
+  const Ticks &tx = f.tx, &ty = f.ty;
+  const std::vector<std::string> &lx = f.lx, &ly = f.ly;
+  std::string o;
   o += "<rect x=\"" + px(left) + "\" y=\"" + px(top) + "\" width=\"" + px(pw) + "\" height=\"" +
        px(ph) + "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
   std::string ticks;
@@ -707,56 +680,134 @@ std::string render(const Plot& plot) {
     o += text_element(left, H - 8 - 14.0 * (notes.size() - 1 - i), "start", notes[i],
                       "font-size=\"10\" fill=\"#555555\"");
 
-  // The legend, in the corner of the plot area that covers the fewest data pixels.
-  if (!plot.series.empty()) {
-    std::vector<std::string> labels;
-    double text_w = 0;
-    for (std::size_t i = 0; i < plot.series.size(); ++i) {
-      labels.push_back(plot.series[i].label.empty() ? "series " + std::to_string(i + 1)
-                                                    : plot.series[i].label);
-      text_w = std::max(text_w, text_width(labels.back(), kLegendFontSize));
-    }
-    const double row = 16, pad = 6, sample = 24;
-    const double bw = pad + sample + 6 + text_w + pad, bh = pad + row * labels.size() + pad - 2;
-    const double inset = 8;
-    const std::array<Pt, 4> corners = {Pt{left + pw - inset - bw, top + inset},
-                                       Pt{left + inset, top + inset},
-                                       Pt{left + pw - inset - bw, top + ph - inset - bh},
-                                       Pt{left + inset, top + ph - inset - bh}};
-    std::size_t best = 0, best_count = SIZE_MAX;
-    for (std::size_t c = 0; c < corners.size(); ++c) {
-      const Box b{corners[c].x - 3, corners[c].y - 3, corners[c].x + bw + 3, corners[c].y + bh + 3};
-      std::size_t count = 0;
-      for (const Pt& p : occupied) count += b.contains(p);
-      if (count < best_count) {
-        best = c;
-        best_count = count;
-      }
-    }
-    const Pt at = corners[best];
-    o += "<g class=\"legend\" font-size=\"" + fixed(kLegendFontSize, 0) + "\">\n";
-    o += "<rect x=\"" + px(at.x) + "\" y=\"" + px(at.y) + "\" width=\"" + px(bw) + "\" height=\"" +
-         px(bh) + "\" fill=\"#ffffff\" fill-opacity=\"0.85\" stroke=\"#999999\" stroke-width=\"0.8\"/>\n";
-    for (std::size_t i = 0; i < labels.size(); ++i) {
-      const Series& s = plot.series[i];
-      const std::size_t look = style_index(s, i);
-      const double yc = at.y + pad + row * i + row / 2 - 1;
-      const double x0 = at.x + pad, x1 = x0 + sample;
-      if (s.style == Series::points) {
-        o += "<g fill=\"" + std::string(kPalette[look % kPalette.size()]) + "\">" +
-             marker(static_cast<int>(look), {0.5 * (x0 + x1), yc}) + "</g>\n";
-      } else {
-        if (!s.y_err.empty())
-          o += "<path d=\"M" + px(0.5 * (x0 + x1)) + ' ' + px(yc - 5) + " L" +
-               px(0.5 * (x0 + x1)) + ' ' + px(yc + 5) + "\" fill=\"none\" stroke=\"" +
-               kPalette[look % kPalette.size()] + "\" stroke-width=\"1\"/>\n";
-        o += "<path d=\"M" + px(x0) + ' ' + px(yc) + " L" + px(x1) + ' ' + px(yc) + "\" " +
-             stroke_attrs(look, s.style == Series::steps ? 1.5 : 1.8, s.dashed) + "/>\n";
-      }
-      o += text_element(x1 + 6, yc + 4, "start", labels[i]);
-    }
-    o += "</g>\n";
+  return o;
+}
+
+// The legend, in the corner of the plot area that covers the fewest data pixels.
+std::string legend_svg(const Plot& plot, const Frame& f, const std::vector<Pt>& occupied) {
+  if (plot.series.empty()) return {};
+  const double left = f.left, top = f.top, pw = f.pw, ph = f.ph;
+  std::string o;
+  std::vector<std::string> labels;
+  double text_w = 0;
+  for (std::size_t i = 0; i < plot.series.size(); ++i) {
+    labels.push_back(plot.series[i].label.empty() ? "series " + std::to_string(i + 1)
+                                                  : plot.series[i].label);
+    text_w = std::max(text_w, text_width(labels.back(), kLegendFontSize));
   }
+  const double row = 16, pad = 6, sample = 24;
+  const double bw = pad + sample + 6 + text_w + pad, bh = pad + row * labels.size() + pad - 2;
+  const double inset = 8;
+  const std::array<Pt, 4> corners = {Pt{left + pw - inset - bw, top + inset},
+                                     Pt{left + inset, top + inset},
+                                     Pt{left + pw - inset - bw, top + ph - inset - bh},
+                                     Pt{left + inset, top + ph - inset - bh}};
+  std::size_t best = 0, best_count = SIZE_MAX;
+  for (std::size_t c = 0; c < corners.size(); ++c) {
+    const Box b{corners[c].x - 3, corners[c].y - 3, corners[c].x + bw + 3, corners[c].y + bh + 3};
+    std::size_t count = 0;
+    for (const Pt& p : occupied) count += b.contains(p);
+    if (count < best_count) {
+      best = c;
+      best_count = count;
+    }
+  }
+  const Pt at = corners[best];
+  o += "<g class=\"legend\" font-size=\"" + fixed(kLegendFontSize, 0) + "\">\n";
+  o += "<rect x=\"" + px(at.x) + "\" y=\"" + px(at.y) + "\" width=\"" + px(bw) + "\" height=\"" +
+       px(bh) + "\" fill=\"#ffffff\" fill-opacity=\"0.85\" stroke=\"#999999\" stroke-width=\"0.8\"/>\n";
+  for (std::size_t i = 0; i < labels.size(); ++i) {
+    const Series& s = plot.series[i];
+    const std::size_t look = style_index(s, i);
+    const double yc = at.y + pad + row * i + row / 2 - 1;
+    const double x0 = at.x + pad, x1 = x0 + sample;
+    if (s.style == Series::points) {
+      o += "<g fill=\"" + std::string(kPalette[look % kPalette.size()]) + "\">" +
+           marker(static_cast<int>(look), {0.5 * (x0 + x1), yc}) + "</g>\n";
+    } else {
+      if (!s.y_err.empty())
+        o += "<path d=\"M" + px(0.5 * (x0 + x1)) + ' ' + px(yc - 5) + " L" +
+             px(0.5 * (x0 + x1)) + ' ' + px(yc + 5) + "\" fill=\"none\" stroke=\"" +
+             kPalette[look % kPalette.size()] + "\" stroke-width=\"1\"/>\n";
+      o += "<path d=\"M" + px(x0) + ' ' + px(yc) + " L" + px(x1) + ' ' + px(yc) + "\" " +
+           stroke_attrs(look, s.style == Series::steps ? 1.5 : 1.8, s.dashed) + "/>\n";
+    }
+    o += text_element(x1 + 6, yc + 4, "start", labels[i]);
+  }
+  o += "</g>\n";
+  return o;
+}
+
+}  // namespace
+
+std::string render(const Plot& plot) {
+  if (plot.width < 200 || plot.height < 150 || plot.width > 20000 || plot.height > 20000)
+    throw std::invalid_argument("svg: the plot must be between 200 x 150 and 20000 x 20000 px");
+  for (std::size_t i = 0; i < plot.series.size(); ++i) check_series(plot.series[i], i);
+
+  const Extents e = data_extents(plot);
+  std::vector<std::string> notes;
+  auto note = [&](std::size_t count, const char* axis) {
+    if (count == 0) return;
+    notes.push_back("note: " + std::to_string(count) + (count == 1 ? " point" : " points") +
+                    " with " + axis + " \xE2\x89\xA4 0 not shown (log " + axis + " axis)");
+  };
+  note(e.hidden_x, "x");
+  note(e.hidden_y, "y");
+  notes.insert(notes.end(), plot.notes.begin(), plot.notes.end());
+  notes = wrap_notes(notes, plot.width);
+
+  // Layout: vertical margins first (they fix the y ticks), then the y labels fix the left margin.
+  const double W = plot.width, H = plot.height;
+  const double top = plot.title.empty() ? 14 : 36;
+  const double bottom = 6 + 17 + (plot.x.label.empty() && plot.x.unit.empty() ? 0 : 20) +
+                        14.0 * notes.size() + 8;
+  const double ph = H - top - bottom;
+  if (ph < 40) throw std::invalid_argument("svg: the plot is too short for its notes");
+  Ticks ty = axis_ticks(plot.y, e.ey, std::clamp(static_cast<int>(ph / 55), 3, 9), "y");
+  std::vector<std::string> ly = tick_labels(ty, plot.y.log);
+  double ly_width = 0;
+  for (const auto& l : ly) ly_width = std::max(ly_width, text_width(l, kFontSize));
+  const double left =
+      (plot.y.label.empty() && plot.y.unit.empty() ? 8 : 26) + ly_width + 6 + 6;
+  const double right = 22;
+  const double pw = W - left - right;
+  if (pw < 40) throw std::invalid_argument("svg: the plot is too narrow for its labels");
+  Ticks tx = axis_ticks(plot.x, e.ex, std::clamp(static_cast<int>(pw / 90), 3, 9), "x");
+  std::vector<std::string> lx = tick_labels(tx, plot.x.log);
+  const Scale sx{tx.lo, tx.hi, left, left + pw, plot.x.log};
+  const Scale sy{ty.lo, ty.hi, top + ph, top, plot.y.log};
+  const Frame f{left, top, pw, ph, std::move(tx), std::move(ty), std::move(lx), std::move(ly), sx, sy};
+  const std::string id = plot_id(plot);
+
+  std::string o;
+  o.reserve(16384);
+  o += "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
+  o += "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"" +
+       std::to_string(plot.width) + "\" height=\"" + std::to_string(plot.height) +
+       "\" viewBox=\"0 0 " + std::to_string(plot.width) + ' ' + std::to_string(plot.height) +
+       "\" font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" font-size=\"" +
+       fixed(kFontSize, 0) + "\">\n";
+  o += "<title>" + escape(plot.title.empty() ? "plot" : plot.title) + "</title>\n";
+  o += "<defs><clipPath id=\"" + id + "\"><rect x=\"" + px(left) + "\" y=\"" + px(top) +
+       "\" width=\"" + px(pw) + "\" height=\"" + px(ph) + "\"/></clipPath></defs>\n";
+  o += "<rect x=\"0\" y=\"0\" width=\"" + std::to_string(plot.width) + "\" height=\"" +
+       std::to_string(plot.height) + "\" fill=\"#ffffff\"/>\n";
+
+  // Grid at the major ticks.
+  o += "<g stroke=\"#e3e3e3\" stroke-width=\"1\">\n";
+  for (double v : f.tx.major)
+    if (const double x = sx(v); x > left + 0.5 && x < left + pw - 0.5)
+      o += "<path d=\"M" + px(x) + ' ' + px(top) + " L" + px(x) + ' ' + px(top + ph) + "\"/>\n";
+  for (double v : f.ty.major)
+    if (const double y = sy(v); y > top + 0.5 && y < top + ph - 0.5)
+      o += "<path d=\"M" + px(left) + ' ' + px(y) + " L" + px(left + pw) + ' ' + px(y) + "\"/>\n";
+  o += "</g>\n";
+
+  std::vector<Pt> occupied;  // pixels the data covers, for the legend's placement
+  o += series_svg(plot, f, id, occupied);
+  o += axes_svg(plot, f, notes);
+  o += legend_svg(plot, f, occupied);
   o += "</svg>\n";
   return o;
 }
