@@ -198,26 +198,150 @@ std::vector<std::string> parse_observables(std::string_view list) {
   return out;
 }
 
-Result analyze(const Packing& packing, const Options& options) {
-  const std::size_t n = packing.positions.size();
-  if (n == 0) throw InputError(0, "the file holds no grains");
-  const auto wants = [&](const char* name) {
-    return std::find(options.observe.begin(), options.observe.end(), name) != options.observe.end();
-  };
-  if (options.observe.empty()) throw InputError(0, "nothing to observe");
-  for (const char* between : {"displacements", "heterogeneity"})
-    if (wants(between))
-      throw InputError(0, std::string(between) + " are between frames: give a LAMMPS dump of several frames "
-                          "with --timestep all");
-  std::vector<std::string> notes = packing.notes;
+namespace {
 
-  const Diameter dia = diameter_of(packing, options);
-  const double d = dia.value;
-  const std::string d_source = dia.source;
-  const bool d_known = dia.known;
-  if (!d_known) notes.push_back("no diameter given: d = " + number(d) + " assumed (--diameter D)");
+// A packing made ready for the observables: mobile grains first, then frozen ones (the layout
+// normal_contacts() expects), x and y wrapped into the box, and the bulk chosen.
+struct Ready {
+  std::size_t n = 0, n_mobile = 0;
+  std::vector<Vec3> all;           // mobile first, then frozen; x and y wrapped
+  std::vector<std::size_t> order;  // all[k] is the input's grain order[k]
+  std::vector<int> bulk;           // indices into all
+  double d = 0, lx = 0, ly = 0, shorter = 0, z_lo = 0, z_hi = 0;
 
-  // The box.
+  std::vector<double> to_input_order(const std::vector<double>& v) const {
+    std::vector<double> out(n);
+    for (std::size_t k = 0; k < n; ++k) out[order[k]] = v[k];
+    return out;
+  }
+};
+
+void voronoi_report(const Ready& ready, const Options& options, std::vector<std::string>& notes,
+                    Result& result) {
+  const std::vector<Vec3>& all = ready.all;
+  const std::vector<int>& bulk = ready.bulk;
+  const std::size_t n = ready.n;
+  const double d = ready.d, lx = ready.lx, ly = ready.ly, z_lo = ready.z_lo, z_hi = ready.z_hi;
+  json& r = result.report;
+  observables::VoronoiOptions vo;
+  vo.margin_at_least = 1.0 * d;  // the library's floor (1 d), in this packing's length unit
+  const auto cells = observables::voronoi_cells(all, lx, ly, z_lo, z_hi, vo);
+  std::vector<double> bulk_v;
+  for (int k : bulk) bulk_v.push_back(cells.volumes[k]);
+  double sum = 0;
+  for (double v : cells.volumes) sum += v;
+  json j = {{"grains", bulk_v.size()},
+            {"generators", n},
+            {"sum_of_cells", sum},
+            {"box_volume", lx * ly * (z_hi - z_lo)},
+            {"tessellation",
+             {{"attempts", cells.attempts}, {"margin_xy", cells.margin_xy},
+              {"margin_z", cells.margin_z}, {"points", cells.points}}}};
+  if (bulk_v.size() >= 2) {
+    const auto st = observables::voronoi_stats(bulk_v, options.bins);
+    const double v_aste = kAsteVMin * d * d * d;
+    j["mean"] = st.mean;
+    j["sigma"] = st.sigma;
+    j["skewness"] = st.skewness;
+    j["v_min"] = st.v_min;
+    j["k"] = st.k;
+    j["k_moments"] = st.k_moments;
+    j["v_min_moments"] = st.v_min_moments;
+    j["k_aste"] = {{"v_min", v_aste},
+                   {"k", st.sigma > 0 ? (st.mean - v_aste) * (st.mean - v_aste) / (st.sigma * st.sigma)
+                                      : NAN}};
+    j["free_volume_mean"] = st.mean - std::numbers::pi * d * d * d / 6;
+    j["phi"] = std::numbers::pi * d * d * d / 6 / st.mean;  // the bulk's volume fraction
+    j["p_v"] = histogram_json(st.p_v);
+    j["collapsed"] = histogram_json(st.collapsed);
+  } else {
+    notes.push_back("voronoi: fewer than 2 bulk grains, no statistics");
+  }
+  r["voronoi"] = std::move(j);
+  result.columns.push_back("voronoi_volume");
+  result.values.push_back(ready.to_input_order(cells.volumes));
+}
+
+void gr_report(const Ready& ready, Result& result) {
+  const std::vector<Vec3>& all = ready.all;
+  const std::vector<int>& bulk = ready.bulk;
+  const double d = ready.d, lx = ready.lx, ly = ready.ly, shorter = ready.shorter;
+  const double z_lo = ready.z_lo, z_hi = ready.z_hi;
+  json& r = result.report;
+  const double r_max = std::min(4.0 * d, 0.5 * shorter);
+  const int bins = static_cast<int>(std::clamp(std::lround(r_max / (0.05 * d)), 20L, 2000L));
+  const auto g = observables::radial_distribution(all, bulk, lx, ly, z_lo, z_hi, r_max, bins);
+  r["gr"] = {{"r", g.r},
+             {"g", g.g},
+             {"edges", g.edges},
+             {"pairs", g.pairs},
+             {"r_max", r_max},
+             {"bins", bins},
+             {"bulk_grains", g.bulk_grains},
+             {"partners", g.partners},
+             {"density", g.density},
+             {"normalisation", "exact sphere-in-slab shells, partners: every grain in the box"}};
+}
+
+void forces_report(const Ready& ready, const Options& options, std::vector<std::string>& notes,
+                   Result& result) {
+  const std::vector<Vec3>& all = ready.all;
+  const std::vector<int>& bulk = ready.bulk;
+  const std::size_t n = ready.n, n_mobile = ready.n_mobile;
+  const double d = ready.d, lx = ready.lx, ly = ready.ly, shorter = ready.shorter;
+  json& r = result.report;
+  const double kn = options.stiffness.value_or(engine::ContactSpec{}.normal_stiffness);
+  if (!(kn > 0 && std::isfinite(kn))) throw InputError(0, "--stiffness must be positive");
+  if (!options.stiffness)
+    notes.push_back("forces: k_n = " + number(kn) + " assumed (the scene's; --stiffness KN)");
+  if (shorter < 2 * d)
+    throw InputError(0, "forces: the base side " + number(shorter) + " is less than 2 diameters (d = " +
+                            number(d) + "): a pair could touch through two images");
+  const auto contacts = observables::normal_contacts(all, static_cast<int>(n_mobile), lx, ly, d, kn);
+  const double lo = options.slab ? options.slab->first : -INFINITY;
+  const double hi = options.slab ? options.slab->second : INFINITY;
+  const auto fd = observables::forces_in_slab(contacts, lo, hi, options.bins);
+  const std::vector<double> c = observables::compression(contacts, n);
+  std::vector<double> z(n, 0.0);
+  double max_overlap = 0;
+  for (const auto& k : contacts) {
+    z[k.i] += 1;
+    z[k.j] += 1;
+    max_overlap = std::max(max_overlap, k.overlap);
+  }
+  std::vector<double> bulk_c, bulk_z;
+  std::size_t rattlers = 0;
+  for (int k : bulk) {
+    bulk_c.push_back(c[k]);
+    bulk_z.push_back(z[k]);
+    rattlers += z[k] == 0;
+  }
+  const Moments mc = moments(bulk_c), mz = moments(bulk_z);
+  json j = {{"stiffness", kn},
+            {"diameter", d},
+            {"contacts", contacts.size()},
+            {"max_overlap", max_overlap},
+            {"slab", options.slab ? json{{"z_lo", lo}, {"z_hi", hi}} : json("whole box")},
+            {"in_slab", fd.contacts},
+            {"mean_force", fd.mean_force},
+            {"p", histogram_json(fd.p)},
+            {"compression",
+             {{"grains", bulk_c.size()}, {"mean", mc.mean}, {"sigma", mc.sigma}, {"min", mc.min},
+              {"max", mc.max},
+              {"histogram", bulk_c.empty() ? json(nullptr)
+                                           : histogram_json(observables::histogram(bulk_c, options.bins))}}},
+            {"coordination", {{"mean", mz.mean}, {"rattlers", rattlers}}}};
+  if (contacts.empty()) notes.push_back("forces: no two grains closer than d = " + number(d));
+  r["forces"] = std::move(j);
+  result.columns.push_back("compression");
+  result.values.push_back(ready.to_input_order(c));
+  result.columns.push_back("coordination");
+  result.values.push_back(ready.to_input_order(z));
+}
+
+// The box: --box, else the file's; the walls from --walls (or at the pack, as the service places
+// them). `z_source` says where the walls came from when not from the box.
+Box box_of(const Packing& packing, const Options& options, double d, std::string& z_source) {
   if (!options.box && !packing.lattice)
     throw InputError(0, "no box: " + std::string(packing.format == "extxyz"        ? "the header has no Lattice=, "
                                                  : packing.format == "lammps-dump" ? "the dump has no ITEM: BOX BOUNDS, "
@@ -225,7 +349,6 @@ Result analyze(const Packing& packing, const Options& options) {
                                                                                    : "plain files carry none, ") +
                             "pass --box XMIN XMAX YMIN YMAX ZMIN ZMAX");
   Box box = options.box ? *options.box : *packing.lattice;
-  std::string z_source;  // where the walls come from, when not from the box
   if (options.walls && options.walls->pack) {
     // As the service places them: at the lowest grain's bottom and a radius above the highest
     // grain's top.
@@ -247,6 +370,46 @@ Result analyze(const Packing& packing, const Options& options) {
     if (!(std::isfinite(lo) && std::isfinite(hi) && lo < hi))
       throw InputError(0, std::string("the box is empty in ") + axis + ": [" + number(lo) + ", " +
                               number(hi) + "]");
+  return box;
+}
+
+// An observable refusing this packing is a problem with the input, not with the arguments.
+template <class F>
+void guarded(const char* name, F&& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    // The library's messages may already start with the observable's name.
+    std::string what = e.what();
+    const std::string prefix = std::string(name) + ": ";
+    if (what.rfind(prefix, 0) == 0) what.erase(0, prefix.size());
+    throw InputError(0, prefix + what);
+  }
+}
+
+}  // namespace
+
+Result analyze(const Packing& packing, const Options& options) {
+  const std::size_t n = packing.positions.size();
+  if (n == 0) throw InputError(0, "the file holds no grains");
+  const auto wants = [&](const char* name) {
+    return std::find(options.observe.begin(), options.observe.end(), name) != options.observe.end();
+  };
+  if (options.observe.empty()) throw InputError(0, "nothing to observe");
+  for (const char* between : {"displacements", "heterogeneity"})
+    if (wants(between))
+      throw InputError(0, std::string(between) + " are between frames: give a LAMMPS dump of several frames "
+                          "with --timestep all");
+  std::vector<std::string> notes = packing.notes;
+
+  const Diameter dia = diameter_of(packing, options);
+  const double d = dia.value;
+  const std::string d_source = dia.source;
+  const bool d_known = dia.known;
+  if (!d_known) notes.push_back("no diameter given: d = " + number(d) + " assumed (--diameter D)");
+
+  std::string z_source;  // where the walls come from, when not from the box
+  const Box box = box_of(packing, options, d, z_source);
   // The base: periods lx and ly (a rectangle; a square one is the case lx = ly).
   const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo;
   const double shorter = std::min(lx, ly), z_lo = box.z_lo, z_hi = box.z_hi;
@@ -343,129 +506,21 @@ Result analyze(const Packing& packing, const Options& options) {
   if (options.slab) r["bulk"]["slab"] = {{"z_lo", options.slab->first}, {"z_hi", options.slab->second}};
   r["observe"] = options.observe;
 
-  auto to_input_order = [&](const std::vector<double>& v) {
-    std::vector<double> out(n);
-    for (std::size_t k = 0; k < n; ++k) out[order[k]] = v[k];
-    return out;
-  };
-  // An observable refusing this packing is a problem with the input, not with the arguments.
-  auto guarded = [&](const char* name, auto&& f) {
-    try {
-      f();
-    } catch (const std::invalid_argument& e) {
-      // The library's messages may already start with the observable's name.
-      std::string what = e.what();
-      const std::string prefix = std::string(name) + ": ";
-      if (what.rfind(prefix, 0) == 0) what.erase(0, prefix.size());
-      throw InputError(0, prefix + what);
-    }
-  };
-
-  if (wants("voronoi")) guarded("voronoi", [&] {
-    observables::VoronoiOptions vo;
-    vo.margin_at_least = 1.0 * d;  // the library's floor (1 d), in this packing's length unit
-    const auto cells = observables::voronoi_cells(all, lx, ly, z_lo, z_hi, vo);
-    std::vector<double> bulk_v;
-    for (int k : bulk) bulk_v.push_back(cells.volumes[k]);
-    double sum = 0;
-    for (double v : cells.volumes) sum += v;
-    json j = {{"grains", bulk_v.size()},
-              {"generators", n},
-              {"sum_of_cells", sum},
-              {"box_volume", lx * ly * (z_hi - z_lo)},
-              {"tessellation",
-               {{"attempts", cells.attempts}, {"margin_xy", cells.margin_xy},
-                {"margin_z", cells.margin_z}, {"points", cells.points}}}};
-    if (bulk_v.size() >= 2) {
-      const auto st = observables::voronoi_stats(bulk_v, options.bins);
-      const double v_aste = kAsteVMin * d * d * d;
-      j["mean"] = st.mean;
-      j["sigma"] = st.sigma;
-      j["skewness"] = st.skewness;
-      j["v_min"] = st.v_min;
-      j["k"] = st.k;
-      j["k_moments"] = st.k_moments;
-      j["v_min_moments"] = st.v_min_moments;
-      j["k_aste"] = {{"v_min", v_aste},
-                     {"k", st.sigma > 0 ? (st.mean - v_aste) * (st.mean - v_aste) / (st.sigma * st.sigma)
-                                        : NAN}};
-      j["free_volume_mean"] = st.mean - std::numbers::pi * d * d * d / 6;
-      j["phi"] = std::numbers::pi * d * d * d / 6 / st.mean;  // the bulk's volume fraction
-      j["p_v"] = histogram_json(st.p_v);
-      j["collapsed"] = histogram_json(st.collapsed);
-    } else {
-      notes.push_back("voronoi: fewer than 2 bulk grains, no statistics");
-    }
-    r["voronoi"] = std::move(j);
-    result.columns.push_back("voronoi_volume");
-    result.values.push_back(to_input_order(cells.volumes));
-  });
-
-  if (wants("gr")) guarded("gr", [&] {
-    const double r_max = std::min(4.0 * d, 0.5 * shorter);
-    const int bins = static_cast<int>(std::clamp(std::lround(r_max / (0.05 * d)), 20L, 2000L));
-    const auto g = observables::radial_distribution(all, bulk, lx, ly, z_lo, z_hi, r_max, bins);
-    r["gr"] = {{"r", g.r},
-               {"g", g.g},
-               {"edges", g.edges},
-               {"pairs", g.pairs},
-               {"r_max", r_max},
-               {"bins", bins},
-               {"bulk_grains", g.bulk_grains},
-               {"partners", g.partners},
-               {"density", g.density},
-               {"normalisation", "exact sphere-in-slab shells, partners: every grain in the box"}};
-  });
-
-  if (wants("forces")) guarded("forces", [&] {
-    const double kn = options.stiffness.value_or(engine::ContactSpec{}.normal_stiffness);
-    if (!(kn > 0 && std::isfinite(kn))) throw InputError(0, "--stiffness must be positive");
-    if (!options.stiffness)
-      notes.push_back("forces: k_n = " + number(kn) + " assumed (the scene's; --stiffness KN)");
-    if (shorter < 2 * d)
-      throw InputError(0, "forces: the base side " + number(shorter) + " is less than 2 diameters (d = " +
-                              number(d) + "): a pair could touch through two images");
-    const auto contacts = observables::normal_contacts(all, static_cast<int>(n_mobile), lx, ly, d, kn);
-    const double lo = options.slab ? options.slab->first : -INFINITY;
-    const double hi = options.slab ? options.slab->second : INFINITY;
-    const auto fd = observables::forces_in_slab(contacts, lo, hi, options.bins);
-    const std::vector<double> c = observables::compression(contacts, n);
-    std::vector<double> z(n, 0.0);
-    double max_overlap = 0;
-    for (const auto& k : contacts) {
-      z[k.i] += 1;
-      z[k.j] += 1;
-      max_overlap = std::max(max_overlap, k.overlap);
-    }
-    std::vector<double> bulk_c, bulk_z;
-    std::size_t rattlers = 0;
-    for (int k : bulk) {
-      bulk_c.push_back(c[k]);
-      bulk_z.push_back(z[k]);
-      rattlers += z[k] == 0;
-    }
-    const Moments mc = moments(bulk_c), mz = moments(bulk_z);
-    json j = {{"stiffness", kn},
-              {"diameter", d},
-              {"contacts", contacts.size()},
-              {"max_overlap", max_overlap},
-              {"slab", options.slab ? json{{"z_lo", lo}, {"z_hi", hi}} : json("whole box")},
-              {"in_slab", fd.contacts},
-              {"mean_force", fd.mean_force},
-              {"p", histogram_json(fd.p)},
-              {"compression",
-               {{"grains", bulk_c.size()}, {"mean", mc.mean}, {"sigma", mc.sigma}, {"min", mc.min},
-                {"max", mc.max},
-                {"histogram", bulk_c.empty() ? json(nullptr)
-                                             : histogram_json(observables::histogram(bulk_c, options.bins))}}},
-              {"coordination", {{"mean", mz.mean}, {"rattlers", rattlers}}}};
-    if (contacts.empty()) notes.push_back("forces: no two grains closer than d = " + number(d));
-    r["forces"] = std::move(j);
-    result.columns.push_back("compression");
-    result.values.push_back(to_input_order(c));
-    result.columns.push_back("coordination");
-    result.values.push_back(to_input_order(z));
-  });
+  Ready g;
+  g.n = n;
+  g.n_mobile = n_mobile;
+  g.all = std::move(all);
+  g.order = std::move(order);
+  g.bulk = std::move(bulk);
+  g.d = d;
+  g.lx = lx;
+  g.ly = ly;
+  g.shorter = shorter;
+  g.z_lo = z_lo;
+  g.z_hi = z_hi;
+  if (wants("voronoi")) guarded("voronoi", [&] { voronoi_report(g, options, notes, result); });
+  if (wants("gr")) guarded("gr", [&] { gr_report(g, result); });
+  if (wants("forces")) guarded("forces", [&] { forces_report(g, options, notes, result); });
 
   r["notes"] = notes;
   return result;

@@ -51,6 +51,62 @@ void print_errors(const api::SceneErrors& e, const std::string& path) {
               << '\n';
 }
 
+void print_plan(std::int64_t job, const std::string& db, const engine::Scene& scene,
+                const engine::Model& md, int taps, const json& prediction) {
+  std::cerr << "job " << job << " in " << db << ": " << scene.grains.count << " grains, "
+            << scene.realizations << " realization(s), " << taps << " tap(s); dt = " << md.dt
+            << " s (t_c / " << 1.0 / scene.integrator.dt_fraction << "), e against the floor "
+            << md.restitution_frozen << '\n';
+  if (prediction["wall_seconds_per_tap"].is_number())
+    std::cerr << "job " << job << ": predicted " << prediction["steps_per_tap"].get<std::int64_t>()
+              << " steps and " << format_duration(prediction["wall_seconds_per_tap"].get<double>())
+              << " per tap, " << format_duration(prediction["elapsed_seconds"].get<double>())
+              << " in all (settling: " << prediction["settle_basis"]["kind"].get<std::string>()
+              << ", throughput: " << prediction["throughput_basis"]["kind"].get<std::string>()
+              << ")\n";
+}
+
+// One progress line per record, the observables that threw, and a warning for large overlaps.
+void print_tap(std::int64_t job, int r, int taps, const TapResult& t, double eta) {
+  const engine::TapRecord& rec = t.record;
+  char line[320];
+  std::snprintf(line, sizeof line,
+                "[job %lld r%d] %s %d/%d  phi=%.5f  settle %.4f s (%lld steps)  "
+                "overlap %.2e d  wall %.2f s  ETA %s\n",
+                static_cast<long long>(job), r, rec.tap == 0 ? "prepared" : "tap", rec.tap, taps,
+                rec.phi, rec.settle_time, static_cast<long long>(rec.settle_steps),
+                rec.max_overlap, rec.wall_seconds, format_duration(eta).c_str());
+  std::cerr << line;
+  for (const std::string& e : t.observable_errors)
+    std::cerr << "[job " << job << " r" << r << "] tap " << rec.tap << ": " << e << '\n';
+  // Linear contacts are only meaningful for small overlaps (PHYSICS.md §2).
+  if (rec.max_overlap > 0.02)
+    std::cerr << "[job " << job << " r" << r << "] warning: largest overlap " << rec.max_overlap
+              << " d exceeds 2% of d; raise contact.normal_stiffness or lower the impact speeds\n";
+}
+
+// What taplab run prints on stdout when the job is done.
+json summary_json(std::int64_t job, const std::string& db,
+                  const std::vector<std::vector<double>>& phis, const engine::Realization* first,
+                  std::int64_t total_steps, std::int64_t total_particle_steps, double wall) {
+  json summary;
+  summary["job"] = job;
+  summary["status"] = "done";
+  summary["db"] = db;
+  json reals = json::array();
+  for (int r = 0; r < static_cast<int>(phis.size()); ++r) reals.push_back({{"realization", r}, {"phi", phis[r]}});
+  summary["realizations"] = reals;
+  if (first) {
+    const auto phi = first->simulation().bulk_phi();
+    summary["slab"] = {phi.slab_lo, phi.slab_hi};
+  }
+  summary["cost"] = {{"steps", total_steps},
+                     {"particle_steps", total_particle_steps},
+                     {"wall_seconds", wall},
+                     {"particle_steps_per_second", wall > 0 ? total_particle_steps / wall : 0.0}};
+  return summary;
+}
+
 }  // namespace
 
 int validate_command(const std::string& scene_path) {
@@ -114,16 +170,7 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                                           scene.realizations, taps, scene.grains.count,
                                           prediction.dump()});
   db.mark_running(job);
-  std::cerr << "job " << job << " in " << opt.db << ": " << scene.grains.count << " grains, "
-            << scene.realizations << " realization(s), " << taps << " tap(s); dt = " << md.dt
-            << " s (t_c / " << 1.0 / scene.integrator.dt_fraction << "), e against the floor "
-            << md.restitution_frozen << '\n';
-  if (prediction["wall_seconds_per_tap"].is_number())
-    std::cerr << "job " << job << ": predicted " << prediction["steps_per_tap"].get<std::int64_t>()
-              << " steps and " << format_duration(prediction["wall_seconds_per_tap"].get<double>())
-              << " per tap, " << format_duration(prediction["elapsed_seconds"].get<double>())
-              << " in all (settling: " << prediction["settle_basis"]["kind"].get<std::string>()
-              << ", throughput: " << prediction["throughput_basis"]["kind"].get<std::string>() << ")\n";
+  print_plan(job, opt.db, scene, md, taps, prediction);
 
   std::mutex mu;  // guards db, stderr and the shared tallies below
   std::atomic<int> next_realization{0};
@@ -161,22 +208,7 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           ++taps_done;
           const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
           const double eta = wall / taps_done * (taps_total - taps_done);
-          char line[320];
-          std::snprintf(line, sizeof line,
-                        "[job %lld r%d] %s %d/%d  phi=%.5f  settle %.4f s (%lld steps)  "
-                        "overlap %.2e d  wall %.2f s  ETA %s\n",
-                        static_cast<long long>(job), r, rec.tap == 0 ? "prepared" : "tap",
-                        rec.tap, taps, rec.phi, rec.settle_time,
-                        static_cast<long long>(rec.settle_steps), rec.max_overlap,
-                        rec.wall_seconds, format_duration(eta).c_str());
-          std::cerr << line;
-          for (const std::string& e : t.observable_errors)
-            std::cerr << "[job " << job << " r" << r << "] tap " << rec.tap << ": " << e << '\n';
-          // Linear contacts are only meaningful for small overlaps (PHYSICS.md §2).
-          if (rec.max_overlap > 0.02)
-            std::cerr << "[job " << job << " r" << r << "] warning: largest overlap "
-                      << rec.max_overlap << " d exceeds 2% of d; raise contact.normal_stiffness "
-                      << "or lower the impact speeds\n";
+          print_tap(job, r, taps, t, eta);
           if (tap_protocol && rec.tap == 0 && r == 0) {
             const double a = real->simulation().mean_drag_coefficient();
             if (a > 0)
@@ -223,21 +255,8 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
     if (!out) std::cerr << "cannot write " << *opt.dump << '\n';
   }
 
-  json summary;
-  summary["job"] = job;
-  summary["status"] = "done";
-  summary["db"] = opt.db;
-  json reals = json::array();
-  for (int r = 0; r < scene.realizations; ++r) reals.push_back({{"realization", r}, {"phi", phis[r]}});
-  summary["realizations"] = reals;
-  if (first) {
-    const auto phi = first->simulation().bulk_phi();
-    summary["slab"] = {phi.slab_lo, phi.slab_hi};
-  }
-  summary["cost"] = {{"steps", total_steps},
-                     {"particle_steps", total_particle_steps},
-                     {"wall_seconds", wall},
-                     {"particle_steps_per_second", wall > 0 ? total_particle_steps / wall : 0.0}};
+  const json summary =
+      summary_json(job, opt.db, phis, first.get(), total_steps, total_particle_steps, wall);
   std::cout << summary.dump(2) << std::endl;
   std::cerr << "job " << job << " done in " << format_duration(wall) << " ("
             << total_particle_steps / std::max(wall, 1e-9) << " particle-steps/s)\n";
