@@ -543,6 +543,161 @@ void append_per_grain_rows(std::string& out, const Packing& p, const Result& res
 
 }  // namespace
 
+namespace {
+
+std::string name_of_frame(const std::vector<Packing>& frames, std::size_t f) {
+  return (frames[f].format == "lammps-dump" ? "the frame at timestep " : "frame ") +
+         std::to_string(frames[f].timestep.value_or(static_cast<long long>(f)));
+}
+
+// The grains followed across frames: row[f][i] is grain i's row in frame f. By the dump's id
+// column (the grains in every frame, ranked by id, so that the rows' order in the file changes
+// nothing; `partial` counts the ids left out), or by row in an XYZ trajectory, which has no ids.
+struct Matching {
+  std::size_t n = 0;
+  std::size_t partial = 0;
+  std::vector<std::vector<std::size_t>> row;
+};
+Matching match_grains(const std::vector<Packing>& frames) {
+  const auto frame_name = [&](std::size_t f) { return name_of_frame(frames, f); };
+  const Packing& first = frames.front();
+  Matching m;
+  std::size_t& n = m.n;
+  std::size_t& partial = m.partial;
+  std::vector<std::vector<std::size_t>>& row = m.row;
+  n = first.positions.size();
+  row.resize(frames.size());
+  if (first.id.empty() && first.format != "lammps-dump") {
+    // An XYZ trajectory has no ids: its rows keep their grains (as ASE and OVITO write them).
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      if (frames[f].positions.size() != n)
+        throw InputError(0, frame_name(f) + " has " + std::to_string(frames[f].positions.size()) +
+                                " grains, the first " + std::to_string(n) +
+                                ": an XYZ trajectory's grains are matched by row, so every frame needs the same "
+                                "grains (a LAMMPS dump with an id column can differ)");
+      row[f].resize(n);
+      std::iota(row[f].begin(), row[f].end(), std::size_t{0});
+    }
+  } else {
+    std::vector<std::map<long long, std::size_t>> rows_of(frames.size());  // id -> row, per frame
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      const Packing& p = frames[f];
+      if (p.id.size() != p.positions.size())
+        throw InputError(0, f == 0 ? "displacements match grains by the dump's id column (a dump's rows come in "
+                                     "any order); ITEM: ATOMS has none"
+                                   : frame_name(f) + " has no id column");
+      for (std::size_t k = 0; k < p.id.size(); ++k)
+        if (!rows_of[f].emplace(p.id[k], k).second)
+          throw InputError(p.line[k], "id " + std::to_string(p.id[k]) + " appears twice in " + frame_name(f));
+    }
+    std::vector<long long> common;  // in increasing id
+    std::set<long long> seen;
+    for (const auto& ids : rows_of)
+      for (const auto& [id, k] : ids) seen.insert(id);
+    for (const auto& [id, k] : rows_of.front())
+      if (std::all_of(rows_of.begin(), rows_of.end(), [&](const auto& ids) { return ids.count(id) > 0; }))
+        common.push_back(id);
+    n = common.size();
+    partial = seen.size() - n;
+    if (n == 0) throw InputError(0, "no id is in every frame: no grain to follow");
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      row[f].resize(n);
+      for (std::size_t i = 0; i < n; ++i) row[f][i] = rows_of[f].at(common[i]);
+    }
+  }
+  return m;
+}
+
+// Unwrapped positions in units of d, per frame, grain i in the first frame's order: by the dump's
+// image flags when every frame has them, else the nearest image of the frame before. `base` gets
+// each frame's periods [d].
+std::vector<std::vector<Vec3>> unwrapped(const std::vector<Packing>& frames, const Matching& m,
+                                         double d, bool images, const Options& options,
+                                         std::vector<std::pair<double, double>>& base) {
+  const auto frame_name = [&](std::size_t f) { return name_of_frame(frames, f); };
+  const std::size_t n = m.n;
+  const auto& row = m.row;
+  std::vector<std::vector<Vec3>> u(frames.size(), std::vector<Vec3>(n));
+  base.assign(frames.size(), {});
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    const Packing& p = frames[f];
+    if (!options.box && !p.lattice) throw InputError(0, frame_name(f) + " has no box: pass --box");
+    const Box box = options.box ? *options.box : *p.lattice;
+    const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo, lz = box.z_hi - box.z_lo;
+    base[f] = {lx / d, ly / d};
+    if (!(lx > 0 && ly > 0 && std::isfinite(lx) && std::isfinite(ly)))
+      throw InputError(0, frame_name(f) + ": the box is empty or not finite in x or y");
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t k = row[f][i];
+      Vec3 x = p.positions[k];
+      if (images) {
+        x.x += p.image[k][0] * lx;
+        x.y += p.image[k][1] * ly;
+        x.z += p.image[k][2] * lz;
+      } else if (f > 0) {  // the nearest image of the grain's position in the frame before
+        const Vec3& prev = u[f - 1][i];
+        x.x -= lx * std::round((x.x - prev.x * d) / lx);
+        x.y -= ly * std::round((x.y - prev.y * d) / ly);
+      }
+      u[f][i] = x * (1.0 / d);
+    }
+  }
+  return u;
+}
+
+// xi_p at each of the service's fractions, from the grains' positions at the later frame
+// (wrapped by PeriodicNeighbors) and the magnitudes of their displacements since the frame before,
+// as the service takes a tap's.
+json xi_json(const std::vector<Vec3>& u_f, const std::vector<Vec3>& delta,
+             const std::vector<int>& grains, const engine::HeterogeneityObserve& xi_spec,
+             std::pair<double, double> base, const std::string& frame) {
+  std::vector<Vec3> pos;
+  std::vector<double> mag;
+  for (int i : grains) {
+    pos.push_back(u_f[static_cast<std::size_t>(i)]);
+    mag.push_back(engine::norm(delta[static_cast<std::size_t>(i)]));
+  }
+  json xs = json::array();
+  for (double frac : xi_spec.fractions) {
+    observables::Heterogeneity h;
+    try {
+      h = observables::heterogeneity(pos, mag, frac, xi_spec.cutoff, base.first, base.second);
+    } catch (const std::invalid_argument& e) {  // a base narrower than twice the cutoff
+      throw InputError(0, frame + ": heterogeneity: " + e.what());
+    }
+    xs.push_back({{"p", frac}, {"n", h.n}, {"n_p", h.n_p}, {"s_p", h.s_p}, {"s_total", h.s_total},
+                  {"s_random", h.s_random}, {"xi", std::isfinite(h.xi) ? json(h.xi) : json(nullptr)}});
+  }
+  return xs;
+}
+
+// Since the first frame: the total displacement's alpha_2 and the mean square displacement.
+json since_first_json(const std::vector<Packing>& frames, const std::vector<std::vector<Vec3>>& u,
+                      const std::vector<int>& bulk0) {
+  json since = json::array();
+  for (std::size_t f = 1; f < frames.size(); ++f) {
+    json e{{"timestep", frames[f].timestep.value_or(-1)}, {"grains", bulk0.size()}};
+    if (bulk0.size() >= 2) {
+      const observables::DisplacementKurtosis k = observables::displacement_kurtosis(u[0], u[f], bulk0);
+      double h2 = 0, z2 = 0;
+      for (int i : bulk0) {
+        const Vec3 t = u[f][static_cast<std::size_t>(i)] - u[0][static_cast<std::size_t>(i)];
+        h2 += t.x * t.x + t.y * t.y;
+        z2 += t.z * t.z;
+      }
+      const double m = static_cast<double>(bulk0.size());
+      e["alpha2"] = {{"h", k.h}, {"z", k.z}};
+      e["msd"] = (h2 + z2) / m;
+      e["msd_h"] = h2 / m;
+      e["msd_z"] = z2 / m;
+    }
+    since.push_back(std::move(e));
+  }
+  return since;
+}
+
+}  // namespace
+
 json analyze_series(const std::vector<Packing>& frames, const Options& options, std::ostream* per_grain) {
   if (frames.empty()) throw InputError(0, "the dump holds no frames");
   const auto asked = [&](const char* name) {
@@ -551,10 +706,7 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options, 
   const bool displacements = asked("displacements"), heterogeneity = asked("heterogeneity");
   Options per_frame = options;
   std::erase_if(per_frame.observe, [](const std::string& o) { return o == "displacements" || o == "heterogeneity"; });
-  const auto frame_name = [&](std::size_t f) {
-    return (frames[f].format == "lammps-dump" ? "the frame at timestep " : "frame ") +
-           std::to_string(frames[f].timestep.value_or(static_cast<long long>(f)));
-  };
+  const auto frame_name = [&](std::size_t f) { return name_of_frame(frames, f); };
   json out;
   out["input"] = {{"format", frames.front().format}, {"frames", frames.size()}};
   json& reports = out["frames"] = json::array();
@@ -610,78 +762,16 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options, 
   if (frames.size() < 2)
     throw InputError(0, std::string(displacements ? "displacements" : "heterogeneity") +
                             " need two frames or more; the dump has one");
-  std::size_t n = first.positions.size();
-  std::size_t partial = 0;  // grains (ids) in some frames only, left out
-  std::vector<std::vector<std::size_t>> row(frames.size());  // row[f][i]: grain i's row in frame f
-  if (first.id.empty() && first.format != "lammps-dump") {
-    // An XYZ trajectory has no ids: its rows keep their grains (as ASE and OVITO write them).
-    for (std::size_t f = 0; f < frames.size(); ++f) {
-      if (frames[f].positions.size() != n)
-        throw InputError(0, frame_name(f) + " has " + std::to_string(frames[f].positions.size()) +
-                                " grains, the first " + std::to_string(n) +
-                                ": an XYZ trajectory's grains are matched by row, so every frame needs the same "
-                                "grains (a LAMMPS dump with an id column can differ)");
-      row[f].resize(n);
-      std::iota(row[f].begin(), row[f].end(), std::size_t{0});
-    }
-  } else {
-    std::vector<std::map<long long, std::size_t>> rows_of(frames.size());  // id -> row, per frame
-    for (std::size_t f = 0; f < frames.size(); ++f) {
-      const Packing& p = frames[f];
-      if (p.id.size() != p.positions.size())
-        throw InputError(0, f == 0 ? "displacements match grains by the dump's id column (a dump's rows come in "
-                                     "any order); ITEM: ATOMS has none"
-                                   : frame_name(f) + " has no id column");
-      for (std::size_t k = 0; k < p.id.size(); ++k)
-        if (!rows_of[f].emplace(p.id[k], k).second)
-          throw InputError(p.line[k], "id " + std::to_string(p.id[k]) + " appears twice in " + frame_name(f));
-    }
-    std::vector<long long> common;  // in increasing id
-    std::set<long long> seen;
-    for (const auto& ids : rows_of)
-      for (const auto& [id, k] : ids) seen.insert(id);
-    for (const auto& [id, k] : rows_of.front())
-      if (std::all_of(rows_of.begin(), rows_of.end(), [&](const auto& ids) { return ids.count(id) > 0; }))
-        common.push_back(id);
-    n = common.size();
-    partial = seen.size() - n;
-    if (n == 0) throw InputError(0, "no id is in every frame: no grain to follow");
-    for (std::size_t f = 0; f < frames.size(); ++f) {
-      row[f].resize(n);
-      for (std::size_t i = 0; i < n; ++i) row[f][i] = rows_of[f].at(common[i]);
-    }
-  }
+  const Matching matching = match_grains(frames);
+  const std::size_t n = matching.n, partial = matching.partial;
+  const auto& row = matching.row;
   const Diameter dia = diameter_of(first, options);
   const double d = dia.value;
   const std::vector<bool> frozen = frozen_of(first, options);
   const bool images = std::all_of(frames.begin(), frames.end(),
                                   [&](const Packing& p) { return p.image.size() == p.positions.size(); });
-  // Unwrapped positions in units of d, per frame, grain i in the first frame's order.
-  std::vector<std::vector<Vec3>> u(frames.size(), std::vector<Vec3>(n));
-  std::vector<std::pair<double, double>> base(frames.size());  // each frame's periods [d]
-  for (std::size_t f = 0; f < frames.size(); ++f) {
-    const Packing& p = frames[f];
-    if (!options.box && !p.lattice) throw InputError(0, frame_name(f) + " has no box: pass --box");
-    const Box box = options.box ? *options.box : *p.lattice;
-    const double lx = box.x_hi - box.x_lo, ly = box.y_hi - box.y_lo, lz = box.z_hi - box.z_lo;
-    base[f] = {lx / d, ly / d};
-    if (!(lx > 0 && ly > 0 && std::isfinite(lx) && std::isfinite(ly)))
-      throw InputError(0, frame_name(f) + ": the box is empty or not finite in x or y");
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t k = row[f][i];
-      Vec3 x = p.positions[k];
-      if (images) {
-        x.x += p.image[k][0] * lx;
-        x.y += p.image[k][1] * ly;
-        x.z += p.image[k][2] * lz;
-      } else if (f > 0) {  // the nearest image of the grain's position in the frame before
-        const Vec3& prev = u[f - 1][i];
-        x.x -= lx * std::round((x.x - prev.x * d) / lx);
-        x.y -= ly * std::round((x.y - prev.y * d) / ly);
-      }
-      u[f][i] = x * (1.0 / d);
-    }
-  }
+  std::vector<std::pair<double, double>> base;  // each frame's periods [d]
+  const std::vector<std::vector<Vec3>> u = unwrapped(frames, matching, d, images, options, base);
   // The bulk at a frame: mobile grains, within the slab when one is given.
   const auto bulk_at = [&](std::size_t f) {
     std::vector<int> b;
@@ -723,23 +813,7 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options, 
     if (heterogeneity && grains.size() >= 2) {
       // xi_p from the grains' positions at the later frame (wrapped by PeriodicNeighbors) and
       // the magnitudes of their displacements since the frame before, as the service takes a tap's.
-      std::vector<Vec3> pos;
-      std::vector<double> mag;
-      for (int i : grains) {
-        pos.push_back(u[f][static_cast<std::size_t>(i)]);
-        mag.push_back(engine::norm(delta[static_cast<std::size_t>(i)]));
-      }
-      json xs = json::array();
-      for (double frac : xi_spec.fractions) {
-        observables::Heterogeneity h;
-        try {
-          h = observables::heterogeneity(pos, mag, frac, xi_spec.cutoff, base[f].first, base[f].second);
-        } catch (const std::invalid_argument& e) {  // a base narrower than twice the cutoff
-          throw InputError(0, frame_name(f) + ": heterogeneity: " + e.what());
-        }
-        xs.push_back({{"p", frac}, {"n", h.n}, {"n_p", h.n_p}, {"s_p", h.s_p}, {"s_total", h.s_total},
-                      {"s_random", h.s_random}, {"xi", std::isfinite(h.xi) ? json(h.xi) : json(nullptr)}});
-      }
+      json xs = xi_json(u[f], delta, grains, xi_spec, base[f], frame_name(f));
       st["xi"] = std::move(xs);
     }
     if (!displacements) {
@@ -776,26 +850,7 @@ json analyze_series(const std::vector<Packing>& frames, const Options& options, 
   series["mean_dz"] = json::array({nullptr});  // per frame: since the frame before (none for the first)
   for (const json& st : steps) series["mean_dz"].push_back(st.value("mean_dz", json(nullptr)));
   // Since the first frame: the total displacement's alpha_2 and the mean square displacement.
-  const std::vector<int> bulk0 = bulk_at(0);
-  json& since = dj["since_first"] = json::array();
-  for (std::size_t f = 1; f < frames.size(); ++f) {
-    json e{{"timestep", frames[f].timestep.value_or(-1)}, {"grains", bulk0.size()}};
-    if (bulk0.size() >= 2) {
-      const observables::DisplacementKurtosis k = observables::displacement_kurtosis(u[0], u[f], bulk0);
-      double h2 = 0, z2 = 0;
-      for (int i : bulk0) {
-        const Vec3 t = u[f][static_cast<std::size_t>(i)] - u[0][static_cast<std::size_t>(i)];
-        h2 += t.x * t.x + t.y * t.y;
-        z2 += t.z * t.z;
-      }
-      const double m = static_cast<double>(bulk0.size());
-      e["alpha2"] = {{"h", k.h}, {"z", k.z}};
-      e["msd"] = (h2 + z2) / m;
-      e["msd_h"] = h2 / m;
-      e["msd_z"] = z2 / m;
-    }
-    since.push_back(std::move(e));
-  }
+  const json& since = dj["since_first"] = since_first_json(frames, u, bulk_at(0));
   series["msd"] = json::array({0.0});
   for (const json& e : since) series["msd"].push_back(e.value("msd", json(nullptr)));
   return out;
