@@ -61,8 +61,8 @@ void Service::post_job(const httplib::Request& rq, httplib::Response& rs) {
            " grains, " + std::to_string(scene.realizations) + " realization(s), " +
            std::to_string(taps) + " taps)");
   // The answer shows the job as created (queued), read in the transaction that created it: a
-  // worker polling the queue could claim it right after the commit, and a 201 read then said
-  // "running" (seen in the test suite).
+  // worker polling the queue may claim it right after the commit, and a read after it could
+  // already say "running".
   const std::vector<engine::TapRecord> none;
   const json created = job_view(as_created.job, as_created.tasks, &none);
   workers_->notify();

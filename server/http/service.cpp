@@ -85,8 +85,7 @@ int Service::start() {
   // A daemon that died on this host left its tasks leased to workers that no longer exist.
   // Before our workers start, no task can be held by this process: one marked with our own pid
   // belongs to an earlier daemon that had the same pid (a container's daemon is pid 1 on every
-  // start). Each dead daemon's prefix is released once: releasing it once per task, as before,
-  // counted its tasks several times over in the log line.
+  // start). Each dead daemon's prefix is released once, so the log counts each task once.
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   const std::string prefix = std::string(host) + "/";
@@ -139,9 +138,9 @@ int Service::start() {
 
 // serving_ is true from just before listening until listen_after_bind() returns. run() and stop()
 // each write their own flag before reading the other's (sequentially consistent atomics), so at
-// least one sees the other: a stop() that came first makes run() return at once (it used to
-// listen for ever: stop() had skipped http_->stop() because serving_ was still false, which a
-// SIGTERM during start-up, or a test stopping a service right after starting its thread, hit).
+// least one sees the other: a stop() that came first makes run() return at once instead of
+// listening for ever (stop() skips http_->stop() while serving_ is false: a SIGTERM during
+// start-up, or a test stopping a service right after starting its thread).
 void Service::run() {
   serving_ = true;
   if (!stopping_) http_->listen_after_bind();

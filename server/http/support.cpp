@@ -145,7 +145,7 @@ json tap_view(const engine::TapRecord& t) {
 
 // A query parameter that must be a whole number; anything else (text, an empty value, a number
 // beyond 32 bits) is the client's mistake: std::invalid_argument, which the exception handler
-// answers with 400. (std::stol's own std::out_of_range used to reach the handler as a 500.)
+// answers with 400 (std::stol's own std::out_of_range would reach it as a 500).
 std::optional<int> int_param(const httplib::Request& rq, const char* name) {
   if (!rq.has_param(name)) return std::nullopt;
   const std::string v = rq.get_param_value(name);
@@ -158,7 +158,7 @@ std::optional<int> int_param(const httplib::Request& rq, const char* name) {
 }
 
 // The {id} of a job route. Digits too many for an int64 name no job: nullopt, answered 404
-// (std::stoll threw std::out_of_range, answered 500).
+// (not a std::out_of_range, which would be answered 500).
 std::optional<std::int64_t> job_id(const httplib::Request& rq) {
   const std::string v = rq.matches[1];
   std::int64_t id = 0;
