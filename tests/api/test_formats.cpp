@@ -2,6 +2,7 @@
 // types, frozen flags, ids and images), a chosen frame of a trajectory, and errors that name the
 // line.
 #include "api/formats/packing.hpp"
+#include "tests/common/input_error.hpp"
 
 #include <gtest/gtest.h>
 
@@ -26,17 +27,7 @@ std::string shortest(double v) {
   return std::string(buf, r.ptr);
 }
 
-// The InputError that `f` throws (fails the test if it throws none).
-template <class F>
-InputError input_error(F&& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e;
-  }
-  ADD_FAILURE() << "no InputError";
-  return InputError(-1, "none");
-}
+using taplab::test::input_error;
 
 // --- reading ---------------------------------------------------------------------------------
 

@@ -21,6 +21,7 @@
 
 #include "engine/random.hpp"
 #include "server/cli/analyze.hpp"
+#include "tests/common/input_error.hpp"
 
 using namespace taplab::server::analyze;
 using taplab::engine::Vec3;
@@ -72,17 +73,7 @@ std::vector<std::vector<std::string>> csv_rows(const std::string& csv) {
   return rows;
 }
 
-// The InputError that `f` throws (fails the test if it throws none).
-template <class F>
-InputError input_error(F&& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e;
-  }
-  ADD_FAILURE() << "no InputError";
-  return InputError(-1, "none");
-}
+using taplab::test::input_error;
 
 Options observe(std::vector<std::string> names, std::optional<Box> box = std::nullopt) {
   Options o;
