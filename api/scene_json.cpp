@@ -151,6 +151,11 @@ constexpr std::span<const EnumName<engine::ProtocolType>> names_of(engine::Proto
 constexpr std::span<const EnumName<engine::RestCriterion>> names_of(engine::RestCriterion) {
   return kRestCriteria;
 }
+constexpr EnumName<engine::Preparation> kPreparations[] = {
+    {engine::Preparation::dry_pour, "dry_pour"}, {engine::Preparation::sediment, "sediment"}};
+constexpr std::span<const EnumName<engine::Preparation>> names_of(engine::Preparation) {
+  return kPreparations;
+}
 
 template <class E>
 std::string one_of() {
@@ -227,6 +232,7 @@ void visit_scene(V& v, S& s) {
     w.field("sleep_force", s.protocol.sleep_force, kNonNegative);
     w.field("sleep_time", s.protocol.sleep_time, kPositive);
     w.field("wake_force", s.protocol.wake_force, kNonNegative);
+    w.field("preparation", s.protocol.preparation);
     w.field("prepare_fraction", s.protocol.prepare_fraction, open_closed(0, 0.5));
     w.field("prepare_max_time", s.protocol.prepare_max_time, kPositive);
   });
@@ -1163,6 +1169,11 @@ void check_protocol(const Scene& s, Diagnostics& d) {
     if (!s.initial && d.usable({"/protocol/type", "/effects", "/initial"}) && !s.has_effect("gravity"))
       d.report("/effects", "must contain \"gravity\" for the tap protocol without an initial state: the pack is "
                            "prepared by pouring it under gravity");
+    // A sediment settles through the fluid: without drag it would be a dry pour by another name.
+    if (!s.initial && p.preparation == engine::Preparation::sediment &&
+        d.usable({"/protocol/preparation", "/effects", "/initial"}) && !s.has_effect("fluid_drag"))
+      d.report("/protocol/preparation", "\"sediment\" settles the column through the fluid: the effects must "
+                                        "contain \"fluid_drag\" (or use \"dry_pour\")");
   }
   if (p.type == engine::ProtocolType::run && d.usable({"/protocol/type", "/protocol/duration"}) &&
       !(p.duration > 0))

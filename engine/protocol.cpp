@@ -502,7 +502,11 @@ TapRecord Realization::prepare() {
   if (!scene_.initial) {
     if (scene_.gravity.acceleration <= 0 || !scene_.has_effect("gravity"))
       throw SimulationError("preparation: pouring needs the gravity effect with g > 0");
-    sim.set_drag_enabled(false);  // the pour is dry
+    // A dry pour has no fluid; a sediment falls through the fluid at rest.
+    const bool sediment = scene_.protocol.preparation == Preparation::sediment;
+    if (sediment && !scene_.has_effect("fluid_drag"))
+      throw SimulationError("preparation: a sediment needs the effect fluid_drag");
+    sim.set_drag_enabled(sediment);
     sim.set_fluid_velocity(0);
     sim.restart_bookkeeping();
     settled = settle("preparation", column_fall_time_, scene_.protocol.prepare_max_time, true);

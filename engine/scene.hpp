@@ -62,6 +62,10 @@ struct GravitySpec {
 enum class ProtocolType { tap, run };
 enum class RestCriterion { energy, strict, jammed };
 
+// How the tap protocol builds its pack (without `initial`): the loose random column poured dry
+// (gravity and contacts only), or released into the fluid at rest and settled under the drag.
+enum class Preparation { dry_pour, sediment };
+
 struct ProtocolSpec {
   ProtocolType type = ProtocolType::tap;
   int taps = 300;
@@ -90,7 +94,9 @@ struct ProtocolSpec {
   double sleep_force = 0.05;  // units of m g
   double sleep_time = 0.005;  // [s]
   double wake_force = 0.02;   // units of m g
-  // Preparation (tap protocol without `initial`): pour dry from a loose random column.
+  // Preparation (tap protocol without `initial`): from a loose random column, poured dry or
+  // sedimented through the fluid at rest.
+  Preparation preparation = Preparation::dry_pour;
   double prepare_fraction = 0.25;     // volume fraction of the loose column
   double prepare_max_time = 20.0;     // [s] preparation not at rest by then fails the job
 };

@@ -117,6 +117,7 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.protocol.sleep_force, b.protocol.sleep_force);
   EXPECT_EQ(a.protocol.sleep_time, b.protocol.sleep_time);
   EXPECT_EQ(a.protocol.wake_force, b.protocol.wake_force);
+  EXPECT_EQ(a.protocol.preparation, b.protocol.preparation);
   EXPECT_EQ(a.protocol.prepare_fraction, b.protocol.prepare_fraction);
   EXPECT_EQ(a.protocol.prepare_max_time, b.protocol.prepare_max_time);
   EXPECT_EQ(a.integrator.dt_fraction, b.integrator.dt_fraction);
@@ -232,6 +233,7 @@ Scene full_scene() {
   s.protocol.sleep_force = 0.01;
   s.protocol.sleep_time = 0.002;
   s.protocol.wake_force = 0.015;
+  s.protocol.preparation = engine::Preparation::sediment;
   s.protocol.prepare_fraction = 0.5;
   s.protocol.prepare_max_time = 1e3;
   s.integrator = {0.2, 1.0};
@@ -642,6 +644,19 @@ TEST(SceneJson, ProtocolConsistency) {
   EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_speed", 3e-4}}}}).empty());
   EXPECT_TRUE(errors_of(json{{"protocol", {{"rest_criterion", "energy"}, {"sleep_speed", 1e-2}}}}).empty());
   EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_force", 0.5}}}}).empty());
+  // A sediment settles through the fluid: it needs the drag; a dry pour does not.
+  const json sediment = {{"protocol", {{"preparation", "sediment"}}}};
+  EXPECT_TRUE(errors_of(sediment).empty()) << listing(errors_of(sediment));
+  EXPECT_NE(single_error(with("/effects", {"contact", "gravity", "friction"}, sediment),
+                         "/protocol/preparation")
+                .find("fluid_drag"),
+            std::string::npos);
+  EXPECT_TRUE(errors_of(with("/effects", {"contact", "gravity", "friction"})).empty());
+  // With an initial state nothing is prepared.
+  json given = lattice_scene(4, 1);
+  given["protocol"] = {{"preparation", "sediment"}};
+  given["effects"] = {"contact", "gravity"};
+  EXPECT_TRUE(errors_of(given).empty()) << listing(errors_of(given));
 }
 
 TEST(SceneJson, InitialLengths) {
@@ -1044,7 +1059,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 46 + 24);
+  EXPECT_EQ(compared, 47 + 24);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.
@@ -1079,7 +1094,7 @@ TEST(SceneSchema, EnumsMatchTheParser) {
     }
     single_error(with(pointer, "not-a-value"), pointer);
   }
-  EXPECT_EQ(enums, 4);
+  EXPECT_EQ(enums, 5);
   // The effects' names are the registry's.
   std::vector<std::string> registry;
   for (const auto& e : engine::effect_registry()) registry.emplace_back(e.name);
