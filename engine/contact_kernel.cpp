@@ -1,10 +1,13 @@
 #include "engine/contact_kernel.hpp"
 
+#include "engine/contact/laws.hpp"
+
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #endif
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -350,12 +353,12 @@ struct Avx2 {
 };
 #endif
 
-// The contact law for n gathered lanes, the pairs base .. base + n - 1 of the list, written
-// without branches so that the compiler evaluates it in vector registers: every value is computed
-// for every pair and the cases are selects. Divisions and square roots whose result a pair does
-// not use get a harmless operand (1) instead of 0. Returns the largest overlap (its bits) and
-// sets touching_pairs to how many of the n pairs touch.
-template <ContactLaw kLaw, bool kDampT>
+// The contact law for n gathered lanes, the pairs base .. base + n - 1 of the list: the geometry
+// of each pair, then its law's evaluation (contact/law.hpp), written without branches so that the
+// compiler evaluates it in vector registers: every value is computed for every pair and the cases
+// are selects. Returns the largest overlap (its bits) and sets touching_pairs to how many of the
+// n pairs touch.
+template <class Law, Springs kSprings, bool kDampT>
 [[gnu::always_inline]] inline std::int64_t contact_lanes(
     const ContactParams& p, int n, const double* __restrict dxa, const double* __restrict dya,
     const double* __restrict dza, const double* __restrict vxa, const double* __restrict vya,
@@ -364,12 +367,10 @@ template <ContactLaw kLaw, bool kDampT>
     double* __restrict sz_io, double* __restrict fx, double* __restrict fy,
     double* __restrict fz, double* __restrict tx, double* __restrict ty, double* __restrict tz,
     double* __restrict ov, std::int64_t& touching_pairs) {
-  constexpr bool kFriction = kLaw != ContactLaw::frictionless;
-  constexpr bool kAdvance = kLaw == ContactLaw::advance;
-  const double d = p.diameter, d2 = d * d, R = p.radius;
-  const double kn = p.kn, kt = p.kt, damp_n = p.damp_n, damp_t = p.damp_t, dt = p.dt;
-  const double mu2 = p.mu * p.mu;
-  const double neg_inv_kt = kt > 0 ? -1.0 / kt : 0.0;
+  constexpr bool kFriction = kSprings != Springs::none;
+  constexpr bool kAdvance = kSprings == Springs::advance;
+  const LawConstants c(p);
+  const double d = p.diameter, d2 = d * d;
   // The largest overlap, as the bit pattern of a non-negative double (ordered like its value):
   // an integer maximum, which vectorises where a floating-point one would not.
   std::int64_t largest = 0, touching = 0;
@@ -381,86 +382,30 @@ template <ContactLaw kLaw, bool kDampT>
     const double inv_r = 1.0 / (touch ? r : 1.0);  // both operands computed: a select, no branch
     const double nx = dx * inv_r, ny = dy * inv_r, nz = dz * inv_r;
     const double overlap = d - r;
-    // Relative velocity of the contact point: v_i - v_j - R (w_i + w_j) x n.
-    double vcx = vxa[k], vcy = vya[k], vcz = vza[k];
-    if constexpr (kFriction) {
-      const double wx = wxa[k], wy = wya[k], wz = wza[k];
-      vcx -= R * (wy * nz - wz * ny);
-      vcy -= R * (wz * nx - wx * nz);
-      vcz -= R * (wx * ny - wy * nx);
-    }
-    const double vn = vcx * nx + vcy * ny + vcz * nz;
-    const double fn = kn * overlap - damp_n * vn;  // along n
     const double ov_k = touch ? overlap : 0.0;
     ov[k] = ov_k;
     const std::int64_t ov_bits = std::bit_cast<std::int64_t>(ov_k);
     largest = ov_bits > largest ? ov_bits : largest;
     touching += touch;
-    if constexpr (!kFriction) {
-      fx[k] = touch ? fn * nx : 0.0;
-      fy[k] = touch ? fn * ny : 0.0;
-      fz[k] = touch ? fn * nz : 0.0;
-    } else {
-      const double vtx = vcx - vn * nx, vty = vcy - vn * ny, vtz = vcz - vn * nz;
-      double sx = sx_io[k], sy = sy_io[k], sz = sz_io[k];
-      if constexpr (kAdvance) {
-        sx += vtx * dt;
-        sy += vty * dt;
-        sz += vtz * dt;
-        // Keep the spring in the tangent plane with its length (the contact frame rotates):
-        // remove the normal part sn, then stretch by sqrt(1 + q), q = sn^2 / |s_t|^2. The frame
-        // turns ~1e-5 rad a step, so q is tiny and 1 + q/2 is sqrt(1 + q) to double precision
-        // (the next term, q^2/8, is below 2e-17 for q < 1e-8).
-        const double sn = sx * nx + sy * ny + sz * nz;
-        sx -= sn * nx;
-        sy -= sn * ny;
-        sz -= sn * nz;
-        const double proj2 = sx * sx + sy * sy + sz * sz;
-        const double q_any = sn * sn / (proj2 > 0 ? proj2 : 1.0);
-        const double q = proj2 > 0 ? q_any : 0.0;
-        const double root = std::sqrt(1.0 + q);
-        const double stretch = q < 1e-8 ? 1.0 + 0.5 * q : root;
-        sx *= stretch;
-        sy *= stretch;
-        sz *= stretch;
-      }
-      double ftx = -kt * sx, fty = -kt * sy, ftz = -kt * sz;
-      if constexpr (kDampT) {  // Silbert's model has gamma_t = 0
-        ftx -= damp_t * vtx;
-        fty -= damp_t * vty;
-        ftz -= damp_t * vtz;
-      }
-      // Coulomb cap |F_t| <= mu |F_n|, compared squared.
-      const double ft2 = ftx * ftx + fty * fty + ftz * ftz;
-      const double cap2 = mu2 * (fn * fn);
-      const bool slide = ft2 > cap2;
-      const double cap_scale = std::sqrt(cap2 / (slide ? ft2 : 1.0));
-      const double scale = slide ? cap_scale : 1.0;
-      ftx *= scale;
-      fty *= scale;
-      ftz *= scale;
-      if constexpr (kAdvance) {
-        // A sliding contact's spring is reset to the length consistent with the capped force.
-        double cx = ftx, cy = fty, cz = ftz;
-        if constexpr (kDampT) {
-          cx += damp_t * vtx;
-          cy += damp_t * vty;
-          cz += damp_t * vtz;
-        }
-        cx *= neg_inv_kt;
-        cy *= neg_inv_kt;
-        cz *= neg_inv_kt;
-        sx_io[k] = touch ? (slide ? cx : sx) : 0.0;
-        sy_io[k] = touch ? (slide ? cy : sy) : 0.0;
-        sz_io[k] = touch ? (slide ? cz : sz) : 0.0;
-      }
-      fx[k] = touch ? fn * nx + ftx : 0.0;
-      fy[k] = touch ? fn * ny + fty : 0.0;
-      fz[k] = touch ? fn * nz + ftz : 0.0;
-      // Torque on i: -R n x F_t (the same vector on j: both lever arms point inward).
-      tx[k] = touch ? -R * (ny * ftz - nz * fty) : 0.0;
-      ty[k] = touch ? -R * (nz * ftx - nx * ftz) : 0.0;
-      tz[k] = touch ? -R * (nx * fty - ny * ftx) : 0.0;
+    double wx = 0, wy = 0, wz = 0, sx = 0, sy = 0, sz = 0;
+    if constexpr (kFriction) {
+      wx = wxa[k]; wy = wya[k]; wz = wza[k];
+      sx = sx_io[k]; sy = sy_io[k]; sz = sz_io[k];
+    }
+    const ContactResult res = evaluate_contact<Law, kSprings, kDampT>(
+        c, touch, overlap, nx, ny, nz, vxa[k], vya[k], vza[k], wx, wy, wz, sx, sy, sz);
+    fx[k] = res.fx;
+    fy[k] = res.fy;
+    fz[k] = res.fz;
+    if constexpr (kFriction) {
+      tx[k] = res.tx;
+      ty[k] = res.ty;
+      tz[k] = res.tz;
+    }
+    if constexpr (kAdvance) {
+      sx_io[k] = res.sx;
+      sy_io[k] = res.sy;
+      sz_io[k] = res.sz;
     }
   }
   touching_pairs = touching;
@@ -489,12 +434,12 @@ constexpr int kDenseEighths = 4;
 // velocities of every pair after all if most touch. Every pair goes through the same operations
 // whatever the way (the law is lane by lane), so the bits depend neither on the way nor on the
 // other pairs of its block.
-template <ContactLaw kLaw, bool kDampT, bool kFrozen, class Isa>
+template <class Law, Springs kSprings, bool kDampT, bool kFrozen, class Isa>
 [[gnu::always_inline]] inline std::int64_t contact_blocks(const ContactParams& p,
                                                           const GrainArrays& g,
                                                           const PairArrays& a, int k0, int k1) {
-  constexpr bool kFriction = kLaw != ContactLaw::frictionless;
-  constexpr bool kAdvance = kLaw == ContactLaw::advance;
+  constexpr bool kFriction = kSprings != Springs::none;
+  constexpr bool kAdvance = kSprings == Springs::advance;
   const double d2 = p.diameter * p.diameter;
   Lanes b;
   Touching c{};  // Avx2::unpack reads packed lanes past the last touching pair (and drops them)
@@ -512,7 +457,7 @@ template <ContactLaw kLaw, bool kDampT, bool kFrozen, class Isa>
     }
     if (!sparse || 8 * m >= kDenseEighths * n) {
       if (sparse) Isa::template motion<kFriction, kFrozen, true>(g, a, base, nullptr, n, b);
-      largest = std::max(largest, contact_lanes<kLaw, kDampT>(
+      largest = std::max(largest, contact_lanes<Law, kSprings, kDampT>(
                                       p, n, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy, b.wz,
                                       a.sx + base, a.sy + base, a.sz + base, a.fx + base,
                                       a.fy + base, a.fz + base, a.tx + base, a.ty + base,
@@ -539,7 +484,7 @@ template <ContactLaw kLaw, bool kDampT, bool kFrozen, class Isa>
           b.vx[t] = 0; b.vy[t] = 0; b.vz[t] = 0;
           b.wx[t] = 0; b.wy[t] = 0; b.wz[t] = 0;
         }
-        largest = std::max(largest, contact_lanes<kLaw, kDampT>(
+        largest = std::max(largest, contact_lanes<Law, kSprings, kDampT>(
                                         p, lanes, b.dx, b.dy, b.dz, b.vx, b.vy, b.vz, b.wx, b.wy,
                                         b.wz, c.sx, c.sy, c.sz, c.fx, c.fy, c.fz, c.tx, c.ty,
                                         c.tz, c.overlap, m));
@@ -563,27 +508,35 @@ template <ContactLaw kLaw, bool kDampT, bool kFrozen, class Isa>
 using BlocksFn = std::int64_t (*)(const ContactParams&, const GrainArrays&, const PairArrays&, int,
                                   int);
 
-struct Kernels {  // [frozen partner]
+struct Kernels {  // one law's, [frozen partner]
   BlocksFn advance[2], advance_damped[2], fixed[2], fixed_damped[2], frictionless[2];
 };
+// Every law's kernels, in registry order.
+using LawKernels = std::array<Kernels, ContactLaws::size>;
 
 #define TAPLAB_KERNELS(suffix, attributes, isa)                                                 \
-  template <ContactLaw kLaw, bool kDampT, bool kFrozen>                                         \
+  template <class Law, Springs kSprings, bool kDampT, bool kFrozen>                             \
   attributes std::int64_t blocks_##suffix(const ContactParams& p, const GrainArrays& g,         \
                                           const PairArrays& a, int k0, int k1) {                \
-    return contact_blocks<kLaw, kDampT, kFrozen, isa>(p, g, a, k0, k1);                         \
+    return contact_blocks<Law, kSprings, kDampT, kFrozen, isa>(p, g, a, k0, k1);                \
   }                                                                                             \
-  constexpr Kernels kernels_##suffix = {                                                        \
-      {blocks_##suffix<ContactLaw::advance, false, false>,                                      \
-       blocks_##suffix<ContactLaw::advance, false, true>},                                      \
-      {blocks_##suffix<ContactLaw::advance, true, false>,                                       \
-       blocks_##suffix<ContactLaw::advance, true, true>},                                       \
-      {blocks_##suffix<ContactLaw::fixed, false, false>,                                        \
-       blocks_##suffix<ContactLaw::fixed, false, true>},                                        \
-      {blocks_##suffix<ContactLaw::fixed, true, false>,                                         \
-       blocks_##suffix<ContactLaw::fixed, true, true>},                                         \
-      {blocks_##suffix<ContactLaw::frictionless, false, false>,                                 \
-       blocks_##suffix<ContactLaw::frictionless, false, true>}};
+  template <class Law>                                                                          \
+  constexpr Kernels law_kernels_##suffix = {                                                    \
+      {blocks_##suffix<Law, Springs::advance, false, false>,                                    \
+       blocks_##suffix<Law, Springs::advance, false, true>},                                    \
+      {blocks_##suffix<Law, Springs::advance, true, false>,                                     \
+       blocks_##suffix<Law, Springs::advance, true, true>},                                     \
+      {blocks_##suffix<Law, Springs::fixed, false, false>,                                      \
+       blocks_##suffix<Law, Springs::fixed, false, true>},                                      \
+      {blocks_##suffix<Law, Springs::fixed, true, false>,                                       \
+       blocks_##suffix<Law, Springs::fixed, true, true>},                                       \
+      {blocks_##suffix<Law, Springs::none, false, false>,                                       \
+       blocks_##suffix<Law, Springs::none, false, true>}};                                      \
+  template <class... Law>                                                                       \
+  constexpr LawKernels every_law_##suffix(LawList<Law...>) {                                    \
+    return {law_kernels_##suffix<Law>...};                                                      \
+  }                                                                                             \
+  constexpr LawKernels kernels_##suffix = every_law_##suffix(ContactLaws{});
 
 TAPLAB_KERNELS(baseline, __attribute__((noinline)), Baseline)
 #ifdef TAPLAB_KERNEL_ISAS
@@ -606,7 +559,7 @@ bool isa_available(KernelIsa isa) {
   return false;
 }
 
-Kernels kernels_for(KernelIsa isa) {
+const LawKernels& kernels_for(KernelIsa isa) {
   switch (isa) {
 #ifdef TAPLAB_KERNEL_ISAS
     case KernelIsa::avx512: return kernels_avx512;
@@ -624,7 +577,7 @@ KernelIsa widest_isa() {
 
 struct Active {
   KernelIsa isa = widest_isa();
-  Kernels fn = kernels_for(isa);
+  const LawKernels* fn = &kernels_for(isa);
 };
 
 Active& active() {
@@ -651,17 +604,18 @@ void set_kernel_isa(KernelIsa isa) {
     throw std::invalid_argument(std::string("this CPU cannot run the ") + kernel_isa_name(isa) +
                                 " contact kernel");
   active().isa = isa;
-  active().fn = kernels_for(isa);
+  active().fn = &kernels_for(isa);
 }
 
-double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const GrainArrays& g,
-                     const PairArrays& pairs, int k0, int k1) {
+double contact_pairs(std::size_t law, Springs springs, bool frozen, const ContactParams& p,
+                     const GrainArrays& g, const PairArrays& pairs, int k0, int k1) {
   if (k1 <= k0) return 0.0;
-  const Kernels& fn = active().fn;
+  if (law >= ContactLaws::size) throw std::invalid_argument("contact_pairs: no such contact law");
+  const Kernels& fn = (*active().fn)[law];
   const bool damped = p.damp_t != 0;
   const BlocksFn* blocks = fn.frictionless;
-  if (law == ContactLaw::advance) blocks = damped ? fn.advance_damped : fn.advance;
-  if (law == ContactLaw::fixed) blocks = damped ? fn.fixed_damped : fn.fixed;
+  if (springs == Springs::advance) blocks = damped ? fn.advance_damped : fn.advance;
+  if (springs == Springs::fixed) blocks = damped ? fn.fixed_damped : fn.fixed;
   const std::int64_t largest = blocks[frozen](p, g, pairs, k0, k1);
   // The overlaps are >= 0 (non-finite states are check_sane's to report): their bit patterns
   // order like their values.

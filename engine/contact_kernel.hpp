@@ -1,5 +1,6 @@
-// The pair contact law over a range of a pair list (PHYSICS.md §2): linear spring-dashpot normal
-// force, tangential spring with shear history kept in the tangent plane, Coulomb cap. The loop is
+// The contact law over a range of a pair list (PHYSICS.md §2; the law's evaluation is
+// contact/law.hpp, the laws contact/laws.hpp): normal spring-dashpot, tangential spring with
+// shear history kept in the tangent plane, Coulomb cap. The loop is
 // branch-free arithmetic, so the compiler runs it in vector registers, loading the grains of each
 // pair with gathers. Each pair is computed by the same IEEE operations in the same order whatever
 // the vector width the CPU offers (no FMA contraction, no reassociation), so the results are
@@ -8,19 +9,12 @@
 // either (contact_kernel.cpp).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
-namespace taplab::engine {
+#include "engine/contact/law.hpp"
 
-// Constants of one pair list (m_eff differs between mobile-mobile and mobile-frozen pairs).
-struct ContactParams {
-  double diameter = 0;  // d [cm]: the grains touch when |dx| < d
-  double radius = 0;    // R = d/2 [cm]: lever arm of both grains
-  double kn = 0, kt = 0;            // [dyn/cm]
-  double damp_n = 0, damp_t = 0;    // m_eff gamma_n, m_eff gamma_t [g/s]
-  double mu = 0;                    // Coulomb friction coefficient
-  double dt = 0;                    // [s]
-};
+namespace taplab::engine {
 
 // The grains' state, as arrays of (x, y, z) triples: x [cm], v [cm/s], w [1/s] (w only with
 // friction). A frozen partner's velocities are zero and not read.
@@ -47,16 +41,11 @@ struct PairArrays {
   double* overlap = nullptr;
 };
 
-enum class ContactLaw {
-  frictionless,  // normal force only: w, s and t are neither read nor written
-  advance,       // friction, the springs advanced by one step (the integrator's evaluation)
-  fixed,         // friction, the springs read but not advanced (re-evaluating a given state)
-};
-
-// Evaluates entries [k0, k1) of the list; `frozen`: every j is a frozen grain. Returns the largest
-// overlap in the range (0 if none touch).
-double contact_pairs(ContactLaw law, bool frozen, const ContactParams& p, const GrainArrays& g,
-                     const PairArrays& pairs, int k0, int k1);
+// Evaluates entries [k0, k1) of the list under the contact law at registry index `law`
+// (contact/laws.hpp); `frozen`: every j is a frozen grain. Returns the largest overlap in the range
+// (0 if none touch). The law and the spring mode pick the kernel once per call, never per pair.
+double contact_pairs(std::size_t law, Springs springs, bool frozen, const ContactParams& p,
+                     const GrainArrays& g, const PairArrays& pairs, int k0, int k1);
 
 // The instruction set the kernel uses: the widest the CPU has, unless set (tests compare them;
 // every one gives the same bits). set_kernel_isa throws std::invalid_argument when the CPU lacks

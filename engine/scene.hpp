@@ -39,6 +39,7 @@ struct ContactSpec {
   double friction = 0.5;              // mu, Coulomb coefficient
   double tangential_ratio = 2.0 / 7;  // k_t / k_n
   double tangential_damping = 0.0;    // gamma_t / gamma_n (Silbert: 0)
+  std::string law = "linear";         // a name in the contact-law registry (engine/contact/laws.hpp)
 };
 
 enum class LocalFraction { exact, centres, none };

@@ -16,44 +16,34 @@ namespace taplab::engine {
 
 using std::numbers::pi;
 
-double damping_for_restitution(double e, double kn, double m_eff) {
-  assert(e > 0 && e <= 1 && kn > 0 && m_eff > 0);
-  const double omega0 = std::sqrt(kn / m_eff);
-  const double log_e = std::log(e);
-  return 2.0 * omega0 * (-log_e) / std::sqrt(pi * pi + log_e * log_e);
-}
-
-double collision_time(double kn, double gamma_n, double m_eff) {
-  const double omega2 = kn / m_eff - 0.25 * gamma_n * gamma_n;
-  return omega2 > 0 ? pi / std::sqrt(omega2) : std::numeric_limits<double>::infinity();
-}
-
-double restitution_for(double gamma_n, double kn, double m_eff) {
-  const double omega2 = kn / m_eff - 0.25 * gamma_n * gamma_n;
-  if (omega2 <= 0) return 0.0;  // overdamped: the grains stop together
-  return std::exp(-0.5 * gamma_n * pi / std::sqrt(omega2));
-}
-
 Model derive_model(const Scene& sc) {
   Model m;
   m.diameter = sc.grains.diameter;
   m.radius = 0.5 * sc.grains.diameter;
   m.mass = sc.grains.mass;
   m.inertia = 0.1 * m.mass * m.diameter * m.diameter;  // solid sphere: 2/5 m R^2
+  const std::optional<std::size_t> law = find_contact_law(sc.contact.law);
+  if (!law) throw std::invalid_argument("no contact law is named \"" + sc.contact.law + "\"");
+  m.law = *law;
   m.kn = sc.contact.normal_stiffness;
   m.kt = sc.contact.tangential_ratio * m.kn;
   m.mu = sc.contact.friction;
-  const double m_pair = 0.5 * m.mass;
-  m.gamma_n = damping_for_restitution(sc.contact.restitution, m.kn, m_pair);
+  LawModel lm;
+  with_contact_law(m.law, [&]<class Law>() {
+    lm = Law::derive({.kn = m.kn, .restitution = sc.contact.restitution, .mass = m.mass,
+                      .diameter = m.diameter, .g = sc.gravity.acceleration});
+  });
+  m.gamma_n = lm.gamma_n;
   m.gamma_t = sc.contact.tangential_damping * m.gamma_n;
-  m.collision_time = collision_time(m.kn, m.gamma_n, m_pair);
+  m.collision_time = lm.collision_time;
+  m.impact_speed = lm.impact_speed;
   m.dt = sc.integrator.dt_fraction * m.collision_time;
   m.g_unit = sc.gravity.acceleration;
   m.g = sc.has_effect("gravity") ? sc.gravity.acceleration : 0.0;
   m.side = sc.box.side;
   m.skin = sc.integrator.skin * m.diameter;
   m.cutoff = m.diameter + m.skin;
-  m.restitution_frozen = restitution_for(m.gamma_n, m.kn, m.mass);
+  m.restitution_frozen = lm.restitution_frozen;
   return m;
 }
 
@@ -86,54 +76,22 @@ DragCoefficients exact_drag_coefficients(double z) {
   return c;
 }
 
-// One contact between grain i and a partner j (another grain, a frozen grain, or the flat floor).
-// n points from j to i, overlap > 0. Returns the force on i; adds the torque on i to `torque_i`
-// (the torque on j is the same vector: both lever arms point inward, PHYSICS.md §2).
-// With kAdvance false the shear spring is read, not advanced: recomputing the forces of a state
-// (at the start of a tap) must not stretch the springs a second time.
-template <bool kFriction, bool kAdvance = true>
-inline Vec3 contact_force(const Model& md, double m_eff, const Vec3& n, double overlap,
-                          const Vec3& v_rel, const Vec3& w_sum, Vec3* shear, Vec3& torque) {
-  Vec3 vc = v_rel;
-  if constexpr (kFriction) vc -= md.radius * cross(w_sum, n);
-  const double vn = dot(vc, n);
-  const Vec3 fn = (md.kn * overlap - m_eff * md.gamma_n * vn) * n;
-  if constexpr (!kFriction) {
-    (void)shear;
-    (void)torque;
-    return fn;
-  } else {
-    const Vec3 vt = vc - vn * n;
-    Vec3 s = *shear;
-    if constexpr (kAdvance) {
-      s += vt * md.dt;
-      // Keep the spring in the tangent plane with its length (the contact frame rotates):
-      // remove the normal part sn, then stretch by sqrt(1 + x), x = sn^2 / |s_t|^2. The frame
-      // turns ~1e-5 rad a step, so x is tiny and 1 + x/2 is sqrt(1 + x) to double precision
-      // (the next term, x^2/8, is below 2e-17 for x < 1e-8): no sqrt in the common case.
-      const double sn = dot(s, n);
-      if (sn != 0) {
-        s -= sn * n;
-        const double proj2 = norm2(s);
-        if (proj2 > 0) {
-          const double x = sn * sn / proj2;
-          s *= x < 1e-8 ? 1.0 + 0.5 * x : std::sqrt(1.0 + x);
-        }
-      }
-    }
-    Vec3 ft = -md.kt * s;
-    if (md.gamma_t != 0) ft -= m_eff * md.gamma_t * vt;  // Silbert's model has gamma_t = 0
-    const double ft2 = norm2(ft);
-    const double cap2 = md.mu * md.mu * norm2(fn);  // (mu |F_n|)^2, no sqrt unless capping
-    if (ft2 > cap2) {
-      ft *= std::sqrt(cap2 / ft2);
-      // The spring is reset to the length consistent with the capped force.
-      s = md.kt > 0 ? (-1.0 / md.kt) * (ft + m_eff * md.gamma_t * vt) : Vec3{};
-    }
-    if constexpr (kAdvance) *shear = s;
-    torque -= md.radius * cross(n, ft);
-    return fn + ft;
-  }
+// The flat floor's contact with a grain at `overlap` > 0: the law's evaluation with n = z, as
+// against a frozen grain (PHYSICS.md §1, §2; `c` is the frozen pairs' constants, m_eff = m). Adds
+// the torque on the grain to `torque`; advances the spring (Springs::advance).
+template <class Law, Springs kSprings>
+Vec3 floor_contact(const LawConstants& c, double overlap, const Vec3& v, const Vec3& w, Vec3* shear,
+                   Vec3& torque) {
+  const Vec3 s = kSprings == Springs::none ? Vec3{} : *shear;
+  const auto eval = [&]<bool kDampT>() {
+    return evaluate_contact<Law, kSprings, kDampT>(c, true, overlap, 0.0, 0.0, 1.0, v.x, v.y, v.z,
+                                                   w.x, w.y, w.z, s.x, s.y, s.z);
+  };
+  const ContactResult r = c.damp_t != 0 ? eval.template operator()<true>()
+                                        : eval.template operator()<false>();
+  if constexpr (kSprings != Springs::none) torque += Vec3{r.tx, r.ty, r.tz};
+  if constexpr (kSprings == Springs::advance) *shear = Vec3{r.sx, r.sy, r.sz};
+  return {r.fx, r.fy, r.fz};
 }
 
 }  // namespace
@@ -679,13 +637,10 @@ double Simulation::mean_drag_coefficient() const {
 //     order), its pairs as j (the transpose, in list order) and the flat floor, and integrates.
 // No sum depends on how the work is split: the same bits for any number of threads.
 
-template <Simulation::Kernel kMode, bool kFrozen>
+template <class Law, Springs kSprings, bool kFrozen>
 void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
                            double& max_overlap) {
-  constexpr bool kFriction = kMode != Kernel::frictionless;
-  constexpr ContactLaw kLaw = kMode == Kernel::frictionless ? ContactLaw::frictionless
-                              : kMode == Kernel::advance    ? ContactLaw::advance
-                                                            : ContactLaw::fixed;
+  constexpr bool kFriction = kSprings != Springs::none;
   static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 arrays are read as double triples");
   GrainArrays g;
   g.x = &s_.x.data()->x;
@@ -702,18 +657,19 @@ void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out
     a.tx = out.tx.data(); a.ty = out.ty.data(); a.tz = out.tz.data();
   }
   a.fx = out.fx.data(); a.fy = out.fy.data(); a.fz = out.fz.data();
-  max_overlap = std::max(max_overlap, contact_pairs(kLaw, kFrozen, p, g, a, k0, k1));
+  max_overlap = std::max(max_overlap,
+                         contact_pairs(contact_law_index<Law>(), kSprings, kFrozen, p, g, a, k0, k1));
 }
 
 // The pairs owned by grains [g0, g1): their entries of the mobile list, then of the frozen list.
-template <Simulation::Kernel kMode>
+template <class Law, Springs kSprings>
 void Simulation::pair_range(int g0, int g1, double& max_overlap, bool skip) {
   if (!contact_) return;
   PairList& pm = nlist_.mobile;
   PairList& pf = nlist_.frozen;
   auto pairs_of = [&](int a, int b) {
-    pair_pass<kMode, false>(pm, contact_mobile_, pair_m_, pm.start[a], pm.start[b], max_overlap);
-    pair_pass<kMode, true>(pf, contact_frozen_, pair_f_, pf.start[a], pf.start[b], max_overlap);
+    pair_pass<Law, kSprings, false>(pm, contact_mobile_, pair_m_, pm.start[a], pm.start[b], max_overlap);
+    pair_pass<Law, kSprings, true>(pf, contact_frozen_, pair_f_, pf.start[a], pf.start[b], max_overlap);
   };
   if (skip) for_each_unskipped(g0, g1, pairs_of);
   else pairs_of(g0, g1);
@@ -757,11 +713,12 @@ void Simulation::plan_shares() {
 // Grain pass for grains [g0, g1): sums the forces and torques (gravity, pairs as i, pairs as j,
 // the flat floor) and, with kIntegrate, finishes the step (second half of velocity Verlet, or of
 // the exact drag integrator).
-template <Simulation::Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
+template <class Law, Springs kSprings, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
 void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) {
-  constexpr bool kFriction = kMode != Kernel::frictionless;
-  constexpr bool kAdvance = kMode != Kernel::fixed;
+  constexpr bool kFriction = kSprings != Springs::none;
+  constexpr bool kAdvance = kSprings != Springs::fixed;
   const Model& md = model_;
+  const LawConstants floor_law(contact_frozen_);
   const Vec3 weight{0, 0, -md.mass * md.g};
   const PairList& pm = nlist_.mobile;
   const PairList& pf = nlist_.frozen;
@@ -795,9 +752,8 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) 
       const double overlap = md.radius - s_.x[i].z;
       if (overlap > 0) {
         max_overlap = std::max(max_overlap, overlap);
-        f += contact_force<kFriction, kAdvance>(md, md.mass, Vec3{0, 0, 1}, overlap, s_.v[i],
-                                                kFriction ? s_.w[i] : Vec3{},
-                                                kFriction ? &s_.wall_shear[i] : nullptr, t);
+        f += floor_contact<Law, kSprings>(floor_law, overlap, s_.v[i], kFriction ? s_.w[i] : Vec3{},
+                                          kFriction ? &s_.wall_shear[i] : nullptr, t);
       } else if constexpr (kFriction && kAdvance) {
         s_.wall_shear[i] = Vec3{};
       }
@@ -831,17 +787,17 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) 
   }
 }
 
-template <Simulation::Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
+template <class Law, Springs kSprings, bool kIntegrate, bool kDrag, bool kRotation>
 void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) {
   if (contact_ && scene_.floor.type == FloorType::flat)
-    grain_pass<kMode, true, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
+    grain_pass<Law, kSprings, true, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
   else
-    grain_pass<kMode, false, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
+    grain_pass<Law, kSprings, false, kIntegrate, kDrag, kRotation>(g0, g1, max_overlap, changed);
 }
 
-Simulation::Kernel Simulation::kernel(bool advance_springs) const {
-  if (!friction_) return Kernel::frictionless;
-  return advance_springs ? Kernel::advance : Kernel::fixed;
+Springs Simulation::springs(bool advance_springs) const {
+  if (!friction_) return Springs::none;
+  return advance_springs ? Springs::advance : Springs::fixed;
 }
 
 void Simulation::rebuild_neighbors() {
@@ -854,20 +810,21 @@ void Simulation::rebuild_neighbors() {
 }
 
 void Simulation::compute_forces(bool advance_springs) {
-  const Kernel mode = kernel(advance_springs);
+  const Springs mode = springs(advance_springs);
   double max_overlap = max_overlap_;
   const int nm = s_.n_mobile;
   bool changed = false;  // no sleeping outside a step
-  switch (mode) {
-    case Kernel::frictionless: pair_range<Kernel::frictionless>(0, nm, max_overlap); break;
-    case Kernel::advance: pair_range<Kernel::advance>(0, nm, max_overlap); break;
-    case Kernel::fixed: pair_range<Kernel::fixed>(0, nm, max_overlap); break;
-  }
-  switch (mode) {
-    case Kernel::frictionless: grain_pass<Kernel::frictionless, false, false, false>(0, nm, max_overlap, changed); break;
-    case Kernel::advance: grain_pass<Kernel::advance, false, false, false>(0, nm, max_overlap, changed); break;
-    case Kernel::fixed: grain_pass<Kernel::fixed, false, false, false>(0, nm, max_overlap, changed); break;
-  }
+  with_contact_law(model_.law, [&]<class Law>() {
+    auto passes = [&]<Springs kSprings>() {
+      pair_range<Law, kSprings>(0, nm, max_overlap);
+      grain_pass<Law, kSprings, false, false, false>(0, nm, max_overlap, changed);
+    };
+    switch (mode) {
+      case Springs::none: passes.template operator()<Springs::none>(); break;
+      case Springs::advance: passes.template operator()<Springs::advance>(); break;
+      case Springs::fixed: passes.template operator()<Springs::fixed>(); break;
+    }
+  });
   max_overlap_ = max_overlap;
 }
 
@@ -914,15 +871,14 @@ bool Simulation::integrate_first_half(int g0, int g1, bool& moved) {
 
 template <bool kDrag, bool kRotation>
 void Simulation::run_steps(std::int64_t steps) {
-  const Kernel mode = kernel(true);
-  switch (mode) {
-    case Kernel::frictionless: run_steps<Kernel::frictionless, kDrag, kRotation>(steps); break;
-    case Kernel::advance: run_steps<Kernel::advance, kDrag, kRotation>(steps); break;
-    case Kernel::fixed: break;  // the step always advances the springs
-  }
+  const Springs mode = springs(true);  // the step always advances the springs
+  with_contact_law(model_.law, [&]<class Law>() {
+    if (mode == Springs::none) run_steps<Law, Springs::none, kDrag, kRotation>(steps);
+    else run_steps<Law, Springs::advance, kDrag, kRotation>(steps);
+  });
 }
 
-template <Simulation::Kernel kMode, bool kDrag, bool kRotation>
+template <class Law, Springs kSprings, bool kDrag, bool kRotation>
 void Simulation::run_steps(std::int64_t steps) {
   const int members = team_ ? team_->size() : 1;
   const auto nmembers = static_cast<std::size_t>(members);
@@ -1022,7 +978,7 @@ void Simulation::run_steps(std::int64_t steps) {
       }
       Clock::time_point t0;
       if (timed) t0 = Clock::now();
-      pair_range<kMode>(pc[m], pc[m + 1], max_overlap, skipping);
+      pair_range<Law, kSprings>(pc[m], pc[m + 1], max_overlap, skipping);
       if (timed) pair_busy += seconds_since(t0);
       barrier();
       if (timed) t0 = Clock::now();
@@ -1032,10 +988,10 @@ void Simulation::run_steps(std::int64_t steps) {
         const int c1 = std::min(g1, c0 + kGrainChunk);
         if (skipping) {
           for_each_unskipped(c0, c1, [&](int a, int b) {
-            grain_pass<kMode, true, kDrag, kRotation>(a, b, max_overlap, slept_now);
+            grain_pass<Law, kSprings, true, kDrag, kRotation>(a, b, max_overlap, slept_now);
           });
         } else {
-          grain_pass<kMode, true, kDrag, kRotation>(c0, c1, max_overlap, slept_now);
+          grain_pass<Law, kSprings, true, kDrag, kRotation>(c0, c1, max_overlap, slept_now);
         }
         if (!last) stale |= integrate_first_half<kDrag, kRotation>(c0, c1, moved_now);
       }
@@ -1231,6 +1187,7 @@ double Simulation::total_energy() const {
   }
   if (!contact_) return e;
   const double L = md.side, d = md.diameter;
+  const ElasticLaw law = md.elastic();
   auto springs = [&](const PairList& pl) {
     for (int i = 0; i < s_.n_mobile; ++i)
       for (int k = pl.start[i]; k < pl.start[i + 1]; ++k) {
@@ -1239,8 +1196,8 @@ double Simulation::total_energy() const {
                       s_.x[i].z - s_.x[j].z};
         const double r = norm(dx);
         if (r < d) {
-          e += 0.5 * md.kn * (d - r) * (d - r);
-          if (pl.has_shear()) e += 0.5 * md.kt * norm2(pl.shear(k));
+          e += law.normal_energy(d - r);
+          if (pl.has_shear()) e += law.tangential_energy(d - r, norm2(pl.shear(k)));
         }
       }
   };
@@ -1249,8 +1206,8 @@ double Simulation::total_energy() const {
   if (scene_.floor.type == FloorType::flat)
     for (int i = 0; i < s_.n_mobile; ++i) {
       const double overlap = md.radius - s_.x[i].z;
-      if (overlap > 0) e += 0.5 * md.kn * overlap * overlap;
-      if (!s_.wall_shear.empty()) e += 0.5 * md.kt * norm2(s_.wall_shear[i]);
+      if (overlap > 0) e += law.normal_energy(overlap);
+      if (!s_.wall_shear.empty()) e += law.tangential_energy(overlap, norm2(s_.wall_shear[i]));
     }
   return e;
 }

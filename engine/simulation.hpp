@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "engine/checkpoint.hpp"
+#include "engine/contact/laws.hpp"
 #include "engine/contact_kernel.hpp"
 #include "engine/effects.hpp"
 #include "engine/neighbors.hpp"
@@ -28,19 +29,13 @@ struct SimulationError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// e in (0, 1], kn [dyn/cm], m_eff [g]  ->  gamma_n [1/s], the damping per unit mass that gives a
-// linear spring-dashpot restitution e (PHYSICS.md §2).
-double damping_for_restitution(double e, double kn, double m_eff);
-// Collision time of the linear spring-dashpot [s].
-double collision_time(double kn, double gamma_n, double m_eff);
-// The restitution that gamma_n gives for another m_eff (e.g. against a frozen grain).
-double restitution_for(double gamma_n, double kn, double m_eff);
-
 // Constants derived once from a scene.
 struct Model {
   double radius = 0, diameter = 0, mass = 0, inertia = 0;
+  std::size_t law = 0;  // the contact law's index in the registry (contact/laws.hpp)
   double kn = 0, kt = 0, gamma_n = 0, gamma_t = 0, mu = 0;
-  double collision_time = 0;  // t_c between two mobile grains [s]
+  double collision_time = 0;  // t_c between two mobile grains at impact_speed [s]
+  double impact_speed = 0;    // [cm/s] the impact speed the law states e and t_c at
   double dt = 0;              // [s]
   double g = 0;               // [cm/s^2] (0 without the gravity effect)
   double g_unit = 0;          // g from the scene even without the gravity effect: energy unit m g d
@@ -49,7 +44,9 @@ struct Model {
   double cutoff = 0;          // d + skin [cm]
   double restitution_frozen = 0;  // e against a frozen grain or the flat floor
   double lift_threshold = 0;      // V* = m g / A at the prepared pack's mean A [cm/s]; 0 if no drag
+  ElasticLaw elastic() const { return {law, kn, kt, diameter}; }
 };
+// Throws std::invalid_argument for a contact law the registry does not have.
 Model derive_model(const Scene& scene);
 
 // Hot state, one array per property. Mobile grains are [0, n_mobile), frozen floor grains
@@ -204,10 +201,9 @@ class Simulation {
   void check_sane(const std::string& context) const;
 
  private:
-  // Which contact law the pair pass evaluates: no friction; friction with the springs advanced
-  // by the step; friction with the springs only read (re-evaluating a given state).
-  enum class Kernel { frictionless, advance, fixed };
-  Kernel kernel(bool advance_springs) const;
+  // What the pair pass does with the springs: none without friction; advanced by the step, or
+  // only read (re-evaluating a given state). The law is a template parameter of the passes.
+  Springs springs(bool advance_springs) const;
   std::vector<int> engine_contact_counts() const;  // contact_counts() in the engine's numbering
   void compute_forces(bool advance_springs);  // single-threaded, outside a step
   void rebuild_neighbors();
@@ -232,7 +228,7 @@ class Simulation {
   static constexpr double kBalanceStep = 0.02;
   void plan_shares();  // the estimates and cuts for the present lists and team
   // With `skip`, the groups marked kSkip are left out (their results are kept from before).
-  template <Kernel kMode> void pair_range(int g0, int g1, double& max_overlap, bool skip = false);
+  template <class Law, Springs kSprings> void pair_range(int g0, int g1, double& max_overlap, bool skip = false);
   // Sleeping: the quiet groups among grains [g0, g1) (8-aligned) found anew from who is asleep.
   // A group quiet now and at the last search is marked kSkip, one quiet only now kQuiet (it is
   // computed once more, at rest). Adds the grains asleep, in kSkip groups and in kQuiet groups.
@@ -268,19 +264,19 @@ class Simulation {
       if (torque) for (auto* a : {&tx, &ty, &tz}) a->resize(n);
     }
   };
-  template <Kernel kMode, bool kFrozen>
+  template <class Law, Springs kSprings, bool kFrozen>
   void pair_pass(PairList& pl, const ContactParams& p, PairForces& out, int k0, int k1,
                  double& max_overlap);
   // `changed`: set when a grain fell asleep or woke (sleeping on, kIntegrate only).
-  template <Kernel kMode, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
+  template <class Law, Springs kSprings, bool kFlat, bool kIntegrate, bool kDrag, bool kRotation>
   void grain_pass(int g0, int g1, double& max_overlap, bool& changed);
-  template <Kernel kMode, bool kIntegrate, bool kDrag, bool kRotation>
+  template <class Law, Springs kSprings, bool kIntegrate, bool kDrag, bool kRotation>
   void grain_pass(int g0, int g1, double& max_overlap, bool& changed);
   // Returns whether one of the grains moved more than half the skin since the list was built;
   // sets `moved` if one moved more than fluid.refresh_distance since Phi_l was refreshed.
   template <bool kDrag, bool kRotation> bool integrate_first_half(int g0, int g1, bool& moved);
   template <bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
-  template <Kernel kMode, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
+  template <class Law, Springs kSprings, bool kDrag, bool kRotation> void run_steps(std::int64_t steps);
   void barrier();
   void barrier_if(int members);  // a team barrier when `members` share the work
   void refresh_drag();

@@ -9,7 +9,7 @@
 namespace taplab::observables {
 
 std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile, double side_x,
-                                     double side_y, double diameter, double kn) {
+                                     double side_y, double diameter, const engine::ElasticLaw& law) {
   if (!(diameter > 0.0)) throw std::invalid_argument("normal_contacts: diameter must be > 0");
   if (!(side_x >= 2.0 * diameter) || !(side_y >= 2.0 * diameter))
     throw std::invalid_argument("normal_contacts: each side of the base must be at least 2 diameters");
@@ -28,7 +28,7 @@ std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mo
       c.i = i;
       c.j = j;
       c.overlap = diameter - r;
-      c.force = kn * c.overlap;
+      c.force = law.normal_force(c.overlap);
       c.normal = dr * (-1.0 / r);
       c.point = all[i] + 0.5 * dr;
       mine.push_back(c);

@@ -9,6 +9,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/contact/laws.hpp"
 #include "engine/vec3.hpp"
 #include "observables/histogram.hpp"
 
@@ -17,7 +18,7 @@ namespace taplab::observables {
 struct Contact {
   int i = 0, j = 0;        // i mobile, i < j; j mobile or frozen
   double overlap = 0;      // delta = d - r [length]
-  double force = 0;        // |f_n| = k_n delta [force]
+  double force = 0;        // |f_n|, the law's elastic normal force (k_n delta: linear) [force]
   engine::Vec3 normal;     // unit vector from j (nearest image) to i
   engine::Vec3 point;      // contact point: the midpoint of the centres, in i's (unwrapped) frame
 };
@@ -26,16 +27,24 @@ struct Contact {
 // side_y), between two mobile grains ([0, n_mobile)) or a mobile and a frozen one ([n_mobile,
 // all.size())); pairs of frozen grains carry no force that the pack feels and are left out.
 // Ordered by (i, j).
-// The force is the elastic normal part k_n delta of the contact law (PHYSICS.md §2): at rest the
-// dashpot term -m_eff gamma_n v_n vanishes with the velocities, and the tangential (friction)
-// force is not a normal force. Throws std::invalid_argument for a side < 2 diameter (a pair could
-// then touch through two images), diameter <= 0 or n_mobile outside [0, all.size()].
+// The force is the elastic normal part of the scene's contact law (PHYSICS.md §2; k_n delta for
+// the linear law): at rest the dashpot term vanishes with the velocities, and the tangential
+// (friction) force is not a normal force. Throws std::invalid_argument for a side < 2 diameter (a
+// pair could then touch through two images), diameter <= 0 or n_mobile outside [0, all.size()].
 std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile, double side_x,
-                                     double side_y, double diameter, double kn);
-// A square base.
+                                     double side_y, double diameter, const engine::ElasticLaw& law);
+// The linear law, k_n [dyn/cm].
 inline std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile,
-                                            double side, double diameter, double kn) {
-  return normal_contacts(all, n_mobile, side, side, diameter, kn);
+                                            double side_x, double side_y, double diameter,
+                                            double kn) {
+  const engine::ElasticLaw linear{engine::contact_law_index<engine::Linear>(), kn, 0.0, diameter};
+  return normal_contacts(all, n_mobile, side_x, side_y, diameter, linear);
+}
+// A square base.
+template <class Law>
+std::vector<Contact> normal_contacts(std::span<const engine::Vec3> all, int n_mobile, double side,
+                                     double diameter, const Law& law) {
+  return normal_contacts(all, n_mobile, side, side, diameter, law);
 }
 
 struct ForceDistribution {

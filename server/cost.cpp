@@ -386,9 +386,8 @@ RestitutionCheck integrated_restitution(const engine::Scene& scene) {
   sc.box.side = 20 * d;
   sc.box.max_height = std::max(sc.box.max_height, 40 * d);
   const engine::Model md = engine::derive_model(sc);
-  // Overlap at most ~ v / omega_0 with omega_0 = sqrt(k_n / m_eff): about 1e-3 d.
-  const double m_eff = 0.5 * md.mass;
-  const double speed = 1e-3 * d * std::sqrt(md.kn / m_eff);
+  // The speed the law states e at (linear: any; the one whose overlap peaks near 1e-3 d).
+  const double speed = md.impact_speed;
   const double c = 10 * d;
   engine::Simulation sim(sc, {}, {{c - 0.5 * d, c, c}, {c + 0.5 * d, c, c}},
                          {{0.5 * speed, 0, 0}, {-0.5 * speed, 0, 0}});

@@ -482,7 +482,7 @@ class TapContext {
   double z_hi() const { return z_hi_; }
 
   const std::vector<observables::Contact>& contacts() {
-    if (!contacts_) contacts_ = observables::normal_contacts(all_, n_mobile_, pack_.side, pack_.d, model_.kn);
+    if (!contacts_) contacts_ = observables::normal_contacts(all_, n_mobile_, pack_.side, pack_.d, model_.elastic());
     return *contacts_;
   }
   // C_i [dyn] of every grain.

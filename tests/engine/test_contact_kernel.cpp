@@ -1,5 +1,6 @@
-// The vectorised contact law: every instruction set gives the same bits; the law's invariants hold
-// lane by lane; a simulation gives the same bits for any number of threads.
+// The vectorised contact law: every instruction set gives the same bits, for every law of the
+// registry; the law's invariants hold lane by lane; a simulation gives the same bits for any
+// number of threads.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -48,6 +49,7 @@ struct Pairs {
   std::vector<double> dx, dy, dz;              // the separations as built, for the checks
 
   static constexpr double L = 3.0;
+  std::size_t law = 0;  // the contact law the kernel runs (registry index; 0: linear)
 
   explicit Pairs(std::uint64_t seed, int n = kCount,
                  const std::function<bool(int)>& apart = [](int q) { return q % 5 == 0; })
@@ -84,11 +86,11 @@ struct Pairs {
     for (auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &overlap}) a->assign(count, 0.0);
   }
 
-  double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p) {
-    return run(law, frozen, p, 0, count);
+  double run(engine::Springs springs, bool frozen, const engine::ContactParams& p) {
+    return run(springs, frozen, p, 0, count);
   }
-  // Entries [k0, k1) only.
-  double run(engine::ContactLaw law, bool frozen, const engine::ContactParams& p, int k0, int k1) {
+  // Entries [k0, k1) only, under the contact law `law` (registry index).
+  double run(engine::Springs springs, bool frozen, const engine::ContactParams& p, int k0, int k1) {
     engine::GrainArrays g{x.data(), v.data(), w.data()};
     engine::PairArrays a;
     a.owner = owner.data(); a.j = j.data(); a.kx = kx.data(); a.ky = ky.data(); a.period = L;
@@ -96,7 +98,7 @@ struct Pairs {
     a.fx = fx.data(); a.fy = fy.data(); a.fz = fz.data();
     a.tx = tx.data(); a.ty = ty.data(); a.tz = tz.data();
     a.overlap = overlap.data();
-    return engine::contact_pairs(law, frozen, p, g, a, k0, k1);
+    return engine::contact_pairs(law, springs, frozen, p, g, a, k0, k1);
   }
 
   std::vector<std::uint64_t> bits() const {
@@ -117,20 +119,24 @@ struct IsaGuard {
 TEST(ContactKernel, EveryInstructionSetGivesTheSameBits) {
   IsaGuard guard;
   int compared = 0;
+  for (std::size_t law = 0; law < engine::ContactLaws::size; ++law)
   for (double damp_t : {0.0, 1.4})
     for (std::uint64_t seed = 1; seed <= 20; ++seed)
-      for (auto law : {engine::ContactLaw::advance, engine::ContactLaw::fixed,
-                       engine::ContactLaw::frictionless})
+      for (auto springs : {engine::Springs::advance, engine::Springs::fixed,
+                           engine::Springs::none})
         for (bool frozen : {false, true}) {
           engine::set_kernel_isa(KernelIsa::baseline);
           Pairs ref(seed);
-          const double ref_max = ref.run(law, frozen, params(damp_t));
+          ref.law = law;
+          const double ref_max = ref.run(springs, frozen, params(damp_t));
           for (KernelIsa isa : {KernelIsa::avx2, KernelIsa::avx512}) {
             if (!engine::kernel_isa_available(isa)) continue;
             engine::set_kernel_isa(isa);
             Pairs b(seed);
-            EXPECT_EQ(b.run(law, frozen, params(damp_t)), ref_max);
-            ASSERT_EQ(b.bits(), ref.bits()) << engine::kernel_isa_name(isa) << " seed " << seed;
+            b.law = law;
+            EXPECT_EQ(b.run(springs, frozen, params(damp_t)), ref_max);
+            ASSERT_EQ(b.bits(), ref.bits()) << engine::kernel_isa_name(isa) << " seed " << seed
+                                            << " law " << engine::ContactLaws::names[law];
             ++compared;
           }
         }
@@ -157,7 +163,7 @@ TEST(ContactKernel, PairsObeyTheContactLaw) {
       const Pairs in(seed);
       Pairs b = in;
       double largest = 0;
-      const double reported = b.run(engine::ContactLaw::advance, false, p);
+      const double reported = b.run(engine::Springs::advance, false, p);
       int sliding = 0, sticking = 0, apart = 0;
       for (int q = 0; q < b.count; ++q) {
         const double r = std::sqrt(in.dx[q] * in.dx[q] + in.dy[q] * in.dy[q] + in.dz[q] * in.dz[q]);
@@ -226,8 +232,8 @@ TEST(ContactKernel, FrozenPartnerIsAtRest) {
   Pairs frozen(3), resting(3);
   for (int q = 0; q < Pairs::kCount; ++q)
     for (int c = 0; c < 3; ++c) resting.v[6 * q + 3 + c] = resting.w[6 * q + 3 + c] = 0.0;
-  frozen.run(engine::ContactLaw::advance, true, p);
-  resting.run(engine::ContactLaw::advance, false, p);
+  frozen.run(engine::Springs::advance, true, p);
+  resting.run(engine::Springs::advance, false, p);
   EXPECT_EQ(frozen.bits(), resting.bits());
 }
 
@@ -245,36 +251,40 @@ TEST(ContactKernel, APairsResultsDoNotDependOnTheOtherPairsOfItsBlock) {
   std::vector<bool> apart(count);
   engine::Random pick(7);
   for (int q = 0; q < count; ++q) apart[q] = pick.uniform(0, 1) >= touching[q / 64];
-  auto make = [&](std::uint64_t seed) {
-    return Pairs(seed, count, [&](int q) { return apart[q]; });
+  auto make = [&](std::uint64_t seed, std::size_t law) {
+    Pairs p(seed, count, [&](int q) { return apart[q]; });
+    p.law = law;
+    return p;
   };
   int isas = 0;
   for (KernelIsa isa : {KernelIsa::baseline, KernelIsa::avx2, KernelIsa::avx512}) {
     if (!engine::kernel_isa_available(isa)) continue;
     engine::set_kernel_isa(isa);
     ++isas;
+    for (std::size_t law = 0; law < engine::ContactLaws::size; ++law)
     for (double damp_t : {0.0, 1.4})
-      for (auto law : {engine::ContactLaw::advance, engine::ContactLaw::fixed,
-                       engine::ContactLaw::frictionless})
+      for (auto springs : {engine::Springs::advance, engine::Springs::fixed,
+                           engine::Springs::none})
         for (bool frozen : {false, true})
           for (std::uint64_t seed : {1, 2}) {
             const engine::ContactParams p = params(damp_t);
-            Pairs alone = make(seed);
+            Pairs alone = make(seed, law);
             double largest_alone = 0;
             for (int q = 0; q < count; ++q)
-              largest_alone = std::max(largest_alone, alone.run(law, frozen, p, q, q + 1));
-            Pairs together = make(seed);
-            EXPECT_EQ(together.run(law, frozen, p), largest_alone);
+              largest_alone = std::max(largest_alone, alone.run(springs, frozen, p, q, q + 1));
+            Pairs together = make(seed, law);
+            EXPECT_EQ(together.run(springs, frozen, p), largest_alone);
             ASSERT_EQ(together.bits(), alone.bits())
-                << engine::kernel_isa_name(isa) << " seed " << seed << " law "
-                << static_cast<int>(law) << (frozen ? " frozen" : "");
+                << engine::kernel_isa_name(isa) << " seed " << seed << " springs "
+                << static_cast<int>(springs) << " law " << engine::ContactLaws::names[law]
+                << (frozen ? " frozen" : "");
             // In three calls, cut at k0 and count / 2 + k0: the blocks start elsewhere, and each
             // call's first block is dense whatever came before.
             for (int k0 : {3, 61}) {
-              Pairs part = make(seed);
-              part.run(law, frozen, p, 0, k0);
-              part.run(law, frozen, p, k0, count / 2 + k0);
-              part.run(law, frozen, p, count / 2 + k0, count);
+              Pairs part = make(seed, law);
+              part.run(springs, frozen, p, 0, k0);
+              part.run(springs, frozen, p, k0, count / 2 + k0);
+              part.run(springs, frozen, p, count / 2 + k0, count);
               ASSERT_EQ(part.bits(), alone.bits()) << engine::kernel_isa_name(isa) << " k0 " << k0;
             }
           }
