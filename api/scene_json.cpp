@@ -152,6 +152,16 @@ constexpr std::span<const EnumName<engine::RestCriterion>> names_of(engine::Rest
   return kRestCriteria;
 }
 
+// A field that names a contact law of the engine's registry (engine/contact/laws.hpp).
+struct LawName {};
+
+std::string one_of_laws() {
+  std::string s = "one of ";
+  for (std::size_t k = 0; k < engine::ContactLaws::size; ++k)
+    s += (k == 0 ? "\"" : ", \"") + std::string(engine::ContactLaws::names[k]) + "\"";
+  return s;
+}
+
 template <class E>
 std::string one_of() {
   std::string s = "one of ";
@@ -191,6 +201,7 @@ void visit_scene(V& v, S& s) {
   });
   v.field("effects", s.effects);
   v.object("contact", [&](V& w) {
+    w.field("law", s.contact.law, LawName{});
     w.field("normal_stiffness", s.contact.normal_stiffness, kPositive);
     w.field("restitution", s.contact.restitution, open_closed(0, 1));
     w.field("friction", s.contact.friction, kNonNegative);
@@ -431,6 +442,13 @@ class Reader {
         }
     }
     d_.fail(child(pointer_, key), "must be " + one_of<E>() + ", got " + describe(*v));
+  }
+
+  void field(const char* key, std::string& out, LawName) {
+    const json* v = take(key);
+    if (!v) return;
+    if (v->is_string()) out = v->get<std::string>();  // the Checker knows the names
+    else d_.fail(child(pointer_, key), "must be " + one_of_laws() + ", got " + describe(*v));
   }
 
   void field(const char* key, std::vector<std::string>& out) {
@@ -708,6 +726,7 @@ class Writer {
     else out_[key] = static_cast<std::underlying_type_t<E>>(v);  // not a valid scene: parse rejects it
   }
   void field(const char* key, const std::vector<std::string>& v) { out_[key] = v; }
+  void field(const char* key, const std::string& v, LawName) { out_[key] = v; }
   void field(const char* key, const std::vector<Vec3>& v) {
     json list = json::array();
     for (const auto& p : v) list.push_back(json::array({p.x, p.y, p.z}));
@@ -777,6 +796,10 @@ class Checker {
                     std::to_string(static_cast<long long>(static_cast<std::underlying_type_t<E>>(v))));
   }
   void field(const char*, const std::vector<std::string>&) {}  // see check_effects
+  void field(const char* key, const std::string& v, LawName) {
+    if (!engine::find_contact_law(v))
+      d_.report(child(pointer_, key), "must be " + one_of_laws() + ", got the string \"" + v + "\"");
+  }
   void field(const char* key, const engine::TapSchedule& t) {
     using Kind = engine::TapSchedule::Kind;
     const std::string p = child(pointer_, key);
@@ -1255,11 +1278,17 @@ void check_observe(const Scene& s, Diagnostics& d) {
 // job was queued, then stopped at its first steps with a non-finite state). And a step count per
 // tap beyond kMaxStepsPerPhase is a job that would never finish a tap.
 void check_dynamics(const Scene& s, Diagnostics& d) {
-  if (!d.usable({"/grains/mass", "/grains/diameter", "/contact/normal_stiffness", "/contact/restitution",
+  if (!d.usable({"/grains/mass", "/grains/diameter", "/contact/law", "/contact/normal_stiffness", "/contact/restitution",
                  "/contact/tangential_ratio", "/contact/tangential_damping", "/integrator/dt_fraction"}))
     return;
   const engine::Model m = engine::derive_model(s);
   const auto usable = [](double v) { return std::isnormal(v) && v > 0; };
+  if (!(m.impact_speed > 0)) {  // an infinite one is the collision time's to report
+    d.report("/contact/law", "the \"" + s.contact.law + "\" law states e and t_c at an impact speed of " +
+                                 approx(m.impact_speed) + " cm/s here, not a positive number it can derive the damping "
+                                 "and dt from (docs/SCENE.md, contact.law)");
+    return;
+  }
   if (!usable(m.collision_time) || !usable(m.dt)) {
     d.report("/contact/normal_stiffness",
              "k_n = " + exact(m.kn) + " dyn/cm with m = " + exact(m.mass) + " g gives a collision time t_c = " +

@@ -18,6 +18,7 @@
 
 #include "api/scene_json.hpp"
 #include "engine/effects.hpp"
+#include "engine/simulation.hpp"
 
 namespace taplab::api {
 namespace {
@@ -90,6 +91,7 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.contact.friction, b.contact.friction);
   EXPECT_EQ(a.contact.tangential_ratio, b.contact.tangential_ratio);
   EXPECT_EQ(a.contact.tangential_damping, b.contact.tangential_damping);
+  EXPECT_EQ(a.contact.law, b.contact.law);
   EXPECT_EQ(a.fluid.gamma, b.fluid.gamma);
   EXPECT_EQ(a.fluid.exponent, b.fluid.exponent);
   EXPECT_EQ(a.fluid.local_cube, b.fluid.local_cube);
@@ -412,6 +414,25 @@ TEST(SceneJson, EnumsListTheAllowedValues) {
             std::string::npos);
   EXPECT_EQ(parse_scene(R"({"floor": {"type": "flat"}})").floor.type, engine::FloorType::flat);
   EXPECT_EQ(parse_scene(R"({"fluid": {"local_fraction": "none"}})").fluid.local_fraction, engine::LocalFraction::none);
+}
+
+// contact.law names a law of the engine's registry; "linear" by default.
+TEST(SceneJson, ContactLawIsANameInTheRegistry) {
+  EXPECT_EQ(parse_scene("{}").contact.law, "linear");
+  EXPECT_EQ(scene_to_json(Scene{}).at("contact").at("law"), "linear");
+  for (std::string_view name : engine::ContactLaws::names) {
+    const Scene s = parse_scene(with("/contact/law", name).dump());
+    EXPECT_EQ(s.contact.law, name);
+    EXPECT_EQ(parse_scene(scene_to_json(s).dump()).contact.law, name);
+    EXPECT_TRUE(errors_of(with("/contact/law", name)).empty()) << name;
+  }
+  const std::string unknown = single_error(with("/contact/law", "hooke"), "/contact/law");
+  EXPECT_NE(unknown.find(R"(must be one of "linear")"), std::string::npos) << unknown;
+  EXPECT_NE(unknown.find(R"("hooke")"), std::string::npos) << unknown;
+  EXPECT_NE(single_error(with("/contact/law", 2), "/contact/law").find(R"("linear")"), std::string::npos);
+  Scene bad;
+  bad.contact.law = "hooke";
+  EXPECT_THROW(engine::derive_model(bad), std::invalid_argument);
 }
 
 TEST(SceneJson, VectorListsNameTheElement) {
@@ -1044,7 +1065,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 46 + 24);
+  EXPECT_EQ(compared, 47 + 24);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.
@@ -1079,7 +1100,11 @@ TEST(SceneSchema, EnumsMatchTheParser) {
     }
     single_error(with(pointer, "not-a-value"), pointer);
   }
-  EXPECT_EQ(enums, 4);
+  EXPECT_EQ(enums, 5);
+  // The contact laws' names are the registry's.
+  const json& laws = schema.at("properties").at("contact").at("properties").at("law").at("enum");
+  EXPECT_EQ(laws.get<std::vector<std::string>>(),
+            std::vector<std::string>(engine::ContactLaws::names.begin(), engine::ContactLaws::names.end()));
   // The effects' names are the registry's.
   std::vector<std::string> registry;
   for (const auto& e : engine::effect_registry()) registry.emplace_back(e.name);
