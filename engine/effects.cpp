@@ -11,7 +11,8 @@ constexpr ParamInfo kGravityParams[] = {
 
 constexpr ParamInfo kContactParams[] = {
     {"/contact/law", "-", "\"linear\"",
-     "contact law by name (docs/SCENE.md): \"linear\" is the spring-dashpot of Silbert et al."},
+     "contact law by name (docs/SCENE.md): \"linear\" is the spring-dashpot of Silbert et al., "
+     "\"hertz\" Hertz-Mindlin (gran/hertz/history)"},
     {"/contact/normal_stiffness", "dyn/cm", "1.962e8", "normal spring k_n (2e5 m g/d)"},
     {"/contact/restitution", "1", "0.8",
      "normal restitution e between two mobile grains; sets the damping gamma_n"},

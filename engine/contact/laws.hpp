@@ -12,6 +12,7 @@
 #include <string_view>
 #include <type_traits>
 
+#include "engine/contact/hertz.hpp"
 #include "engine/contact/linear.hpp"
 
 namespace taplab::engine {
@@ -22,7 +23,7 @@ struct LawList {
   static constexpr std::array<std::string_view, size> names{Law::kName...};
 };
 
-using ContactLaws = LawList<Linear>;
+using ContactLaws = LawList<Linear, Hertz>;
 
 namespace detail {
 template <class F, class... Law>

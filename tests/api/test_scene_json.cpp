@@ -430,6 +430,11 @@ TEST(SceneJson, ContactLawIsANameInTheRegistry) {
   EXPECT_NE(unknown.find(R"(must be one of "linear")"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find(R"("hooke")"), std::string::npos) << unknown;
   EXPECT_NE(single_error(with("/contact/law", 2), "/contact/law").find(R"("linear")"), std::string::npos);
+  // Hertz states its restitution at sqrt(g d): no gravity, no impact speed (a run may have g = 0).
+  json weightless = with("/protocol", {{"type", "run"}, {"duration", 1.0}}, with("/gravity/acceleration", 0.0));
+  EXPECT_TRUE(errors_of(weightless).empty()) << listing(errors_of(weightless));
+  EXPECT_NE(single_error(with("/contact/law", "hertz", weightless), "/contact/law").find("impact speed"),
+            std::string::npos);
   Scene bad;
   bad.contact.law = "hooke";
   EXPECT_THROW(engine::derive_model(bad), std::invalid_argument);
