@@ -9,6 +9,7 @@ packages=(
   libcgal-dev libgmp-dev libmpfr-dev libboost-dev
   libgtest-dev libgmock-dev
   libpqxx-dev postgresql
+  lammps  # the tests compare two-grain collisions with LAMMPS's gran/hertz/history
   curl ca-certificates
 )
 
