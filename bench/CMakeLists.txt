@@ -70,3 +70,9 @@ add_executable(taplab_settling bench_settling.cpp)
 target_compile_features(taplab_settling PRIVATE cxx_std_20)
 target_compile_options(taplab_settling PRIVATE -Wall -Wextra)
 target_link_libraries(taplab_settling PRIVATE taplab_engine)
+
+# The pack each preparation builds and its cost (dry pour against sediment).
+add_executable(taplab_preparation bench_preparation.cpp)
+target_compile_features(taplab_preparation PRIVATE cxx_std_20)
+target_compile_options(taplab_preparation PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_preparation PRIVATE taplab_engine)
