@@ -154,6 +154,40 @@ TEST(Floor, NothingFallsThroughWhenPoured) {
   EXPECT_LT(rec.phi, 0.66);
 }
 
+// A sediment falls through the fluid at rest: after a second the same column that a dry pour
+// has brought to rest is still sinking, slower than one grain alone settles (m g / gamma, the
+// drag of a grain with no neighbours), however dense the column around it.
+TEST(Preparation, ASedimentSinksAtMostAtTheSettlingSpeedWhereADryPourHasLanded) {
+  engine::Scene sc;
+  sc.grains.count = 50;
+  sc.box.side = 2.5;
+  sc.protocol.prepare_fraction = 0.4;
+  sc.protocol.prepare_max_time = 1.0;
+  engine::Realization dry(sc, 0);
+  const engine::TapRecord poured = dry.prepare();
+  EXPECT_LT(poured.settle_time, 1.0);
+  EXPECT_GT(poured.phi, 0.55);
+
+  sc.protocol.preparation = engine::Preparation::sediment;
+  engine::Realization wet(sc, 0);
+  try {
+    wet.prepare();
+    ADD_FAILURE() << "a sediment came to rest within 1 s";
+  } catch (const engine::SimulationError& e) {
+    EXPECT_NE(std::string(e.what()).find("preparation: not at rest after 1 s"), std::string::npos)
+        << e.what();
+  }
+  const double vz = wet.simulation().mean_vertical_velocity();
+  const double settling = sc.grains.mass * sc.gravity.acceleration / sc.fluid.gamma;
+  EXPECT_LT(vz, -0.01 * settling);  // still sinking
+  EXPECT_GT(vz, -settling);         // but no faster than a lone grain settles
+
+  // Without the drag a sediment is refused, not poured dry in disguise.
+  sc.effects = {"gravity", "contact", "friction"};
+  engine::Realization no_fluid(sc, 0);
+  EXPECT_THROW(no_fluid.prepare(), engine::SimulationError);
+}
+
 TEST(Determinism, SameSceneAndSeedGiveTheSameBits) {
   engine::Scene sc = test::small_pack(80, 4.0, 0.005, 1.0);
   auto run = [&](std::uint64_t seed) {
