@@ -41,8 +41,8 @@ constexpr ParamInfo kFluidParams[] = {
 constexpr std::array kRegistry = {
     EffectInfo{"gravity", "uniform gravity on the mobile grains", nullptr, kGravityParams, Needs{}},
     EffectInfo{"contact",
-               "linear spring-dashpot normal contact between grains and with the floor "
-               "(Silbert et al. 2001, model L)",
+               "normal contact between grains and with the floor by the law contact.law names: "
+               "linear spring-dashpot (Silbert et al. 2001, model L) or Hertz",
                nullptr, kContactParams, Needs{.neighbors = true}},
     EffectInfo{"friction",
                "tangential spring with shear history and Coulomb cap; grains rotate",
