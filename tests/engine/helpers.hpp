@@ -1,9 +1,13 @@
 // Small scenes for the engine's physics tests, built directly as structs.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <vector>
+
+#include <gtest/gtest.h>
 
 #include "engine/protocol.hpp"
 #include "engine/random.hpp"
@@ -124,6 +128,39 @@ inline StirredRun run_stirred(const StirredPack& pack, int threads) {
   r.neighbor_builds = sim.neighbor_builds();
   r.max_overlap = sim.max_overlap();
   return r;
+}
+
+// A head-on collision of two mobile grains touching at t = 0 and approaching at `speed`
+// (relative), run until they separate: the restitution, the contact's duration (the interpolated
+// crossing of r = d) and the largest |E(t) - E(0)| / E(0) on the way.
+struct Collision {
+  double restitution = 0;
+  double duration = 0;      // [s]
+  double energy_error = 0;
+};
+inline Collision collide_pair(const engine::Scene& sc, double speed, int max_steps = 1000000) {
+  const double d = sc.grains.diameter;
+  engine::Simulation sim(sc, {}, {{10 - 0.5 * d, 10, 10}, {10 + 0.5 * d, 10, 10}},
+                         {{0.5 * speed, 0, 0}, {-0.5 * speed, 0, 0}});
+  const double e0 = sim.total_energy();
+  double prev_r = d, t_prev = 0;
+  Collision c;
+  for (int k = 0; k < max_steps; ++k) {
+    sim.step();
+    c.energy_error = std::max(c.energy_error, std::abs(sim.total_energy() - e0) / e0);
+    const auto& s = sim.state();
+    const double r = s.x[1].x - s.x[0].x;
+    if (k > 0 && r >= d) {
+      c.duration = t_prev + (d - prev_r) / (r - prev_r) * (s.time - t_prev);
+      // Both grains now move freely: their velocities are final.
+      c.restitution = (s.v[1].x - s.v[0].x) / speed;
+      return c;
+    }
+    prev_r = r;
+    t_prev = s.time;
+  }
+  ADD_FAILURE() << "grains never separated";
+  return c;
 }
 
 }  // namespace taplab::test

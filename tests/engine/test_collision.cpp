@@ -11,37 +11,16 @@ using engine::Vec3;
 
 namespace {
 
-struct Collision {
-  double restitution = 0;
-  double duration = 0;  // [s], interpolated crossing of r = d
-};
+using test::Collision;
 
-// Two mobile grains touching at t = 0, approaching head-on at `speed` (relative).
+// Two mobile grains touching at t = 0, approaching head-on at `speed` (relative), under the
+// linear law with restitution e.
 Collision collide_pair(double speed, double e, double dt_fraction = 0.02) {
   engine::Scene sc = test::bare_scene({"contact"});
   sc.contact.restitution = e;
   sc.integrator.dt_fraction = dt_fraction;
   sc.grains.count = 2;
-  const double d = sc.grains.diameter;
-  engine::Simulation sim(sc, {}, {{10 - 0.5 * d, 10, 10}, {10 + 0.5 * d, 10, 10}},
-                         {{0.5 * speed, 0, 0}, {-0.5 * speed, 0, 0}});
-  double prev_r = d, t_prev = 0;
-  Collision c;
-  for (int k = 0; k < 100000; ++k) {
-    sim.step();
-    const auto& s = sim.state();
-    const double r = s.x[1].x - s.x[0].x;
-    if (k > 0 && r >= d) {
-      c.duration = t_prev + (d - prev_r) / (r - prev_r) * (s.time - t_prev);
-      // Both grains now move freely: their velocities are final.
-      c.restitution = (s.v[1].x - s.v[0].x) / speed;
-      return c;
-    }
-    prev_r = r;
-    t_prev = s.time;
-  }
-  ADD_FAILURE() << "grains never separated";
-  return c;
+  return test::collide_pair(sc, speed, 100000);
 }
 
 // A mobile grain falling onto a frozen grain (no gravity), touching at t = 0.

@@ -36,36 +36,8 @@ engine::Scene hertz_scene(double e, double dt_fraction = 0.02) {
   return sc;
 }
 
-struct Collision {
-  double restitution = 0;
-  double duration = 0;       // [s], interpolated crossing of r = d
-  double energy_error = 0;   // largest |E(t) - E(0)| / E(0) while in contact
-};
-
-// Two mobile grains touching at t = 0, approaching head-on at `speed` (relative).
-Collision collide_pair(const engine::Scene& sc, double speed) {
-  const double d = sc.grains.diameter;
-  engine::Simulation sim(sc, {}, {{10 - 0.5 * d, 10, 10}, {10 + 0.5 * d, 10, 10}},
-                         {{0.5 * speed, 0, 0}, {-0.5 * speed, 0, 0}});
-  const double e0 = sim.total_energy();
-  double prev_r = d, t_prev = 0;
-  Collision c;
-  for (int k = 0; k < 1000000; ++k) {
-    sim.step();
-    c.energy_error = std::max(c.energy_error, std::abs(sim.total_energy() - e0) / e0);
-    const auto& s = sim.state();
-    const double r = s.x[1].x - s.x[0].x;
-    if (k > 0 && r >= d) {
-      c.duration = t_prev + (d - prev_r) / (r - prev_r) * (s.time - t_prev);
-      c.restitution = (s.v[1].x - s.v[0].x) / speed;
-      return c;
-    }
-    prev_r = r;
-    t_prev = s.time;
-  }
-  ADD_FAILURE() << "grains never separated";
-  return c;
-}
+using test::Collision;
+using test::collide_pair;
 
 // The restitution the law's curve gives two mobile grains at `speed`: zeta grows as v^{1/5}.
 double curve_restitution(const engine::Model& md, double speed) {
