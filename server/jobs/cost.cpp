@@ -38,6 +38,10 @@ constexpr double kQuietEnergy = 0.05;      // [s] after a tap, energy criterion
 constexpr double kQuietStrict = 0.3;       // [s] after a tap, strict criterion
 constexpr double kPourQuietEnergy = 0.2;   // [s] after a pour's fall, energy criterion
 constexpr double kPourQuietStrict = 0.4;   // [s] after a pour's fall, strict criterion
+// A sediment's volume fraction, for the height its column sinks to: 0.556-0.558 measured on 400
+// grains (docs/ACCURACY.md, "Preparation"). 2 x the sinking time gives 65 s and 97 s against the
+// 63 s and 70 s measured there for columns at 0.45 and 0.30.
+constexpr double kSedimentPhi = 0.556;
 
 json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
 
@@ -117,6 +121,7 @@ History history_of(const engine::Scene& scene, store::JobStore& st) {
     if (other.protocol.type != engine::ProtocolType::tap || !same_rest(other.protocol, scene.protocol))
       continue;
     const bool same_pour = !scene.initial && !other.initial && other.box.side == scene.box.side &&
+                           other.protocol.preparation == scene.protocol.preparation &&
                            other.protocol.prepare_fraction == scene.protocol.prepare_fraction;
     for (const auto& t : st.taps(job.id)) {
       if (t.tap >= 1 && h.settle_times.size() < kHistoryTaps) {
@@ -282,26 +287,43 @@ json predict_cost(const engine::Scene& scene, store::JobStore& st, const Through
       const double t = median(h.preparation_times);
       preparation_steps = std::round(t / dt);
       prep_basis = {{"kind", "history"},
-                    {"detail", "median pour time " + number(t) + " s of " + std::to_string(h.preparation_times.size()) +
+                    {"detail", "median preparation time " + number(t) + " s of " + std::to_string(h.preparation_times.size()) +
                                    " preparations of earlier jobs " + job_list(h.preparation_jobs) +
-                                   " (same grains, base, column fraction and rest), divided by this dt"},
+                                   " (same grains, base, preparation, column fraction and rest), divided by this dt"},
                     {"taps", h.preparation_times.size()},
                     {"jobs", h.preparation_jobs},
                     {"median_settle_time", t}};
     } else {
-      // The loose column (prepare_fraction) falls about its height, then settles.
-      const double column = n * (std::numbers::pi / 6) * std::pow(scene.grains.diameter, 3) /
-                            (scene.protocol.prepare_fraction * scene.box.side * scene.box.side);
+      // The loose column (prepare_fraction) falls about its height, then settles: freely in a dry
+      // pour; in a sediment at the hindered settling speed m g / A of the column,
+      // A = gamma (1 - Phi)^-exponent, down to the sediment's height (Phi ~ kSedimentPhi).
+      const double grain_volume = (std::numbers::pi / 6) * std::pow(scene.grains.diameter, 3);
+      const double base = scene.box.side * scene.box.side;
+      const double column = n * grain_volume / (scene.protocol.prepare_fraction * base);
       const double g = md.g > 0 ? md.g : md.g_unit;
-      const double fall = g > 0 ? std::sqrt(2 * column / g) : 0.0;
+      const bool sediment = scene.protocol.preparation == engine::Preparation::sediment;
+      double fall = 0;
+      std::string how;
+      if (sediment) {
+        const double drop = std::max(column - n * grain_volume / (kSedimentPhi * base), scene.grains.diameter);
+        const double phi = std::min(scene.protocol.prepare_fraction, scene.fluid.max_local_fraction);
+        const double a = scene.fluid.gamma * std::pow(1 - phi, -scene.fluid.exponent);
+        const double speed = g > 0 ? scene.grains.mass * g / a : 0.0;
+        fall = speed > 0 ? drop / speed : 0.0;
+        how = "sediment time ≈ 2 × the " + number(drop) + " cm the column sinks at the hindered settling speed " +
+              number(speed) + " cm/s (" + number(fall) + " s)";
+      } else {
+        fall = g > 0 ? std::sqrt(2 * column / g) : 0.0;
+        how = "pour time ≈ 2 × the fall time " + number(fall) + " s of the loose column (" + number(column) +
+              " cm high)";
+      }
       const bool strict = scene.protocol.rest_criterion != engine::RestCriterion::energy;
       const double quiet = strict ? kPourQuietStrict : kPourQuietEnergy;
       const double t = 2 * fall + quiet;
       preparation_steps = std::round(t / dt);
       prep_basis = {{"kind", "rough"},
-                    {"detail", "no earlier preparation to go by: pour time ≈ 2 × the fall time " + number(fall) +
-                                   " s of the loose column (" + number(column) + " cm high) + " + number(quiet) +
-                                   " s = " + number(t) + " s (order of magnitude; docs/API.md)"},
+                    {"detail", "no earlier preparation to go by: " + how + " + " + number(quiet) + " s = " +
+                                   number(t) + " s (order of magnitude; docs/API.md)"},
                     {"settle_time", t}};
     }
     p["preparation_steps"] = static_cast<std::int64_t>(preparation_steps);
