@@ -178,8 +178,21 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   std::string failure;
   std::vector<std::vector<double>> phis(scene.realizations);
   std::int64_t total_steps = 0, total_particle_steps = 0;
-  int taps_done = 0;
-  const int taps_total = scene.realizations * (taps + (tap_protocol ? 1 : 0));
+  // The time left: the records still to come, preparations and taps apart (a sediment's
+  // preparation takes as long as hundreds of its taps), at the mean wall time of each kind so
+  // far, shared by the workers.
+  struct Kind {
+    int done = 0, total = 0;
+    double wall = 0;
+  } preparations, tap_records;
+  preparations.total = tap_protocol ? scene.realizations : 0;
+  tap_records.total = scene.realizations * taps;
+  auto time_left = [&] {
+    const double prep = preparations.done ? preparations.wall / preparations.done : 0.0;
+    const double tap = tap_records.done ? tap_records.wall / tap_records.done : prep;
+    return ((preparations.total - preparations.done) * prep +
+            (tap_records.total - tap_records.done) * tap) / threads;
+  };
   const auto t_start = Clock::now();
   std::unique_ptr<engine::Realization> first;  // kept for --dump
 
@@ -205,10 +218,10 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           total_steps += t.steps;
           total_particle_steps += t.steps * scene.grains.count;
           phis[r].push_back(rec.phi);
-          ++taps_done;
-          const double wall = std::chrono::duration<double>(Clock::now() - t_start).count();
-          const double eta = wall / taps_done * (taps_total - taps_done);
-          print_tap(job, r, taps, t, eta);
+          Kind& kind = tap_protocol && rec.tap == 0 ? preparations : tap_records;
+          ++kind.done;
+          kind.wall += rec.wall_seconds;
+          print_tap(job, r, taps, t, time_left());
           if (tap_protocol && rec.tap == 0 && r == 0) {
             const double a = real->simulation().mean_drag_coefficient();
             if (a > 0)
