@@ -11,6 +11,18 @@ bench_build() {
   BIN=$BUILD/$target
 }
 
+# bench_prepare SCENE...: the scenes taplab_bench ($BIN) knows, prepared into $WORK once (a
+# state file there is reused).
+bench_prepare() {
+  local s
+  for s in "$@"; do
+    if [ ! -f "$WORK/$s.state" ]; then
+      echo "preparing $s (a dry pour: a few minutes for bed_6400) ..." >&2
+      "$BIN" prepare "$s" "$WORK" > "$WORK/$s.prepare.txt"
+    fi
+  done
+}
+
 # bench_result_file KIND: sets OUT to bench/results/<date>-<KIND><cpu>-<n>cores[-runN].txt (KIND ""
 # or e.g. "store-"), a name no result file has yet, and cpu_model, cores (from /proc/cpuinfo, not
 # nproc: that follows OMP_NUM_THREADS).

@@ -36,12 +36,7 @@ fi
 BEFORE=$BASE_TREE/bench/build/taplab_bench
 
 # --- Scenes (prepared once by the current build; both read the same files) ---------------------
-for s in bed_1600 lifted_1600; do
-  if [ ! -f "$WORK/$s.state" ]; then
-    echo "preparing $s ..." >&2
-    "$AFTER" prepare "$s" "$WORK" > "$WORK/$s.prepare.txt"
-  fi
-done
+BIN=$AFTER bench_prepare bed_1600 lifted_1600
 
 bench_results "before-after-"
 echo "taplab_bench before ($base_rev) and after ($(git -C "$ROOT" rev-parse --short HEAD)$(git -C "$ROOT" diff --quiet || echo '+changes')), $(date -u '+%F %H:%M UTC')"

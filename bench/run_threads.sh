@@ -26,12 +26,7 @@ export LC_ALL=C
 mkdir -p "$WORK" "$BENCH_DIR/results"
 
 bench_build taplab_bench "$WORK/build.log"
-for s in bed_1600 bed_6400; do
-  if [ ! -f "$WORK/$s.state" ]; then
-    echo "preparing $s (the dry pour takes a few minutes for bed_6400) ..." >&2
-    "$BIN" prepare "$s" "$WORK" > "$WORK/$s.prepare.txt"
-  fi
-done
+bench_prepare bed_1600 bed_6400
 
 bench_results "threads-"
 echo "taplab thread scaling, $(date -u '+%F %H:%M UTC')"
