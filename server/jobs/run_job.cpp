@@ -180,7 +180,7 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   std::int64_t total_steps = 0, total_particle_steps = 0;
   // The time left: the records still to come, preparations and taps apart (a sediment's
   // preparation takes as long as hundreds of its taps), at the mean wall time of each kind so
-  // far, shared by the workers.
+  // far (before the first tap, the predicted time per tap), shared by the workers.
   struct Kind {
     int done = 0, total = 0;
     double wall = 0;
@@ -189,7 +189,11 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   tap_records.total = scene.realizations * taps;
   auto time_left = [&] {
     const double prep = preparations.done ? preparations.wall / preparations.done : 0.0;
-    const double tap = tap_records.done ? tap_records.wall / tap_records.done : prep;
+    // Before the first tap, the prediction's time per tap (the preparation says nothing of it).
+    const double predicted = prediction["wall_seconds_per_tap"].is_number()
+                                 ? prediction["wall_seconds_per_tap"].get<double>()
+                                 : prep;
+    const double tap = tap_records.done ? tap_records.wall / tap_records.done : predicted;
     return ((preparations.total - preparations.done) * prep +
             (tap_records.total - tap_records.done) * tap) / threads;
   };
