@@ -2,6 +2,8 @@
 
 #include <array>
 
+#include "engine/scene.hpp"
+
 namespace taplab::engine {
 namespace {
 
@@ -38,25 +40,67 @@ constexpr ParamInfo kFluidParams[] = {
     {"/protocol/fluid_velocity", "cm/s", "0.2", "fluid velocity V during a pulse"},
 };
 
+// The objects. Each switches on its part of the step; the requirements between them (friction
+// on contact) are checked by api/ at submission, and a scene built in code that breaks one gets
+// the effect switched off rather than a step the engine cannot take.
+class Gravity final : public Effect {
+ public:
+  void enable(const Scene&, StepPlan& plan) const override { plan.gravity = true; }
+};
+class Contact final : public Effect {
+ public:
+  void enable(const Scene&, StepPlan& plan) const override { plan.contact = true; }
+};
+class Friction final : public Effect {
+ public:
+  void enable(const Scene&, StepPlan& plan) const override {
+    plan.friction = plan.contact;  // tangential springs live on the contacts
+    if (!plan.friction) plan.needs.rotation = plan.needs.shear_history = false;
+  }
+};
+class FluidDrag final : public Effect {
+ public:
+  void enable(const Scene& scene, StepPlan& plan) const override {
+    plan.drag = true;
+    // With "none" A is the constant gamma: no Phi_l to compute.
+    if (scene.fluid.local_fraction == LocalFraction::none) plan.needs.local_fraction = false;
+  }
+};
+const Gravity kGravity;
+const Contact kContact;
+const Friction kFriction;
+const FluidDrag kFluidDrag;
+
 constexpr std::array kRegistry = {
-    EffectInfo{"gravity", "uniform gravity on the mobile grains", nullptr, kGravityParams, Needs{}},
+    EffectInfo{"gravity", "uniform gravity on the mobile grains", nullptr, kGravityParams, Needs{},
+               &kGravity},
     EffectInfo{"contact",
                "normal contact between grains and with the floor by the law contact.law names: "
                "linear spring-dashpot (Silbert et al. 2001, model L) or Hertz",
-               nullptr, kContactParams, Needs{.neighbors = true}},
+               nullptr, kContactParams, Needs{.neighbors = true}, &kContact},
     EffectInfo{"friction",
                "tangential spring with shear history and Coulomb cap; grains rotate",
                "contact", kFrictionParams,
-               Needs{.neighbors = true, .rotation = true, .shear_history = true}},
+               Needs{.neighbors = true, .rotation = true, .shear_history = true}, &kFriction},
     EffectInfo{"fluid_drag",
                "drag -A(v - V_f) from a vertical flow, A set by the local packing fraction; "
                "integrated exactly over each step",
-               nullptr, kFluidParams, Needs{.local_fraction = true}},
+               nullptr, kFluidParams, Needs{.local_fraction = true}, &kFluidDrag},
 };
 
 }  // namespace
 
 std::span<const EffectInfo> effect_registry() { return kRegistry; }
+
+StepPlan plan_step(const Scene& scene) {
+  StepPlan plan;
+  for (const EffectInfo& e : kRegistry)
+    if (scene.has_effect(e.name)) {
+      plan.needs |= e.needs;
+      e.effect->enable(scene, plan);
+    }
+  return plan;
+}
 
 const EffectInfo* find_effect(std::string_view name) {
   for (const auto& e : kRegistry)

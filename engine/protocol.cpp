@@ -329,7 +329,7 @@ Realization::Realization(const Scene& scene, const Checkpoint& c)
          std::to_string(scene.grains.count));
   if (c.v.size() != n)
     fail(std::to_string(c.v.size()) + " velocities for " + std::to_string(n) + " grains");
-  const bool rotation = needs_of(scene.effects).rotation;
+  const bool rotation = plan_step(scene).needs.rotation;
   if (c.w.size() != (rotation ? n : 0))
     fail(std::to_string(c.w.size()) + " angular velocities for " + std::to_string(n) +
          " grains; the scene " +
@@ -500,11 +500,12 @@ TapRecord Realization::prepare() {
   sim.reset_max_overlap();
   SettleResult settled;
   if (!scene_.initial) {
-    if (scene_.gravity.acceleration <= 0 || !scene_.has_effect("gravity"))
+    const StepPlan plan = plan_step(scene_);
+    if (scene_.gravity.acceleration <= 0 || !plan.gravity)
       throw SimulationError("preparation: pouring needs the gravity effect with g > 0");
     // A dry pour has no fluid; a sediment falls through the fluid at rest.
     const bool sediment = scene_.protocol.preparation == Preparation::sediment;
-    if (sediment && !scene_.has_effect("fluid_drag"))
+    if (sediment && !plan.drag)
       throw SimulationError("preparation: a sediment needs the effect fluid_drag");
     sim.set_drag_enabled(sediment);
     sim.set_fluid_velocity(0);

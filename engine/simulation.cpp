@@ -39,7 +39,7 @@ Model derive_model(const Scene& sc) {
   m.impact_speed = lm.impact_speed;
   m.dt = sc.integrator.dt_fraction * m.collision_time;
   m.g_unit = sc.gravity.acceleration;
-  m.g = sc.has_effect("gravity") ? sc.gravity.acceleration : 0.0;
+  m.g = plan_step(sc).gravity ? sc.gravity.acceleration : 0.0;
   m.side = sc.box.side;
   m.skin = sc.integrator.skin * m.diameter;
   m.cutoff = m.diameter + m.skin;
@@ -99,13 +99,15 @@ Vec3 floor_contact(const LawConstants& c, double overlap, const Vec3& v, const V
 Simulation::Simulation(const Scene& scene, std::vector<Vec3> floor, std::vector<Vec3> x,
                        std::vector<Vec3> v, std::vector<Vec3> w)
     : scene_(scene), model_(derive_model(scene)) {
-  gravity_ = scene.has_effect("gravity");
-  contact_ = scene.has_effect("contact");
-  friction_ = contact_ && scene.has_effect("friction");
-  drag_ = scene.has_effect("fluid_drag");
+  // The step of the effects the scene lists, from their objects (engine/effects.hpp), and nothing
+  // else: each switch below picks the compiled loop, each need what is allocated.
+  const StepPlan plan = plan_step(scene);
+  gravity_ = plan.gravity;
+  contact_ = plan.contact;
+  friction_ = plan.friction;
+  drag_ = plan.drag;
   drag_on_ = drag_;
-  needs_ = needs_of(scene.effects);
-  if (!drag_ || scene.fluid.local_fraction == LocalFraction::none) needs_.local_fraction = false;
+  needs_ = plan.needs;
 
   const int n_mobile = static_cast<int>(x.size());
   s_.n_mobile = n_mobile;
