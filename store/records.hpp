@@ -92,6 +92,12 @@ struct TaskRow {
   std::optional<double> lease_until;      // [s] Unix time; none once ended (and for `taplab run`)
   int taps_done = -1;                     // highest tap recorded, -1 before tap 0
   int attempts = 0;                       // claims so far (mark_running counts as one)
+  // Claims in a row, this one included, after which the task had got no further than the
+  // furthest tap any attempt had recorded before: 1 after a claim that follows progress (or the
+  // first one), one more for each claim that follows an attempt that stored nothing new. A
+  // worker fails the task past a bound: a crash that repeats itself, not a daemon killed again
+  // and again while its task moves on. 0 for the single-process path (and before schema 8).
+  int stalled = 0;
   std::optional<std::string> error;       // why it failed (or was cancelled)
   std::optional<double> started_at;       // [s] Unix time of the first claim
   std::optional<double> finished_at;      // [s] Unix time, once ended

@@ -33,10 +33,11 @@ class TaskQueue {
   // Atomically (one write transaction) picks the first claimable task -- 'queued', or
   // 'running' with lease_until < now -- of a job that is neither ended nor cancel_requested,
   // ordered by job id then realization; sets it 'running', worker, lease_until = now +
-  // lease_seconds, attempts += 1, started_at if unset; marks the job 'running' (started_at) if
-  // it was 'queued'. Deletes the task's tap, positions and observables rows (with their per-grain
-  // values) with tap > the checkpoint's tap (all of them, and the realization's floor, when there
-  // is no checkpoint): they will be recomputed, so no tap is ever recorded twice. Also ends, as
+  // lease_seconds, attempts += 1, stalled counted (TaskRow), started_at if unset; marks the job
+  // 'running' (started_at) if it was 'queued'. Deletes the task's tap, positions and observables
+  // rows (with their per-grain values) with tap > the checkpoint's tap (all of them, and the
+  // realization's floor, when there is no checkpoint): they will be recomputed, so no tap is ever
+  // recorded twice. Also ends, as
   // 'cancelled', every expired task of a cancel_requested job (its worker died before it could
   // stop), deriving the job's status. Returns nullopt when nothing is claimable.
   virtual std::optional<Claim> claim_task(std::string_view worker, double lease_seconds) = 0;

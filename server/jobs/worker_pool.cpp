@@ -20,7 +20,9 @@ using Clock = std::chrono::steady_clock;
 
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
-// A task claimed this many times without finishing keeps killing its workers: fail it.
+// A task claimed more than this many times in a row without getting further than before
+// (TaskRow::stalled) keeps killing its workers: fail it. Claims after progress do not count, so
+// a daemon killed any number of times while its tasks move on fails nothing.
 constexpr int kMaxAttempts = 4;
 
 }  // namespace
@@ -137,9 +139,10 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
 
   try {
     for (const auto& t : db.tasks(job))
-      if (t.realization == r && t.attempts > kMaxAttempts) {
-        const std::string why = "claimed " + std::to_string(t.attempts) +
-                                " times without finishing (its workers died)";
+      if (t.realization == r && t.stalled > kMaxAttempts) {
+        const std::string why = "claimed " + std::to_string(t.stalled) +
+                                " times in a row without getting further than before (its "
+                                "workers died each time: a crash that repeats itself?)";
         log_line(who + ": " + why);
         db.finish_task(job, r, worker, "failed", why);
         return;

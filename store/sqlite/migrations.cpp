@@ -158,6 +158,14 @@ ALTER TABLE taps ADD COLUMN rattlers INTEGER CHECK (rattlers IS NULL OR rattlers
 ALTER TABLE taps ADD COLUMN sleeping REAL CHECK (sleeping IS NULL OR sleeping >= 0);
 ALTER TABLE taps ADD COLUMN sleeping_at_rest INTEGER CHECK (sleeping_at_rest IS NULL OR sleeping_at_rest >= 0);
 )sql",
+
+    // 8: a task's claims in a row that got no further than the furthest tap an attempt had
+    // recorded before (a crash that repeats itself), and that furthest tap: a task whose daemon
+    // is killed again and again but moves on between kills is not failed for it.
+    R"sql(
+ALTER TABLE tasks ADD COLUMN stalled INTEGER NOT NULL DEFAULT 0 CHECK (stalled >= 0);
+ALTER TABLE tasks ADD COLUMN furthest_tap INTEGER NOT NULL DEFAULT -1 CHECK (furthest_tap >= -1);
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");

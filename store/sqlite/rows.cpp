@@ -62,6 +62,7 @@ TaskRow read_task(const Statement& s) {
   row.error = s.column_optional_text(7);
   row.started_at = s.column_optional_double(8);
   row.finished_at = s.column_optional_double(9);
+  row.stalled = to_int(s.column_int64(10), "stalled");
   return row;
 }
 

@@ -25,7 +25,7 @@ engine::TapRecord read_tap(const Statement& s);
 
 inline constexpr std::string_view kTaskColumns =
     "job_id, realization, status, worker, lease_until, taps_done, attempts, error, started_at, "
-    "finished_at";
+    "finished_at, stalled";
 TaskRow read_task(const Statement& s);
 
 std::string concat(std::initializer_list<std::string_view> parts);

@@ -41,7 +41,10 @@ QueueStatements::QueueStatements(Database& db) {
       "AND j.cancel_requested = 1 ORDER BY t.job_id, t.realization");
   claim_task = db.prepare(
       "UPDATE tasks SET status = 'running', worker = ?3, lease_until = ?4, "
-      "attempts = attempts + 1, started_at = coalesce(started_at, ?5), taps_done = ?6 "
+      "attempts = attempts + 1, started_at = coalesce(started_at, ?5), taps_done = ?6, "
+      // Every expression reads the row as it was: taps_done is what the last holder recorded.
+      "stalled = CASE WHEN taps_done > furthest_tap THEN 1 ELSE stalled + 1 END, "
+      "furthest_tap = max(furthest_tap, taps_done) "
       "WHERE job_id = ?1 AND realization = ?2");
   bump_taps_done = db.prepare(
       "UPDATE tasks SET taps_done = max(taps_done, ?3) WHERE job_id = ?1 AND realization = ?2");

@@ -51,7 +51,8 @@ void roll_back_to(const std::string& path, int version) {
     const char* column;
   };
   static constexpr Added kAdded[] = {
-      {7, "taps", "sleeping_at_rest"}, {7, "taps", "sleeping"}, {6, "taps", "rattlers"},
+      {8, "tasks", "furthest_tap"},     {8, "tasks", "stalled"},  {7, "taps", "sleeping_at_rest"},
+      {7, "taps", "sleeping"},          {6, "taps", "rattlers"},
       {6, "taps", "sink_steps"},       {5, "taps", "threads"},  {4, "jobs", "prediction"}};
   static_assert(kAdded[0].version == kSchemaVersion, "a new migration needs its columns here");
   Database raw(path);

@@ -275,6 +275,45 @@ TEST(StoreQueue, ExpiredLeaseIsClaimedAgainAndResumesFromTheCheckpoint) {
   EXPECT_EQ(store.job(id)->status, "running");
 }
 
+// A task's claims in a row that got no further than before (TaskRow::stalled): the first claim
+// counts 1, a claim after an attempt that recorded a tap beyond the furthest before starts again
+// at 1, a claim after one that got no further counts one more; lost taps beyond a checkpoint,
+// recomputed by the next holder, are not progress the second time.
+TEST(StoreQueue, StalledCountsOnlyTheClaimsThatFollowNoProgress) {
+  ClockedStore c;
+  Store& store = c.store;
+  const std::int64_t id = store.create_job(job_with(1));
+  double lease_ends = kT0 + 30;
+  auto claim = [&](const char* worker) {
+    c.clock = lease_ends + 0.5;  // the last holder's lease has run out
+    lease_ends = c.clock + 30;
+    const auto got = store.claim_task(worker, 30);
+    EXPECT_TRUE(got.has_value());
+    return got ? got->checkpoint_tap.value_or(-1) + 1 : -1;  // the next tap to record
+  };
+  auto stalled = [&] { return store.tasks(id).at(0).stalled; };
+  auto record_up_to = [&](int from, int last, const char* worker, int checkpoint_at = -1) {
+    for (int n = from; n <= last; ++n)
+      store.append_task_tap(id, record(0, n), grains(2, n), worker, 30,
+                            n == checkpoint_at ? bytes("after " + std::to_string(n))
+                                               : std::span<const std::byte>{});
+  };
+  EXPECT_EQ(claim("w1"), 0);
+  EXPECT_EQ(stalled(), 1);
+  record_up_to(0, 3, "w1", 2);  // taps 0-3, a checkpoint after tap 2; then w1 dies
+  EXPECT_EQ(claim("w2"), 3);    // resumed after tap 2: tap 3 is recomputed
+  EXPECT_EQ(stalled(), 1);      // w1 had got further than anyone before
+  record_up_to(3, 3, "w2");     // w2 records tap 3 again and dies: nothing new
+  EXPECT_EQ(claim("w3"), 3);
+  EXPECT_EQ(stalled(), 2);
+  EXPECT_EQ(claim("w4"), 3);    // w3 recorded nothing at all
+  EXPECT_EQ(stalled(), 3);
+  record_up_to(3, 5, "w4", 4);  // w4 gets to tap 5: progress
+  EXPECT_EQ(claim("w5"), 5);
+  EXPECT_EQ(stalled(), 1);
+  EXPECT_EQ(store.tasks(id).at(0).attempts, 5);  // every claim still counts as an attempt
+}
+
 TEST(StoreQueue, ResumeWithoutACheckpointStartsTheTaskOver) {
   ClockedStore c;
   Store& store = c.store;

@@ -29,13 +29,13 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion7WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion8WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     SqliteStore store(path);
-    EXPECT_EQ(store.schema_version(), 7);
-    EXPECT_EQ(kSchemaVersion, 7);
+    EXPECT_EQ(store.schema_version(), 8);
+    EXPECT_EQ(kSchemaVersion, 8);
   }
   Database raw(path);
   Statement c = raw.prepare("SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'prediction'");
