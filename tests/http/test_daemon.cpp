@@ -179,6 +179,49 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   EXPECT_EQ(a.job(id)->status, "done");
 }
 
+// A daemon killed again and again while its tasks move on between kills: each kill leaves the
+// tasks to be claimed once more, and the job still finishes, every tap once (a task used to be
+// failed after five claims, "its workers died", whatever it had recorded in between).
+TEST(Daemon, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
+  TempDir dir;
+  const int taps = 40, reals = 2;
+  const std::string db = dir.file("lab.db");
+  const std::vector<std::string> flags{"--workers", "2", "--checkpoint-every", "1"};
+  Daemon daemon = start_daemon(db, dir.file("daemon-0.log"), flags);
+  ASSERT_TRUE(daemon.child);
+  const std::int64_t id = submit(daemon.port, tiny_scene(taps, reals, 5));
+  ASSERT_GT(id, 0);
+  std::vector<int> before(reals, 0);
+  for (int kill = 1; kill <= 6; ++kill) {
+    // Every realization records at least one tap beyond what it had at the last kill.
+    bool ended = false;
+    ASSERT_TRUE(wait_until(
+        [&] {
+          store::SqliteStore st(db);
+          const std::string status = st.job(id)->status;
+          ended = status != "queued" && status != "running";
+          for (int r = 0; r < reals; ++r)
+            if (taps_recorded(db, id, r) <= before[r]) return ended;
+          return true;
+        },
+        120, std::chrono::milliseconds(5)));
+    ASSERT_FALSE(ended) << "the job ended before kill " << kill << ":\n" << daemon.child->log();
+    daemon.child->kill_now();
+    for (int r = 0; r < reals; ++r) before[r] = taps_recorded(db, id, r);
+    daemon = start_daemon(db, dir.file("daemon-" + std::to_string(kill) + ".log"), flags);
+    ASSERT_TRUE(daemon.child);
+  }
+  EXPECT_EQ(wait_ended(daemon.port, id, 180), "done") << daemon.child->log();
+  daemon.child->signal(SIGTERM);
+  EXPECT_TRUE(exited_with(daemon.child->wait_exit(30), 0));
+  store::SqliteStore st(db);
+  expect_every_tap_once(st.taps(id), reals, taps);
+  for (const auto& t : st.tasks(id)) {
+    EXPECT_EQ(t.status, "done");
+    EXPECT_GE(t.attempts, 7) << "each kill leaves the task to be claimed again";
+  }
+}
+
 // `taplab run` counts each tap's own steps in the job's cost (the record and its steps used to be
 // two arguments of one call, evaluated in no set order: each tap was charged the previous one's).
 TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
