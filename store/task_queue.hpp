@@ -68,6 +68,12 @@ class TaskQueue {
   virtual std::string finish_task(std::int64_t job, int realization, std::string_view worker,
                                   std::string_view status,
                                   const std::optional<std::string>& error) = 0;
+  // Gives back a task this worker holds without ending it, to be claimed again at once (lease_until
+  // = 0), keeping `error` as the reason (TaskRow::error while it runs on): for a worker that
+  // threw and lets the next claim retry from the checkpoint. Throws LeaseLost if this worker no
+  // longer holds the task.
+  virtual void release_task(std::int64_t job, int realization, std::string_view worker,
+                            std::string_view error) = 0;
   // Sets cancel_requested and cancels the job's queued tasks; if then no task is running (a
   // queued job, or one whose remaining tasks were all waiting), the job is 'cancelled' at once.
   // Otherwise it stays 'running' until its workers, which poll cancel_requested, stop within a

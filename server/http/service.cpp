@@ -68,6 +68,7 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
   wo.threads_per_worker = opt_.threads_per_worker;
   wo.checkpoint_every = opt_.checkpoint_every;
   wo.lease_seconds = opt_.lease_seconds;
+  wo.before_tap_for_tests = opt_.before_tap_for_tests;
   if (opt_.wal_checkpoint_seconds > 0) wo.wal_autocheckpoint = kDaemonWalAutocheckpointPages;
   wo.id_prefix = std::string(host) + "/" + std::to_string(getpid()) + "/";
   host_prefix_ = std::string(host) + "/";

@@ -6,6 +6,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <cstddef>
 #include <memory>
 #include <mutex>
@@ -43,6 +44,7 @@ struct ServeOptions {
   // checkpoint: workers and readers go on meanwhile), instead of inside whichever commit takes
   // the log past 1000 pages (15-35 ms of a worker's tap, measured); 0: SQLite's own way.
   double wal_checkpoint_seconds = 1.0;
+  std::function<void(std::int64_t, int, int)> before_tap_for_tests;  // WorkerOptions'
 };
 
 class Service {

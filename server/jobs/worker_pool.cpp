@@ -140,9 +140,11 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
   try {
     for (const auto& t : db.tasks(job))
       if (t.realization == r && t.stalled > kMaxAttempts) {
-        const std::string why = "claimed " + std::to_string(t.stalled) +
-                                " times in a row without getting further than before (its "
-                                "workers died each time: a crash that repeats itself?)";
+        const std::string why =
+            "claimed " + std::to_string(t.stalled) +
+            " times in a row without getting further than before" +
+            (t.error ? "; last error: " + *t.error
+                     : " (its workers died each time: a crash that repeats itself?)");
         log_line(who + ": " + why);
         db.finish_task(job, r, worker, "failed", why);
         return;
@@ -184,6 +186,7 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
                  std::to_string(n - 1) + " is checkpointed)");
         return;  // released by stop(); the next daemon resumes it
       }
+      if (opt_.before_tap_for_tests) opt_.before_tap_for_tests(job, r, n);
       const TapResult t = runner->next();
       const bool last = runner->done();
       // Read once: a stop arriving between two reads would return after a tap recorded without
@@ -210,9 +213,16 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     }
   } catch (const store::LeaseLost& e) {
     log_line(who + ": lost its lease, abandoned (" + e.what() + ")");
-  } catch (const std::exception& e) {
+  } catch (const engine::SimulationError& e) {
+    // The engine is deterministic: from the same checkpoint it would fail the same way again.
     const std::string status = db.finish_task(job, r, worker, "failed", std::string(e.what()));
     log_line(who + ": failed: " + e.what() + "; job " + std::to_string(job) + " is " + status);
+  } catch (const std::exception& e) {
+    // Anything else (the store, memory, a fault of this worker) may not come again: the next
+    // claim retries from the checkpoint. Claims that get no further are counted
+    // (TaskRow::stalled) and end the task, with this reason.
+    db.release_task(job, r, worker, e.what());
+    log_line(who + ": " + e.what() + "; released, to be retried from its checkpoint");
   }
 }
 

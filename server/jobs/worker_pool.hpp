@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <cstdint>
 #include <mutex>
 #include <set>
@@ -37,6 +38,9 @@ struct WorkerOptions {
   // set_wal_autocheckpoint); -1 leaves SQLite's 1000. The daemon, which checkpoints on a
   // thread of its own, sets a high bound that only a stalled checkpoint thread lets a log reach.
   int wal_autocheckpoint = -1;
+  // Tests only: called before each record a task runs (job, realization, tap); what it throws is
+  // handled as a fault of the worker's own.
+  std::function<void(std::int64_t, int, int)> before_tap_for_tests;
 };
 
 class WorkerPool {

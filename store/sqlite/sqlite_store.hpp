@@ -96,6 +96,8 @@ class SqliteStore final : public Store {
   std::string finish_task(std::int64_t job, int realization, std::string_view worker,
                           std::string_view status,
                           const std::optional<std::string>& error) override;
+  void release_task(std::int64_t job, int realization, std::string_view worker,
+                    std::string_view error) override;
   bool request_cancel(std::int64_t job) override;
   bool cancel_requested(std::int64_t job) const override;
   int release_tasks_of(std::string_view worker_prefix) override;

@@ -64,6 +64,7 @@ struct QueueStatements {
   Statement select_task_summary;
   Statement select_first_failure;
   Statement cancel_queued_tasks;
+  Statement release_held_task;
   Statement release_tasks;
   Statement select_task_holder;
   Statement select_tasks;

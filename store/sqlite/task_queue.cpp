@@ -76,6 +76,9 @@ QueueStatements::QueueStatements(Database& db) {
       "UPDATE tasks SET status = 'cancelled', finished_at = ?2, error = ?3 "
       "WHERE job_id = ?1 AND status = 'queued'");
   // substr, not LIKE: a worker name may contain % or _.
+  release_held_task = db.prepare(
+      "UPDATE tasks SET lease_until = 0, error = ?4 "
+      "WHERE job_id = ?1 AND realization = ?2 AND status = 'running' AND worker = ?3");
   release_tasks = db.prepare(
       "UPDATE tasks SET lease_until = 0 WHERE status = 'running' AND worker IS NOT NULL "
       "AND substr(worker, 1, length(?1)) = ?1");
@@ -241,6 +244,15 @@ std::string SqliteStore::finish_task(std::int64_t job, int realization, std::str
   std::string job_status = derive_job(job, t);
   tx.commit();
   return job_status;
+}
+
+void SqliteStore::release_task(std::int64_t job, int realization, std::string_view worker,
+                               std::string_view error) {
+  require_worker(worker, "release_task");
+  Transaction tx(db_);
+  q_->release_held_task.bind(1, job).bind(2, realization).bind(3, worker).bind(4, error).run();
+  if (db_.changes() == 0) throw_not_held(job, realization, worker, "release_task");
+  tx.commit();
 }
 
 bool SqliteStore::request_cancel(std::int64_t job) {

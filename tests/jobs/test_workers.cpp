@@ -1,6 +1,8 @@
 // The worker pool behind the service: concurrent clients, cancellation of queued and running
-// jobs, and results that do not depend on which worker ran a realization.
+// jobs, results that do not depend on which worker ran a realization, and faults retried from
+// the checkpoint a bounded number of times.
 #include <atomic>
+#include <functional>
 #include <mutex>
 
 #include "api/scene_json.hpp"
@@ -310,6 +312,55 @@ TEST(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
   }
   // The realizations differ from each other (so the comparison above is not vacuous).
   EXPECT_FALSE(same_bits(ta[taps].phi, ta[2 * taps + 1].phi));
+}
+
+// A worker that throws (a fault injected before a tap) gives its task back, and the next claim
+// retries it from the checkpoint: a fault that passes leaves the same bits as a run without one;
+// a fault that comes back at the same tap fails the task after 5 claims that got no further,
+// with the fault as the reason.
+TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
+  const int taps = 6;
+  const json scene = tiny_scene(taps, 1, 9);
+  TempDir dir;
+  auto run = [&](const std::string& db, std::function<void(std::int64_t, int, int)> fault) {
+    ServeOptions opt = serve_options(1, 1000, 64u << 20, /*checkpoint_every=*/1);
+    opt.before_tap_for_tests = std::move(fault);
+    LiveService svc(opt, db);
+    const std::int64_t id = submit(svc.port(), scene);
+    const std::string status = wait_ended(svc.port(), id, 120);
+    return std::make_pair(id, status);
+  };
+  const auto [clean, clean_status] = run(dir.file("clean.db"), nullptr);
+  ASSERT_EQ(clean_status, "done");
+
+  std::atomic<int> thrown{0};
+  const auto [passing, passing_status] = run(dir.file("passing.db"), [&](std::int64_t, int, int tap) {
+    if (tap == 4 && thrown.fetch_add(1) < 2) throw std::runtime_error("injected fault at tap 4");
+  });
+  EXPECT_EQ(passing_status, "done");
+  EXPECT_EQ(thrown.load(), 3);  // twice thrown, then the tap ran
+  store::SqliteStore a(dir.file("clean.db")), b(dir.file("passing.db"));
+  const auto ta = a.taps(clean), tb = b.taps(passing);
+  ASSERT_EQ(tb.size(), static_cast<std::size_t>(taps + 1));  // every tap once
+  ASSERT_EQ(ta.size(), tb.size());
+  for (std::size_t k = 0; k < ta.size(); ++k) {
+    EXPECT_EQ(tb[k].tap, static_cast<int>(k));
+    EXPECT_TRUE(same_bits(ta[k].phi, tb[k].phi)) << "tap " << k;
+    EXPECT_TRUE(same_points(*a.positions(clean, 0, tb[k].tap), *b.positions(passing, 0, tb[k].tap)));
+  }
+  EXPECT_EQ(b.tasks(passing).at(0).attempts, 3);
+
+  const auto [stuck, stuck_status] = run(dir.file("stuck.db"), [](std::int64_t, int, int tap) {
+    if (tap == 4) throw std::runtime_error("injected fault at tap 4");
+  });
+  EXPECT_EQ(stuck_status, "failed");
+  store::SqliteStore c(dir.file("stuck.db"));
+  const auto job = c.job(stuck);
+  ASSERT_TRUE(job && job->error);
+  EXPECT_NE(job->error->find("claimed 5 times in a row without getting further than before"),
+            std::string::npos) << *job->error;
+  EXPECT_NE(job->error->find("injected fault at tap 4"), std::string::npos) << *job->error;
+  EXPECT_EQ(c.taps(stuck).size(), 4u);  // taps 0-3: what was done stays
 }
 
 }  // namespace
