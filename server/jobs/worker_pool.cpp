@@ -23,7 +23,7 @@ double seconds(Clock::duration d) { return std::chrono::duration<double>(d).coun
 // A task claimed more than this many times in a row without getting further than before
 // (TaskRow::stalled) keeps killing its workers: fail it. Claims after progress do not count, so
 // a daemon killed any number of times while its tasks move on fails nothing.
-constexpr int kMaxAttempts = 4;
+constexpr int kMaxStalledClaims = 4;
 
 }  // namespace
 
@@ -139,7 +139,7 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
 
   try {
     for (const auto& t : db.tasks(job))
-      if (t.realization == r && t.stalled > kMaxAttempts) {
+      if (t.realization == r && t.stalled > kMaxStalledClaims) {
         const std::string why =
             "claimed " + std::to_string(t.stalled) +
             " times in a row without getting further than before" +
