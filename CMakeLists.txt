@@ -68,6 +68,7 @@ target_link_libraries(taplab_observables PUBLIC taplab_engine PRIVATE Eigen3::Ei
 # packing files of other codes (XYZ, extended XYZ, CSV, LAMMPS dump and data).
 add_library(taplab_api
   api/scene_json.cpp
+  api/sweep.cpp
   api/formats/packing.cpp
   api/formats/text.cpp
   api/formats/xyz.cpp
@@ -91,6 +92,7 @@ add_library(taplab_store
   store/sqlite/rows.cpp
   store/sqlite/sqlite_store.cpp
   store/sqlite/task_queue.cpp
+  store/sqlite/sweeps.cpp
 )
 target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)
@@ -110,6 +112,7 @@ add_library(taplab_server
   server/http/routes_jobs.cpp
   server/http/routes_results.cpp
   server/http/routes_service.cpp
+  server/http/routes_sweeps.cpp
   server/http/support.cpp
   server/http/metrics.cpp
   # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
@@ -118,10 +121,12 @@ add_library(taplab_server
   server/jobs/tap_runner.cpp
   server/jobs/observe.cpp
   server/jobs/cost.cpp
+  server/jobs/stored_pack.cpp
   # figures/: SVG plots, the results pages, the comparison of jobs
   server/figures/svg.cpp
   server/figures/results.cpp
   server/figures/compare.cpp
+  server/figures/sweep.cpp
   # cli/: the client commands and `taplab analyze`
   server/cli/client.cpp
   server/cli/analyze.cpp

@@ -325,6 +325,71 @@ paths:
         "404": {$ref: "#/components/responses/Error"}
         "409": {$ref: "#/components/responses/Error"}
         "422": {$ref: "#/components/responses/Error"}
+  /v1/sweeps:
+    post:
+      summary: A sweep - a base scene and axes (scene fields by JSON pointer, each with a list of values) expanded into one ordinary job per point of the axes' product, created together or not at all
+      description: The axes are taken in the order of their pointers, the first varying slowest. Every child is validated as a scene (and its initial.from against the store) before anything is created; a 422 lists every problem with its field, child, point and axis (an error of the base scene that every child shares is listed once, with no axis). 503 when the children would take the queue above its limit. The answer is the sweep as GET /v1/sweeps/{id} shows it, with the predicted cost of the whole sweep.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              type: object
+              required: [scene, axes]
+              additionalProperties: false
+              properties:
+                scene: {type: object, description: "the base scene (docs/SCENE.md)"}
+                axes: {type: object, minProperties: 1, additionalProperties: {type: array, minItems: 1}, description: "{\"/protocol/fluid_velocity\": [0.2, 0.4], ...}: at most 1000 points in all"}
+      responses:
+        "201": {description: "the sweep (Location: /v1/sweeps/{id})"}
+        "400": {$ref: "#/components/responses/Error"}
+        "422": {description: "invalid sweep: errors[] each with field, detail, child, point and axis"}
+        "503": {$ref: "#/components/responses/Error"}
+    get:
+      summary: The sweeps, newest first, each with its status, children and progress (not the jobs' list)
+      parameters:
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 1000, default: 50}}
+        - {name: offset, in: query, schema: {type: integer, minimum: 0, default: 0}}
+      responses:
+        "200": {description: "{sweeps, total, limit, offset}"}
+        "400": {$ref: "#/components/responses/Error"}
+  /v1/sweeps/{id}:
+    parameters:
+      - {name: id, in: path, required: true, schema: {type: integer}}
+    get:
+      summary: One sweep - status (queued, running, done, failed, cancelled, from its children's), axes, the base scene, the predicted cost of the whole sweep, progress, and every child job with its point, status and progress
+      responses:
+        "200": {description: the sweep}
+        "404": {$ref: "#/components/responses/Error"}
+    delete:
+      summary: Cancels every child job that has not ended
+      responses:
+        "202": {description: the sweep}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /v1/sweeps/{id}/summary:
+    get:
+      summary: The children that are done side by side - per point the compaction fit (Phi_inf, Phi_0, tau, c with errors), D from the stationary msd and tau D; across the fluid velocity with every other axis held, tau = a V^-beta and D = b V^beta with beta and its error, and tau D
+      parameters:
+        - {name: id, in: path, required: true, schema: {type: integer}}
+        - {name: from, in: query, schema: {type: integer, minimum: 0, default: 0}}
+        - {name: to, in: query, schema: {type: integer}}
+        - {name: c, in: query, schema: {type: number, exclusiveMinimum: 0}, description: fixes the exponent}
+      responses:
+        "200": {description: "{sweep, status, axes, points[], pending[], power_laws[], fit_options, units}"}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /v1/sweeps/{id}/plots/{name}.svg:
+    get:
+      summary: "A figure of the children that are done: phi (Phi(n) with fits), laws (tau and Phi_inf against V), tau, phi_inf, diffusion (1/D against V), stokes_einstein (tau against 1/D)"
+      parameters:
+        - {name: id, in: path, required: true, schema: {type: integer}}
+        - {name: name, in: path, required: true, schema: {type: string, enum: [phi, laws, tau, phi_inf, diffusion, stokes_einstein]}}
+      responses:
+        "200": {description: image/svg+xml}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {description: no child is done yet}
+        "422": {$ref: "#/components/responses/Error"}
   /:
     get:
       summary: A read-only HTML page listing the jobs with their status and progress, each job's Phi(n) plot with links to its other figures, and the comparison of the finished jobs

@@ -256,6 +256,10 @@ void visit_scene(V& v, S& s) {
     w.field("slab_top", s.measure.slab_top, kNonNegative);
   });
   v.optional_object("initial", s.initial, [&](V& w, auto& initial) {
+    w.optional_object("from", initial.from, [&](V& x, auto& from) {
+      x.field("job", from.job, kAtLeastOne);
+      x.field("tap", from.tap, kNonNegative);
+    });
     w.field("positions", initial.positions);
     w.field("velocities", initial.velocities);
     w.field("angular_velocities", initial.angular_velocities);
@@ -1115,6 +1119,21 @@ void check_geometry(const Scene& s, Diagnostics& d) {
   if (!s.initial) return;
   const auto& initial = *s.initial;
   const auto& positions = initial.positions;
+  if (initial.from) {
+    // The positions and the floor come from the stored pack: checked against that job when the
+    // service resolves it (server/jobs/stored_pack.hpp), not here.
+    if (initial.from->job < 1 && d.usable({"/initial/from/job"}))
+      d.report("/initial/from/job", "is required: the id of the job whose stored pack to start from");
+    for (const auto& [list, pointer] : {std::pair{&initial.positions, "/initial/positions"},
+                                        std::pair{&initial.velocities, "/initial/velocities"},
+                                        std::pair{&initial.angular_velocities, "/initial/angular_velocities"}})
+      if (!list->empty())
+        d.report(pointer, "must not be given with initial.from (the pack comes from the stored job)");
+    if (!s.floor.positions.empty())
+      d.report("/floor/positions", "must not be given with initial.from (each realization keeps the floor of "
+                                   "the stored job's realization)");
+    return;
+  }
 
   if (d.usable({"/grains/count", "/initial/positions"}) &&
       positions.size() != static_cast<std::size_t>(s.grains.count))

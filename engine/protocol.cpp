@@ -290,6 +290,9 @@ std::vector<Vec3> make_loose_column(int count, double side, double d, double z0,
 // ---------------------------------------------------------------------------------------------
 
 Realization::Realization(const Scene& scene, int index) : scene_(scene), index_(index) {
+  if (scene.initial && scene.initial->from)
+    throw std::invalid_argument("initial.from names a stored job: the service resolves it into positions "
+                                "and a floor for each realization before the engine runs the scene");
   const double d = scene.grains.diameter;
   Random floor_rng(scene.seed, 2 * static_cast<std::uint64_t>(index));
   Random pack_rng(scene.seed, 2 * static_cast<std::uint64_t>(index) + 1);

@@ -112,7 +112,17 @@ struct MeasureSpec {
   double slab_top = 2.0;     // and ends this many d below the top of the pack
 };
 
+// A pack an earlier job stored: realization r of the new job starts from realization r of job
+// `job` after tap `tap` -- its grains' positions (at rest: no velocities, no tangential springs)
+// and its frozen floor. The service fills them in before the engine sees the scene
+// (server/jobs/stored_pack.hpp); the engine refuses a scene where it has not.
+struct StoredPack {
+  int job = 0;  // >= 1
+  int tap = 0;
+};
+
 struct InitialSpec {
+  std::optional<StoredPack> from;         // instead of the three lists below
   std::vector<Vec3> positions;            // mobile grains' centres [cm]
   std::vector<Vec3> velocities;           // [cm/s]; empty = zero
   std::vector<Vec3> angular_velocities;   // [1/s]; empty = zero

@@ -43,6 +43,19 @@ class JobStore {
   virtual std::optional<std::int64_t> create_job_if_room(const NewJob& job, std::int64_t max_queued,
                                                          Created* created = nullptr) = 0;
 
+  // ---- Sweeps (schema 9): a request expanded into child jobs, each an ordinary job.
+
+  // The sweep and every child job (each with its tasks, as create_job makes them), all in one
+  // transaction, unless the children would take the queued jobs above `max_queued`: then
+  // nullopt, and nothing is written. Throws StoreError, writing nothing, when jobs and points
+  // differ in length, there is no child, or any text that must be JSON is not.
+  virtual std::optional<std::int64_t> create_sweep_if_room(const NewSweep& sweep,
+                                                           std::int64_t max_queued) = 0;
+  virtual std::optional<SweepRow> sweep(std::int64_t id) const = 0;
+  // Newest first. limit, offset >= 0.
+  virtual std::vector<SweepRow> sweeps(int limit, int offset) const = 0;
+  virtual std::int64_t count_sweeps() const = 0;
+
   // ---- The single-process path (`taplab run`): create_job, mark_running, append_tap,
   // ---- finish_job. Its tasks are 'running' with no worker and no lease, so the queue never
   // ---- hands them to a worker.

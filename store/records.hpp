@@ -68,6 +68,26 @@ struct NewJob {
   std::optional<std::string> prediction;  // valid JSON text, stored as given
 };
 
+// Schema 9: a sweep -- one base scene and its axes (scene fields by JSON pointer, each with a
+// list of values), expanded into child jobs that are created with it in one transaction.
+struct NewSweep {
+  std::string body;                       // the request as submitted (JSON text)
+  std::string axes;                       // {"pointer": [values, ...], ...} (JSON text)
+  std::optional<std::string> prediction;  // the whole sweep's predicted cost (JSON text)
+  std::vector<NewJob> jobs;               // the children, in the order of the expansion
+  std::vector<std::string> points;        // per child, its axis values {"pointer": value} (JSON)
+};
+
+struct SweepRow {
+  std::int64_t id = 0;
+  double created_at = 0;  // [s] Unix time
+  std::string body;
+  std::string axes;
+  std::optional<std::string> prediction;
+  std::vector<std::int64_t> jobs;    // the children, in the order of the expansion
+  std::vector<std::string> points;   // one per child
+};
+
 // One tap record's cost, with its job's grain count (recent_tap_costs).
 struct TapCost {
   std::int64_t job = 0;

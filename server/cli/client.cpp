@@ -5,6 +5,8 @@
 #include <iostream>
 #include <map>
 #include <sstream>
+#include <thread>
+#include <chrono>
 
 #include <httplib.h>
 #include <nlohmann/json.hpp>
@@ -71,6 +73,133 @@ int submit_command(const std::string& scene_path, const std::string& server, boo
     return 0;
   }
   return follow_command(id, server);
+}
+
+namespace {
+
+std::string point_text(const json& point) {
+  std::string s;
+  for (auto it = point.begin(); it != point.end(); ++it) s += (s.empty() ? "" : " ") + it.key() + "=" + it->dump();
+  return s;
+}
+
+std::string value_text(const json& ve, const char* format) {
+  if (!ve.is_object() || !ve["value"].is_number()) return "-";
+  char buf[96];
+  std::snprintf(buf, sizeof buf, format, ve["value"].get<double>());
+  std::string s = buf;
+  if (ve["error"].is_number()) {
+    std::snprintf(buf, sizeof buf, format, ve["error"].get<double>());
+    s += "±" + std::string(buf);
+  }
+  return s;
+}
+
+void print_summary(const json& summary) {
+  std::printf("# sweep %lld: per point the fit phi(n) = phi_inf - (phi_inf - phi_0) exp(-(n/tau)^c), and D\n",
+              summary["sweep"].get<long long>());
+  std::printf("# %-5s %-6s %-16s %-22s %-22s %-22s %-18s %s\n", "child", "job", "phi(last)", "phi_inf", "tau [taps]",
+              "c", "D [d^2/tap]", "point");
+  for (const auto& p : summary["points"]) {
+    const json& fit = p["fit"];
+    const bool ok = fit.is_object() && fit.value("converged", false);
+    const json none;
+    const json& par = ok ? fit["parameters"] : none;
+    json d = nullptr;
+    if (p["diffusion"].is_object())
+      d = {{"value", p["diffusion"]["D"]}, {"error", p["diffusion"]["standard_error"]}};
+    std::printf("  %-5d %-6lld %-16s %-22s %-22s %-22s %-18s %s%s\n", p["child"].get<int>(),
+                p["job"].get<long long>(), value_text(p.value("phi_last", json()), "%.5f").c_str(),
+                ok ? value_text(par["phi_inf"], "%.5f").c_str() : "-", ok ? value_text(par["tau"], "%.4g").c_str() : "-",
+                ok ? value_text(par["c"], "%.3f").c_str() : "-", value_text(d, "%.3g").c_str(),
+                point_text(p["point"]).c_str(),
+                p["status"] != "done" ? ("  (" + p["status"].get<std::string>() + ")").c_str()
+                : (!ok && fit.is_object()) ? ("  (fit: " + fit.value("message", std::string()) + ")").c_str() : "");
+  }
+  for (const auto& law : summary["power_laws"]) {
+    std::printf("# across V, holding %s:\n", point_text(law["axes_held"]).c_str());
+    if (law["tau"].is_object())
+      std::printf("#   tau = a V^-beta: beta = %s (%d points)\n", value_text(law["tau"]["beta"], "%.3f").c_str(),
+                  law["tau"]["points"].get<int>());
+    else std::printf("#   tau(V): %s\n", law.value("tau_note", std::string()).c_str());
+    if (law["diffusion"].is_object())
+      std::printf("#   D = b V^beta: beta = %s (%d points)\n", value_text(law["diffusion"]["beta"], "%.3f").c_str(),
+                  law["diffusion"]["points"].get<int>());
+    else std::printf("#   D(V): %s\n", law.value("diffusion_note", std::string()).c_str());
+  }
+}
+
+}  // namespace
+
+int sweep_command(const std::string& path, const std::string& server, bool follow) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    std::cerr << "taplab: cannot read " << path << '\n';
+    return 2;
+  }
+  std::ostringstream body;
+  body << in.rdbuf();
+  auto cli = connect(server);
+  auto res = cli->Post("/v1/sweeps", body.str(), "application/json");
+  if (!res || res->status != 201) {
+    const int code = report_failure(res, server);
+    if (res) try {
+        for (const auto& e : json::parse(res->body).value("errors", json::array()))
+          if (e["child"].is_number())
+            std::cerr << "  child " << e["child"] << " (" << point_text(e["point"]) << ")"
+                      << (e["axis"].is_string() ? ", axis " + e["axis"].get<std::string>() : std::string()) << ": "
+                      << e.value("field", "") << ": " << e.value("detail", "") << '\n';
+      } catch (const std::exception&) {
+      }
+    return code;
+  }
+  json sweep = json::parse(res->body);
+  const std::int64_t id = sweep.at("id");
+  const json& pred = sweep["prediction"];
+  std::cerr << "submitted sweep " << id << ": " << sweep["children"] << " jobs";
+  if (pred.is_object() && pred["core_hours"].is_number()) {
+    char line[160];
+    std::snprintf(line, sizeof line, "; predicted %.3g core-hours, %.3g h elapsed with %d worker(s)",
+                  pred["core_hours"].get<double>(), pred["elapsed_seconds"].get<double>() / 3600.0,
+                  pred["workers"].get<int>());
+    std::cerr << line;
+  }
+  std::cerr << '\n';
+  for (const auto& j : sweep["jobs"])
+    std::cerr << "  child " << j["child"] << ": job " << j["job"] << "  " << point_text(j["point"]) << '\n';
+  if (!follow) {
+    std::cout << res->body;
+    return 0;
+  }
+  std::map<std::int64_t, std::string> last;  // per job: its last line
+  std::string status = sweep.value("status", "");
+  for (;;) {
+    auto now = cli->Get(("/v1/sweeps/" + std::to_string(id)).c_str());
+    if (!now || now->status != 200) return report_failure(now, server);
+    sweep = json::parse(now->body);
+    status = sweep.value("status", "");
+    for (const auto& j : sweep["jobs"]) {
+      const json& p = j["progress"];
+      char line[400];
+      std::snprintf(line, sizeof line, "sweep %lld child %d job %lld %-9s %5.1f%% (%d/%d records)  %s%s",
+                    static_cast<long long>(id), j["child"].get<int>(), j["job"].get<long long>(),
+                    j["status"].get<std::string>().c_str(), 100.0 * p["fraction"].get<double>(),
+                    p["records_done"].get<int>(), p["records_total"].get<int>(), point_text(j["point"]).c_str(),
+                    j["error"].is_string() ? (": " + j["error"].get<std::string>()).c_str() : "");
+      std::string& seen = last[j["job"].get<std::int64_t>()];
+      if (seen != line) {
+        seen = line;
+        std::cerr << line << '\n';
+      }
+    }
+    if (status == "done" || status == "failed" || status == "cancelled") break;
+    std::this_thread::sleep_for(std::chrono::seconds(2));
+  }
+  std::cerr << "sweep " << id << " " << status << '\n';
+  auto summary = cli->Get(("/v1/sweeps/" + std::to_string(id) + "/summary").c_str());
+  if (!summary || summary->status != 200) return report_failure(summary, server);
+  print_summary(json::parse(summary->body));
+  return status == "done" ? 0 : 1;
 }
 
 int follow_command(std::int64_t id, const std::string& server) {

@@ -1,4 +1,4 @@
-// `taplab submit | status | cancel`: the command-line client of the service.
+// `taplab submit | sweep | status | cancel`: the command-line client of the service.
 #pragma once
 
 #include <cstdint>
@@ -12,6 +12,11 @@ inline constexpr const char* kDefaultServer = "http://127.0.0.1:8080";
 int submit_command(const std::string& scene_path, const std::string& server, bool follow);
 int status_command(std::optional<std::int64_t> job, const std::string& server);
 int cancel_command(std::int64_t job, const std::string& server);
+// Submits a sweep (POST /v1/sweeps) and prints its id, its children and its predicted cost; with
+// follow, one line per child each time its progress or status changes, until every child has
+// ended, then the summary (fits per point, the power laws across V). Exit 0 when every child is
+// done.
+int sweep_command(const std::string& path, const std::string& server, bool follow);
 // Follows a job's event stream to its end with a progress bar, then prints its Phi(n).
 int follow_command(std::int64_t job, const std::string& server);
 

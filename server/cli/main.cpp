@@ -42,6 +42,10 @@ const char* kUsage =
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
     "      the HTTP service: a job queue on the SQLite store and W workers\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
+    "  taplab sweep SWEEP.json [--server URL] [--follow]\n"
+    "      a sweep {\"scene\": {...}, \"axes\": {\"/protocol/fluid_velocity\": [...], ...}}: one\n"
+    "      job per point of the axes' product; --follow prints a line per child as it moves,\n"
+    "      then the fits and the power laws across V\n"
     "  taplab status [ID] [--server URL]\n"
     "  taplab cancel ID [--server URL]\n"
     "      the service's client (default server " "http://127.0.0.1:8080" ")\n";
@@ -133,13 +137,18 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
           whole_number("--lease", a.options.at("--lease"), 2, 86400));
     return serve_command(opt);
   }
-  if (cmd == "submit" || cmd == "status" || cmd == "cancel") {
-    const Args a = parse(rest, {"--server"}, cmd == "submit" ? std::vector<std::string>{"--follow"}
-                                                            : std::vector<std::string>{});
+  if (cmd == "submit" || cmd == "sweep" || cmd == "status" || cmd == "cancel") {
+    const bool follows = cmd == "submit" || cmd == "sweep";
+    const Args a = parse(rest, {"--server"}, follows ? std::vector<std::string>{"--follow"}
+                                                     : std::vector<std::string>{});
     const std::string server = a.options.count("--server") ? a.options.at("--server") : kDefaultServer;
     if (cmd == "submit") {
       if (a.positional.size() != 1) return usage_error("submit takes one scene file");
       return submit_command(a.positional[0], server, !a.switches.empty());
+    }
+    if (cmd == "sweep") {
+      if (a.positional.size() != 1) return usage_error("sweep takes one sweep file");
+      return sweep_command(a.positional[0], server, !a.switches.empty());
     }
     if (cmd == "status") {
       if (a.positional.size() > 1) return usage_error("status takes at most one job id");

@@ -72,12 +72,11 @@ std::optional<ComparedDiffusion> diffusion_of(store::JobStore& st, const store::
   }
 }
 
-// The error bar of D: the realizations' scatter when there are several, else the grains'.
+}  // namespace
+
 double diffusion_error(const ComparedDiffusion& d) {
   return std::isfinite(d.realization_error) ? d.realization_error : d.standard_error;
 }
-
-}  // namespace
 
 std::vector<std::int64_t> parse_job_list(std::string_view text) {
   if (text.empty())
@@ -145,6 +144,49 @@ void require_converged(const std::vector<ComparedJob>& jobs) {
                              " (try c=1, or another from/to)");
 }
 
+PowerLawFit fit_power_law(const std::vector<double>& x, const std::vector<double>& y,
+                          const std::vector<double>& sigma) {
+  PowerLawFit f;
+  f.points = static_cast<int>(x.size());
+  // ln y = ln a + k ln x; sigma(ln y) = sigma_y / y. Weighted only when every sigma is known.
+  f.weighted = sigma.size() == x.size();
+  for (std::size_t i = 0; f.weighted && i < sigma.size(); ++i)
+    f.weighted = std::isfinite(sigma[i]) && sigma[i] > 0;
+  double s = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
+  std::vector<double> lx, ly, w;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const double a = std::log(x[i]), b = std::log(y[i]);
+    const double rel = f.weighted ? sigma[i] / y[i] : 1.0;
+    const double wi = 1.0 / (rel * rel);
+    s += wi;
+    sx += wi * a;
+    sy += wi * b;
+    sxx += wi * a * a;
+    sxy += wi * a * b;
+    lx.push_back(a);
+    ly.push_back(b);
+    w.push_back(wi);
+  }
+  const double delta = s * sxx - sx * sx;
+  const double slope = (s * sxy - sx * sy) / delta;
+  const double intercept = (sxx * sy - sx * sxy) / delta;
+  double chi2 = 0;
+  for (std::size_t k = 0; k < lx.size(); ++k) {
+    const double r = ly[k] - intercept - slope * lx[k];
+    chi2 += w[k] * r * r;
+  }
+  const int dof = f.points - 2;
+  // Weighted: the errors the sigmas give; unweighted: the scatter's (chi2/dof), none for dof 0.
+  const double scale = f.weighted ? 1.0 : (dof > 0 ? chi2 / dof : kNaN);
+  f.exponent = slope;
+  f.exponent_error = std::sqrt(s / delta * scale);
+  f.prefactor = std::exp(intercept);
+  f.prefactor_error = f.prefactor * std::sqrt(sxx / delta * scale);
+  f.chi2 = chi2;
+  f.chi2_per_dof = dof > 0 ? chi2 / dof : kNaN;
+  return f;
+}
+
 std::vector<TauPowerLaw> tau_power_laws(const std::vector<ComparedJob>& jobs) {
   std::map<double, std::vector<const ComparedJob*>> by_tau0;
   for (const auto& c : jobs)
@@ -154,46 +196,24 @@ std::vector<TauPowerLaw> tau_power_laws(const std::vector<ComparedJob>& jobs) {
     std::set<double> velocities;
     for (const auto* c : group) velocities.insert(c->fluid_velocity);
     if (velocities.size() < 2) continue;
-    // ln tau = ln a - beta ln V; sigma(ln tau) = sigma_tau / tau.
-    bool weighted = true;
-    for (const auto* c : group) weighted = weighted && std::isfinite(c->fit.fit.sigma_tau) && c->fit.fit.sigma_tau > 0;
-    double s = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
-    std::vector<double> xs, ys, ws;
+    std::vector<double> xs, ys, sigmas;
     for (const auto* c : group) {
-      const double x = std::log(c->fluid_velocity), y = std::log(c->fit.fit.tau);
-      const double rel = c->fit.fit.sigma_tau / c->fit.fit.tau;
-      const double w = weighted ? 1.0 / (rel * rel) : 1.0;
-      s += w;
-      sx += w * x;
-      sy += w * y;
-      sxx += w * x * x;
-      sxy += w * x * y;
-      xs.push_back(x);
-      ys.push_back(y);
-      ws.push_back(w);
+      xs.push_back(c->fluid_velocity);
+      ys.push_back(c->fit.fit.tau);
+      sigmas.push_back(c->fit.fit.sigma_tau);
     }
-    const double delta = s * sxx - sx * sx;
-    const double slope = (s * sxy - sx * sy) / delta;
-    const double intercept = (sxx * sy - sx * sxy) / delta;
-    double chi2 = 0;
-    for (std::size_t k = 0; k < xs.size(); ++k) {
-      const double r = ys[k] - intercept - slope * xs[k];
-      chi2 += ws[k] * r * r;
-    }
-    const int dof = static_cast<int>(xs.size()) - 2;
-    // Weighted: the errors the sigmas give; unweighted: the scatter's (chi2/dof), none for dof 0.
-    const double scale = weighted ? 1.0 : (dof > 0 ? chi2 / dof : kNaN);
+    const PowerLawFit f = fit_power_law(xs, ys, sigmas);
     TauPowerLaw law;
     law.pulse_duration = tau0;
     for (const auto* c : group) law.jobs.push_back(c->job.id);
-    law.points = static_cast<int>(xs.size());
-    law.beta = -slope;
-    law.beta_error = std::sqrt(s / delta * scale);
-    law.prefactor = std::exp(intercept);
-    law.prefactor_error = law.prefactor * std::sqrt(sxx / delta * scale);
-    law.chi2 = chi2;
-    law.chi2_per_dof = dof > 0 ? chi2 / dof : kNaN;
-    law.weighted = weighted;
+    law.points = f.points;
+    law.beta = -f.exponent;
+    law.beta_error = f.exponent_error;
+    law.prefactor = f.prefactor;
+    law.prefactor_error = f.prefactor_error;
+    law.chi2 = f.chi2;
+    law.chi2_per_dof = f.chi2_per_dof;
+    law.weighted = f.weighted;
     laws.push_back(std::move(law));
   }
   return laws;

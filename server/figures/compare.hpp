@@ -70,6 +70,21 @@ std::vector<ComparedJob> load_comparison(store::JobStore& st, const std::vector<
 // Throws CompareError (422) naming the first job whose fit did not converge, with its message.
 void require_converged(const std::vector<ComparedJob>& jobs);
 
+// y = a x^k by least squares of ln y on ln x, weighted by (y/sigma)^2 when every sigma is finite
+// and > 0 (else unweighted, the errors scaled by chi2/dof). Needs >= 2 distinct x, all x, y > 0.
+struct PowerLawFit {
+  int points = 0;
+  double exponent = 0, exponent_error = 0;    // k; error NaN when it cannot be estimated
+  double prefactor = 0, prefactor_error = 0;  // a
+  double chi2 = 0, chi2_per_dof = 0;          // chi2_per_dof NaN for two points
+  bool weighted = false;
+};
+PowerLawFit fit_power_law(const std::vector<double>& x, const std::vector<double>& y,
+                          const std::vector<double>& sigma);
+
+// The error bar of D: the realizations' scatter when there are several, else the grains'.
+double diffusion_error(const ComparedDiffusion& d);
+
 // tau = a V^(-beta) by weighted least squares of ln tau on ln V (weights (tau/sigma_tau)^2; the
 // errors scaled by chi2/dof when some sigma is missing), one law per pulse duration tau_0 with at
 // least two distinct V among converged fits. The paper finds beta = 1.17 +- 0.04 at tau_0 = 0.03 s.

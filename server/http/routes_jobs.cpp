@@ -12,6 +12,7 @@
 #include "api/scene_json.hpp"
 #include "server/http/service.hpp"
 #include "server/http/support.hpp"
+#include "server/jobs/stored_pack.hpp"
 #include "server/log.hpp"
 #include "server/utf8.hpp"
 
@@ -26,21 +27,10 @@ void Service::post_job(const httplib::Request& rq, httplib::Response& rs) {
   // `taplab validate` reads it, so that duplicate keys and numbers beyond a double (1e999) are
   // reported as invalid fields: json::parse + scene_from_json accepted the first silently and
   // let the second escape as a 500.
-  if (const std::size_t bad = utf8::first_malformed(rq.body); bad != rq.body.size())
-    throw StatusError(400, "body is not UTF-8",
-                       "byte " + std::to_string(bad) + " is not part of a well-formed UTF-8 sequence "
-                       "(RFC 8259: JSON text is UTF-8)");
-  if (!json::accept(rq.body)) {
-    std::string detail = "the body is not a JSON document";
-    try {
-      const json unused = json::parse(rq.body);  // throws: its message is the detail
-    } catch (const json::exception& e) {
-      detail = e.what();
-    }
-    throw StatusError(400, "body is not JSON", detail);
-  }
+  check_json_body(rq.body);
   const engine::Scene scene = api::parse_scene(rq.body);  // api::SceneErrors: 422
   store::Store& st = reader(opt_.db);
+  check_stored_pack(scene, st);  // initial.from: 422 naming the field
   const std::string full = std::to_string(opt_.max_queued_jobs) + " jobs are already queued";
   // A first look spares the prediction when the queue is plainly full; the insert below
   // counts again inside its transaction, which is what keeps the limit.

@@ -43,9 +43,7 @@ Comparison comparison(const std::string& db, const httplib::Request& rq) {
     throw CompareError(400, "bad parameter",
                        "jobs is required: a comma-separated list of job ids, e.g. jobs=1,2,3");
   Comparison c;
-  c.options.from = int_param(rq, "from").value_or(0);
-  c.options.to = int_param(rq, "to");
-  c.options.c = exponent_param(rq);
+  c.options = fit_options_param(rq);
   c.jobs = load_comparison(reader(db), parse_job_list(rq.get_param_value("jobs")), c.options);
   return c;
 }

@@ -313,6 +313,8 @@ void Service::routes() {
       error_reply(rs, e.status(), e.error(), e.what());
     } catch (const api::SceneErrors& e) {
       reply(rs, 422, scene_errors_body(e));
+    } catch (const api::SweepErrors& e) {
+      reply(rs, 422, sweep_errors_body(e));
     } catch (const std::invalid_argument& e) {
       error_reply(rs, 400, "bad parameter", e.what());
     } catch (const std::exception& e) {
@@ -338,6 +340,12 @@ void Service::routes() {
   route("GET", "/v1/compare", &Service::get_compare);
   route("GET", "/v1/compare/phi.svg", &Service::compare_phi_plot);
   route("GET", "/v1/compare/tau.svg", &Service::compare_tau_plot);
+  route("POST", "/v1/sweeps", &Service::post_sweep);
+  route("GET", "/v1/sweeps", &Service::list_sweeps);
+  route("GET", R"(/v1/sweeps/(\d+))", &Service::get_sweep);
+  route("DELETE", R"(/v1/sweeps/(\d+))", &Service::cancel_sweep);
+  route("GET", R"(/v1/sweeps/(\d+)/summary)", &Service::get_sweep_summary);
+  route("GET", R"(/v1/sweeps/(\d+)/plots/([a-z_0-9]+)\.svg)", &Service::sweep_plot_svg);
   route("GET", "/", &Service::index_page);
   route("GET", "/v1/health", &Service::health);
   route("GET", "/metrics", &Service::metrics_text);

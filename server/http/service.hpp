@@ -79,6 +79,13 @@ class Service {
   void get_compare(const httplib::Request& rq, httplib::Response& rs);
   void compare_phi_plot(const httplib::Request& rq, httplib::Response& rs);
   void compare_tau_plot(const httplib::Request& rq, httplib::Response& rs);
+  // routes_sweeps.cpp
+  void post_sweep(const httplib::Request& rq, httplib::Response& rs);
+  void list_sweeps(const httplib::Request& rq, httplib::Response& rs);
+  void get_sweep(const httplib::Request& rq, httplib::Response& rs);
+  void cancel_sweep(const httplib::Request& rq, httplib::Response& rs);
+  void get_sweep_summary(const httplib::Request& rq, httplib::Response& rs);
+  void sweep_plot_svg(const httplib::Request& rq, httplib::Response& rs);
   // routes_service.cpp
   void index_page(const httplib::Request& rq, httplib::Response& rs);
   void health(const httplib::Request& rq, httplib::Response& rs);

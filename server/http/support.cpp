@@ -10,6 +10,7 @@
 #include "api/scene_json.hpp"
 #include "server/jobs/cost.hpp"
 #include "server/log.hpp"
+#include "server/utf8.hpp"
 
 namespace taplab::server::http {
 
@@ -216,6 +217,53 @@ json scene_errors_body(const api::SceneErrors& e) {
     body["detail"] = e.errors.front().message;
   }
   return body;
+}
+
+json sweep_errors_body(const api::SweepErrors& e) {
+  json problems = json::array();
+  for (const auto& x : e.errors)
+    problems.push_back({{"error", "invalid field"},
+                        {"field", x.field},
+                        {"detail", x.message},
+                        {"axis", x.axis ? json(*x.axis) : json(nullptr)},
+                        {"child", x.child ? json(*x.child) : json(nullptr)},
+                        {"point", x.point}});
+  json body{{"error", "invalid sweep"}, {"errors", problems}, {"unlisted_errors", e.unlisted}};
+  if (!e.errors.empty()) {
+    const auto& first = e.errors.front();
+    body["field"] = first.field;
+    body["detail"] = (first.child ? "child " + std::to_string(*first.child) + ": " : std::string()) + first.message;
+  }
+  return body;
+}
+
+void check_json_body(const std::string& body) {
+  if (const std::size_t bad = utf8::first_malformed(body); bad != body.size())
+    throw StatusError(400, "body is not UTF-8",
+                      "byte " + std::to_string(bad) + " is not part of a well-formed UTF-8 sequence "
+                      "(RFC 8259: JSON text is UTF-8)");
+  if (!json::accept(body)) {
+    std::string detail = "the body is not a JSON document";
+    try {
+      const json unused = json::parse(body);  // throws: its message is the detail
+    } catch (const json::exception& e) {
+      detail = e.what();
+    }
+    throw StatusError(400, "body is not JSON", detail);
+  }
+}
+
+json parse_json_body(const std::string& body) {
+  check_json_body(body);
+  return json::parse(body);
+}
+
+CompareFitOptions fit_options_param(const httplib::Request& rq) {
+  CompareFitOptions o;
+  o.from = int_param(rq, "from").value_or(0);
+  o.to = int_param(rq, "to");
+  o.c = exponent_param(rq);
+  return o;
 }
 
 std::set<int> tap_list_param(const httplib::Request& rq, const char* name) {

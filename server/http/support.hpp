@@ -16,7 +16,9 @@
 #include <nlohmann/json.hpp>
 
 #include "api/scene_json.hpp"
+#include "api/sweep.hpp"
 #include "engine/records.hpp"
+#include "server/figures/compare.hpp"
 #include "server/status_error.hpp"
 #include "store/store.hpp"
 
@@ -42,6 +44,17 @@ nlohmann::json tap_view(const engine::TapRecord& t);
 
 // The 422 body of an invalid scene: every problem's field and detail, the first one's on top.
 nlohmann::json scene_errors_body(const api::SceneErrors& e);
+// The 422 body of an invalid sweep: the same, each problem with its child, point and axis.
+nlohmann::json sweep_errors_body(const api::SweepErrors& e);
+
+// A request body that must be a JSON document: 400 (StatusError) for one that is not UTF-8 or
+// not JSON, naming the byte or the parser's message. Returns the text's document.
+nlohmann::json parse_json_body(const std::string& body);
+// The checks of parse_json_body without keeping the document (a scene is read from the text).
+void check_json_body(const std::string& body);
+
+// ?from=, ?to=, ?c=: the compaction fit's taps and fixed exponent, for each job compared.
+CompareFitOptions fit_options_param(const httplib::Request& rq);
 
 // The job a /v1/jobs/{id}... route names; StatusError 404 "no such job" when there is none.
 store::JobRow require_job(const httplib::Request& rq, store::JobStore& st);

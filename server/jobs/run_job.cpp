@@ -19,6 +19,7 @@
 #include "engine/protocol.hpp"
 #include "engine/xyz.hpp"
 #include "server/jobs/cost.hpp"
+#include "server/jobs/stored_pack.hpp"
 #include "server/jobs/tap_runner.hpp"
 #include "store/store.hpp"
 
@@ -147,6 +148,12 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
 
   const std::unique_ptr<store::Store> opened = store::open_store(opt.db);
   store::Store& db = *opened;
+  try {
+    check_stored_pack(scene, db);  // initial.from: a job of this store
+  } catch (const api::SceneErrors& e) {
+    print_errors(e, scene_path);
+    return 2;
+  }
   // The cost predicted before the run, as the daemon predicts it (server/jobs/cost.hpp).
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
@@ -205,7 +212,11 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
       const int r = next_realization.fetch_add(1);
       if (r >= scene.realizations || failed) return;
       try {
-        auto real = std::make_unique<engine::Realization>(scene, r);
+        std::unique_ptr<engine::Realization> real;
+        {
+          std::lock_guard lock(mu);
+          real = std::make_unique<engine::Realization>(with_stored_pack(scene, db, r), r);
+        }
         real->simulation().set_threads(threads_of(k));
         real->set_cancel_check([&] { return failed.load(); });
         {

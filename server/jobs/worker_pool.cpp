@@ -9,6 +9,7 @@
 #include "engine/checkpoint.hpp"
 #include "engine/protocol.hpp"
 #include "server/log.hpp"
+#include "server/jobs/stored_pack.hpp"
 #include "server/jobs/tap_runner.hpp"
 #include "store/store.hpp"
 
@@ -169,7 +170,7 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     } else {
       log_line(who + (claim.resumed ? ": restarted from the beginning (" : ": started (") +
                worker + ")");
-      real = std::make_unique<engine::Realization>(scene, r);
+      real = std::make_unique<engine::Realization>(with_stored_pack(scene, db, r), r);
       if (!db.floor(job, r)) db.put_floor(job, r, real->floor());
     }
     real->set_cancel_check(cancel_check);

@@ -94,6 +94,15 @@ JobStatements::JobStatements(Database& db) {
   count_jobs_by_status = db.prepare("SELECT count(*) FROM jobs WHERE status = ?1");
   user_version = db.prepare("PRAGMA user_version");
   journal_mode = db.prepare("PRAGMA journal_mode");
+  insert_sweep = db.prepare("INSERT INTO sweeps (created_at, body, axes, prediction) VALUES (?1, ?2, ?3, ?4)");
+  insert_sweep_job =
+      db.prepare("INSERT INTO sweep_jobs (sweep_id, position, job_id, point) VALUES (?1, ?2, ?3, ?4)");
+  select_sweep = db.prepare(
+      "SELECT s.id, s.created_at, s.body, s.axes, s.prediction, j.job_id, j.point FROM sweeps AS s "
+      "LEFT JOIN sweep_jobs AS j ON j.sweep_id = s.id WHERE s.id = ?1 ORDER BY j.position");
+  select_sweeps = db.prepare(
+      "SELECT id, created_at, body, axes, prediction FROM sweeps ORDER BY id DESC LIMIT ?1 OFFSET ?2");
+  count_sweeps = db.prepare("SELECT count(*) FROM sweeps");
 }
 
 }  // namespace sqlite

@@ -166,6 +166,25 @@ ALTER TABLE taps ADD COLUMN sleeping_at_rest INTEGER CHECK (sleeping_at_rest IS 
 ALTER TABLE tasks ADD COLUMN stalled INTEGER NOT NULL DEFAULT 0 CHECK (stalled >= 0);
 ALTER TABLE tasks ADD COLUMN furthest_tap INTEGER NOT NULL DEFAULT -1 CHECK (furthest_tap >= -1);
 )sql",
+
+    // 9: sweeps -- a base scene and its axes, and the child jobs it was expanded into (each an
+    // ordinary job; a job belongs to at most one sweep).
+    R"sql(
+CREATE TABLE sweeps (
+  id          INTEGER PRIMARY KEY,
+  created_at  REAL NOT NULL,       -- [s] Unix time
+  body        TEXT NOT NULL CHECK (json_valid(body)),   -- the request as submitted
+  axes        TEXT NOT NULL CHECK (json_valid(axes)),   -- {"pointer": [values]}
+  prediction  TEXT CHECK (prediction IS NULL OR json_valid(prediction))  -- the whole sweep's cost
+);
+CREATE TABLE sweep_jobs (
+  sweep_id    INTEGER NOT NULL REFERENCES sweeps (id) ON DELETE CASCADE,
+  position    INTEGER NOT NULL CHECK (position >= 0),
+  job_id      INTEGER NOT NULL UNIQUE REFERENCES jobs (id),
+  point       TEXT NOT NULL CHECK (json_valid(point)),  -- the child's axis values
+  PRIMARY KEY (sweep_id, position)
+) WITHOUT ROWID;
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");

@@ -47,6 +47,12 @@ class SqliteStore final : public Store {
   std::optional<std::int64_t> create_job_if_room(const NewJob& job, std::int64_t max_queued,
                                                  Created* created = nullptr) override;
 
+  std::optional<std::int64_t> create_sweep_if_room(const NewSweep& sweep,
+                                                   std::int64_t max_queued) override;
+  std::optional<SweepRow> sweep(std::int64_t id) const override;
+  std::vector<SweepRow> sweeps(int limit, int offset) const override;
+  std::int64_t count_sweeps() const override;
+
   void mark_running(std::int64_t job) override;
   void finish_job(std::int64_t job, std::string_view status,
                   const std::optional<std::string>& error) override;

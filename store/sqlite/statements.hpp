@@ -43,6 +43,12 @@ struct JobStatements {
   Statement count_jobs_by_status;
   Statement user_version;
   Statement journal_mode;
+  // sweeps (store/sqlite/sweeps.cpp)
+  Statement insert_sweep;
+  Statement insert_sweep_job;
+  Statement select_sweep;
+  Statement select_sweeps;
+  Statement count_sweeps;
 };
 
 struct QueueStatements {

@@ -1045,6 +1045,8 @@ TEST(SceneSchema, ParsesAndNamesEveryFieldTheParserAccepts) {
 
   std::set<std::string> in_document;
   document_pointers(scene_to_json(full_scene()), "", in_document);
+  // initial.from replaces the positions: no one scene has both.
+  in_document.insert({"/initial/from", "/initial/from/job", "/initial/from/tap"});
   EXPECT_EQ(in_schema, in_document);
 }
 
@@ -1059,9 +1061,11 @@ TEST(SceneSchema, EveryLevelIsClosedAndEveryFieldDescribed) {
       EXPECT_EQ(node->value("additionalProperties", true), false) << pointer;
       EXPECT_EQ(node->value("type", ""), "object") << pointer;
     } else {
-      EXPECT_TRUE(node->contains("default")) << pointer;
       const std::string description = node->value("description", "");
-      EXPECT_NE(description.find("Default"), std::string::npos) << pointer;
+      if (pointer != "/initial/from/job") {  // required: it has none
+        EXPECT_TRUE(node->contains("default")) << pointer;
+        EXPECT_NE(description.find("Default"), std::string::npos) << pointer;
+      }
       EXPECT_EQ(description.front(), '[') << pointer << ": the description starts with the unit";
     }
   }
@@ -1169,18 +1173,23 @@ TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
                                                    "/observe/msd/waiting_taps", "/grains/diameter"};
   int bounds = 0;
   for (const auto& [pointer, node] : properties) {
+    // initial.from's other fields are read with its required job.
+    const json base = pointer.starts_with("/initial/from/") && pointer != "/initial/from/job"
+                          ? with("/initial/from/job", 1)
+                          : json::object();
+    auto with_base = [&](std::string_view p, json v) { return with(p, std::move(v), base); };
     const std::string type = node->value("type", "");
     if (type == "boolean") {
-      single_error(with(pointer, 0), pointer);
+      single_error(with_base(pointer, 0), pointer);
       continue;
     }
     if ((type != "number" && type != "integer") || pointer == "/seed") continue;
     const bool integer = type == "integer";
-    single_error(with(pointer, "1"), pointer);
-    if (integer) single_error(with(pointer, 1.5), pointer);
+    single_error(with_base(pointer, "1"), pointer);
+    if (integer) single_error(with_base(pointer, 1.5), pointer);
     auto inside_ok = [&](json v) {
       if (consistency_bound.contains(pointer)) return;
-      auto errors = errors_of(with(pointer, v));
+      auto errors = errors_of(with_base(pointer, v));
       EXPECT_EQ(errors_at(errors, pointer), 0) << pointer << " = " << v.dump() << "\n" << listing(errors);
     };
     auto step = [&](double v, double towards) -> json {
@@ -1192,24 +1201,24 @@ TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
     if (node->contains("minimum")) {
       const double m = node->at("minimum").get<double>();
       inside_ok(as_json(m));
-      single_error(with(pointer, step(m, -kInf)), pointer);
+      single_error(with_base(pointer, step(m, -kInf)), pointer);
       ++bounds;
     }
     if (node->contains("exclusiveMinimum")) {
       const double m = node->at("exclusiveMinimum").get<double>();
-      single_error(with(pointer, as_json(m)), pointer);
+      single_error(with_base(pointer, as_json(m)), pointer);
       inside_ok(step(m, kInf));
       ++bounds;
     }
     if (node->contains("maximum")) {
       const double m = node->at("maximum").get<double>();
       inside_ok(as_json(m));
-      single_error(with(pointer, step(m, kInf)), pointer);
+      single_error(with_base(pointer, step(m, kInf)), pointer);
       ++bounds;
     }
     if (node->contains("exclusiveMaximum")) {
       const double m = node->at("exclusiveMaximum").get<double>();
-      single_error(with(pointer, as_json(m)), pointer);
+      single_error(with_base(pointer, as_json(m)), pointer);
       inside_ok(step(m, -kInf));
       ++bounds;
     }

@@ -614,7 +614,8 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
       "/v1/jobs/{id}/plots/phi.svg", "/v1/jobs/{id}/observables",
       "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv",
       "/v1/jobs/{id}/plots/{name}.svg", "/", "/v1/compare", "/v1/compare/phi.svg",
-      "/v1/compare/tau.svg"};
+      "/v1/compare/tau.svg", "/v1/sweeps", "/v1/sweeps/{id}", "/v1/sweeps/{id}/summary",
+      "/v1/sweeps/{id}/plots/{name}.svg"};
   EXPECT_EQ(documented, expected);
   // Every documented path is routed (a finished job stands in for {id}).
   const std::int64_t id = submit(port, tiny_scene(1));
@@ -622,6 +623,8 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
   for (const auto& p : paths) {
     // Observables of a named kind are tested where a job computes them (test_observables_api).
     if (p.find("{name}") != std::string::npos) continue;
+    // A sweep's routes are tested with sweeps (test_sweeps_api); its id is not a job's.
+    if (p.rfind("/v1/sweeps/", 0) == 0) continue;
     // The comparison needs fits, which one tap cannot give: its routes answer, with 200 or 422.
     if (p.rfind("/v1/compare", 0) == 0) {
       const Reply r = http_get(port, p + "?jobs=" + std::to_string(id));

@@ -48,9 +48,10 @@ void roll_back_to(const std::string& path, int version) {
   struct Added {
     int version;
     const char* table;
-    const char* column;
+    const char* column;  // nullptr: the migration added the whole table
   };
   static constexpr Added kAdded[] = {
+      {9, "sweep_jobs", nullptr},       {9, "sweeps", nullptr},
       {8, "tasks", "furthest_tap"},     {8, "tasks", "stalled"},  {7, "taps", "sleeping_at_rest"},
       {7, "taps", "sleeping"},          {6, "taps", "rattlers"},
       {6, "taps", "sink_steps"},       {5, "taps", "threads"},  {4, "jobs", "prediction"}};
@@ -58,7 +59,8 @@ void roll_back_to(const std::string& path, int version) {
   Database raw(path);
   for (const Added& a : kAdded)
     if (a.version > version)
-      raw.exec(std::string("ALTER TABLE ") + a.table + " DROP COLUMN " + a.column);
+      raw.exec(a.column ? std::string("ALTER TABLE ") + a.table + " DROP COLUMN " + a.column
+                        : std::string("DROP TABLE ") + a.table);
   raw.exec("PRAGMA user_version = " + std::to_string(version));
 }
 

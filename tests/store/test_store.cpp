@@ -29,13 +29,13 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion8WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion9WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     SqliteStore store(path);
-    EXPECT_EQ(store.schema_version(), 8);
-    EXPECT_EQ(kSchemaVersion, 8);
+    EXPECT_EQ(store.schema_version(), 9);
+    EXPECT_EQ(kSchemaVersion, 9);
   }
   Database raw(path);
   Statement c = raw.prepare("SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'prediction'");
@@ -52,7 +52,8 @@ TEST(StoreSchema, NewDatabaseIsAtVersion8WithAllTables) {
   std::vector<std::string> tables;
   while (s.step()) tables.push_back(s.column_text(0));
   EXPECT_EQ(tables, (std::vector<std::string>{"checkpoints", "floors", "jobs", "observable_grains",
-                                              "observables", "positions", "taps", "tasks"}));
+                                              "observables", "positions", "sweep_jobs", "sweeps", "taps",
+                                              "tasks"}));
   Statement i = raw.prepare(
       "SELECT name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL ORDER BY name");
   std::vector<std::string> indexes;
