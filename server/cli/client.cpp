@@ -117,7 +117,8 @@ void print_summary(const json& summary) {
                 : (!ok && fit.is_object()) ? ("  (fit: " + fit.value("message", std::string()) + ")").c_str() : "");
   }
   for (const auto& law : summary["power_laws"]) {
-    std::printf("# across V, holding %s:\n", point_text(law["axes_held"]).c_str());
+    const std::string held = point_text(law["axes_held"]);
+    std::printf("# across V, holding %s:\n", held.empty() ? "nothing else" : held.c_str());
     if (law["tau"].is_object())
       std::printf("#   tau = a V^-beta: beta = %s (%d points)\n", value_text(law["tau"]["beta"], "%.3f").c_str(),
                   law["tau"]["points"].get<int>());

@@ -42,6 +42,8 @@ constexpr double kPourQuietStrict = 0.4;   // [s] after a pour's fall, strict cr
 // grains (docs/ACCURACY.md, "Preparation"). 2 x the sinking time gives 65 s and 97 s against the
 // 63 s and 70 s measured there for columns at 0.45 and 0.30.
 constexpr double kSedimentPhi = 0.556;
+// Phi of a tapped pack at rest, for its sink-back speed V* (docs/ACCURACY.md: 0.56-0.60).
+constexpr double kSettledPhi = 0.58;
 
 json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
 
@@ -106,21 +108,35 @@ struct History {
   std::set<std::int64_t> jobs, preparation_jobs;
 };
 
-// Settle times of earlier tap jobs with this grain count and rest criterion (and, for tap 0, the
-// same pour: no initial positions, same base and column fraction).
+// Whether a tap of `other` settles as one of `scene` does: the same pack height (grains per
+// base area, to 1 %, and diameter), the same driving (fluid velocity, pulse duration), drag
+// (gamma, exponent, effects) and rest criterion. The grain count itself may differ: 400 grains
+// on L = 5 cm settle as 1600 on L = 10 cm, in seconds; the throughput scales the wall time by N.
+bool same_settling(const engine::Scene& other, const engine::Scene& scene) {
+  const double height = scene.grains.count / (scene.box.side * scene.box.side);
+  const double other_height = other.grains.count / (other.box.side * other.box.side);
+  return std::abs(other_height - height) <= 0.01 * height && other.grains.diameter == scene.grains.diameter &&
+         other.protocol.fluid_velocity == scene.protocol.fluid_velocity &&
+         other.protocol.pulse_duration == scene.protocol.pulse_duration &&
+         other.fluid.gamma == scene.fluid.gamma && other.fluid.exponent == scene.fluid.exponent &&
+         other.effects == scene.effects && same_rest(other.protocol, scene.protocol);
+}
+
+// Settle times of earlier tap jobs that settle as this one does (same_settling; and, for tap 0,
+// the same grain count and pour: no initial positions, same base and column fraction).
 History history_of(const engine::Scene& scene, store::JobStore& st) {
   History h;
   for (const auto& job : st.jobs(std::nullopt, kHistoryJobs, 0)) {
-    if (job.grains != scene.grains.count || job.status == "queued") continue;
+    if (job.status == "queued") continue;
     engine::Scene other;
     try {
       other = api::parse_scene(job.scene_resolved);
     } catch (const std::exception&) {
       continue;  // a scene an older build wrote and this one cannot read: no evidence
     }
-    if (other.protocol.type != engine::ProtocolType::tap || !same_rest(other.protocol, scene.protocol))
-      continue;
+    if (other.protocol.type != engine::ProtocolType::tap || !same_settling(other, scene)) continue;
     const bool same_pour = !scene.initial && !other.initial && other.box.side == scene.box.side &&
+                           other.grains.count == scene.grains.count &&
                            other.protocol.preparation == scene.protocol.preparation &&
                            other.protocol.prepare_fraction == scene.protocol.prepare_fraction;
     for (const auto& t : st.taps(job.id)) {
@@ -256,20 +272,30 @@ json predict_cost(const engine::Scene& scene, store::JobStore& st, const Through
       basis = {{"kind", "history"},
                {"detail", "median settle time " + number(settle_time) + " s of " +
                               std::to_string(h.settle_times.size()) + " taps of earlier jobs " + job_list(h.jobs) +
-                              " with " + std::to_string(n) + " grains and the same " + rest_text(scene.protocol) +
-                              ", divided by this dt"},
+                              " of the same pack height, fluid velocity, pulse, drag and " +
+                              rest_text(scene.protocol) + ", divided by this dt"},
                {"taps", h.settle_times.size()},
                {"jobs", h.jobs},
                {"median_settle_time", settle_time}};
     } else {
       const bool strict = scene.protocol.rest_criterion != engine::RestCriterion::energy;
       const double quiet = strict ? kQuietStrict : kQuietEnergy;
-      settle_time = std::max(scene.protocol.min_settle_time, scene.protocol.pulse_duration) + quiet;
+      // The lifted pack sinks back at V* = m g / A, A = gamma (1 - Phi)^-exponent at a settled
+      // pack's Phi (kSettledPhi): (V - V*) tau_0 / V* after the pulse (the physical floor of
+      // docs/ACCURACY.md, "Settling"); nothing is lifted below V*.
+      double sink = 0;
+      if (scene.has_effect("fluid_drag") && scene.fluid.gamma > 0) {
+        const double a = scene.fluid.gamma * std::pow(1 - kSettledPhi, -scene.fluid.exponent);
+        const double v_star = scene.grains.mass * scene.gravity.acceleration / a;
+        const double v = scene.protocol.fluid_velocity;
+        if (v_star > 0 && v > v_star) sink = (v - v_star) * scene.protocol.pulse_duration / v_star;
+      }
+      settle_time = std::max({scene.protocol.min_settle_time, scene.protocol.pulse_duration, sink}) + quiet;
       basis = {{"kind", "rough"},
-               {"detail", "no earlier job with " + std::to_string(n) + " grains and the same " +
-                              rest_text(scene.protocol) + ": settle time ≈ max(min_settle_time, pulse_duration) + " +
-                              number(quiet) + " s = " + number(settle_time) +
-                              " s (order of magnitude; docs/API.md)"},
+               {"detail", "no earlier job of the same pack height, fluid velocity, pulse, drag and " +
+                              rest_text(scene.protocol) + ": settle time ≈ max(min_settle_time, pulse_duration, " +
+                              "(V - V*) tau_0 / V* = " + number(sink) + " s) + " + number(quiet) + " s = " +
+                              number(settle_time) + " s (order of magnitude; docs/API.md)"},
                {"settle_time", settle_time}};
     }
     const double settle = std::round(settle_time / dt);
