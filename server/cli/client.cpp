@@ -4,6 +4,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <thread>
 #include <chrono>
@@ -44,6 +45,18 @@ int report_failure(const httplib::Result& res, const std::string& server) {
   return res->status == 422 || res->status == 400 ? 2 : 1;
 }
 
+// The file a request's body is read from; nullopt, saying why on stderr, when it cannot be read.
+std::optional<std::string> read_request(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    std::cerr << "taplab: cannot read " << path << '\n';
+    return std::nullopt;
+  }
+  std::ostringstream body;
+  body << in.rdbuf();
+  return body.str();
+}
+
 std::string bar(double fraction, int width = 30) {
   const int full = static_cast<int>(fraction * width + 0.5);
   return "[" + std::string(std::max(0, std::min(width, full)), '#') +
@@ -53,15 +66,10 @@ std::string bar(double fraction, int width = 30) {
 }  // namespace
 
 int submit_command(const std::string& scene_path, const std::string& server, bool follow) {
-  std::ifstream in(scene_path, std::ios::binary);
-  if (!in) {
-    std::cerr << "taplab: cannot read " << scene_path << '\n';
-    return 2;
-  }
-  std::ostringstream body;
-  body << in.rdbuf();
+  const auto body = read_request(scene_path);
+  if (!body) return 2;
   auto cli = connect(server);
-  auto res = cli->Post("/v1/jobs", body.str(), "application/json");
+  auto res = cli->Post("/v1/jobs", *body, "application/json");
   if (!res || res->status != 201) return report_failure(res, server);
   const json job = json::parse(res->body);
   const std::int64_t id = job.at("id");
@@ -133,15 +141,10 @@ void print_summary(const json& summary) {
 }  // namespace
 
 int sweep_command(const std::string& path, const std::string& server, bool follow) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    std::cerr << "taplab: cannot read " << path << '\n';
-    return 2;
-  }
-  std::ostringstream body;
-  body << in.rdbuf();
+  const auto body = read_request(path);
+  if (!body) return 2;
   auto cli = connect(server);
-  auto res = cli->Post("/v1/sweeps", body.str(), "application/json");
+  auto res = cli->Post("/v1/sweeps", *body, "application/json");
   if (!res || res->status != 201) {
     const int code = report_failure(res, server);
     if (res) try {

@@ -180,6 +180,36 @@ TEST(Sweeps, DeleteCancelsEveryChildThatHasNotEnded) {
   EXPECT_EQ(http_get(svc.port(), "/v1/sweeps/99/summary").status, 404);
 }
 
+TEST(Sweeps, TheClientFollowsEveryChildAndPrintsTheSummary) {
+  LiveService svc(serve_options(2));
+  const std::string file = svc.dir().file("sweep.json");
+  write_text(file, sweep_body(tiny_scene(2), {{"/protocol/fluid_velocity", {3.0, 5.0}}}).dump());
+  Child client({taplab_binary(), "sweep", file, "--server", "http://127.0.0.1:" + std::to_string(svc.port()),
+                "--follow"},
+               svc.dir().file("client.log"));
+  const auto status = client.wait_exit(120);
+  ASSERT_TRUE(status.has_value()) << client.log();
+  EXPECT_TRUE(WIFEXITED(*status) && WEXITSTATUS(*status) == 0) << client.log();
+  const std::string log = client.log();
+  EXPECT_NE(log.find("submitted sweep 1: 2 jobs; predicted"), std::string::npos) << log;
+  // A line per child as it moves, the last saying done.
+  EXPECT_NE(log.find("sweep 1 child 0 job 1 done      100.0% (3/3 records)  /protocol/fluid_velocity=3.0"),
+            std::string::npos) << log;
+  EXPECT_NE(log.find("sweep 1 child 1 job 2 done      100.0% (3/3 records)  /protocol/fluid_velocity=5.0"),
+            std::string::npos) << log;
+  EXPECT_NE(log.find("sweep 1 done"), std::string::npos) << log;
+  EXPECT_NE(log.find("# across V, holding nothing else:"), std::string::npos) << log;
+  // An invalid sweep: exit 2, each problem with its child and axis.
+  write_text(file, sweep_body(tiny_scene(2), {{"/protocol/pulse_duration", {0.01, -1.0}}}).dump());
+  Child bad({taplab_binary(), "sweep", file, "--server", "http://127.0.0.1:" + std::to_string(svc.port())},
+            svc.dir().file("bad.log"));
+  const auto bad_status = bad.wait_exit(30);
+  ASSERT_TRUE(bad_status.has_value());
+  EXPECT_TRUE(WIFEXITED(*bad_status) && WEXITSTATUS(*bad_status) == 2) << bad.log();
+  EXPECT_NE(bad.log().find("child 1 (/protocol/pulse_duration=-1.0), axis /protocol/pulse_duration"),
+            std::string::npos) << bad.log();
+}
+
 // ---- initial.from
 
 TEST(StoredPack, AJobStartsFromTheStoredPackOfEachRealizationOfAnother) {
