@@ -51,5 +51,5 @@ print("sweep children (taps only):")
 for point, steps, wall, hours, basis in rows:
     print(f"  {json.dumps(point)}: {steps} steps/tap, {wall:.1f} s/tap, {hours:.1f} core-hours (settle basis: {basis})")
 print(f"sweep: {taps_core/3600:.0f} core-hours of taps; with the preparation, {(taps_core + p['wall_seconds'])/3600:.0f} core-hours")
-print(f"throughput used: {json.dumps(p.get('throughput', {}))}")
+print(f"throughput used: {p['particle_steps_per_second']:.3g} particle-steps/s per worker ({p['throughput_basis']['kind']}: {p['throughput_basis']['detail']})")
 PY
