@@ -218,6 +218,18 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     // The engine is deterministic: from the same checkpoint it would fail the same way again.
     const std::string status = db.finish_task(job, r, worker, "failed", std::string(e.what()));
     log_line(who + ": failed: " + e.what() + "; job " + std::to_string(job) + " is " + status);
+  } catch (const store::StoreError& e) {
+    if (e.code() == 0) {
+      // The store refused what this tap would write (a non-finite value, an observable it
+      // cannot take): the replay from the checkpoint computes the same bits and is refused again.
+      const std::string why = std::string("the store refused this realization's results: ") + e.what();
+      const std::string status = db.finish_task(job, r, worker, "failed", why);
+      log_line(who + ": failed: " + why + "; job " + std::to_string(job) + " is " + status);
+    } else {
+      // The backend failed (busy, I/O, full): it may not fail again.
+      db.release_task(job, r, worker, e.what());
+      log_line(who + ": " + e.what() + "; released, to be retried from its checkpoint");
+    }
   } catch (const std::exception& e) {
     // Anything else (the store, memory, a fault of this worker) may not come again: the next
     // claim retries from the checkpoint. Claims that get no further are counted

@@ -361,6 +361,26 @@ TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
             std::string::npos) << *job->error;
   EXPECT_NE(job->error->find("injected fault at tap 4"), std::string::npos) << *job->error;
   EXPECT_EQ(c.taps(stuck).size(), 4u);  // taps 0-3: what was done stays
+
+  // The store refusing a call (code 0: the same results would be refused again) fails the task
+  // at once; the backend failing (an SQLite code) is retried like any other fault.
+  const auto [refused, refused_status] = run(dir.file("refused.db"), [](std::int64_t, int, int tap) {
+    if (tap == 2) throw store::StoreError("append_tap: phi is not finite");
+  });
+  EXPECT_EQ(refused_status, "failed");
+  store::SqliteStore d(dir.file("refused.db"));
+  ASSERT_TRUE(d.job(refused)->error);
+  EXPECT_NE(d.job(refused)->error->find("the store refused this realization's results: append_tap: phi is not finite"),
+            std::string::npos) << *d.job(refused)->error;
+  EXPECT_EQ(d.tasks(refused).at(0).attempts, 1);
+  std::atomic<int> busy{0};
+  const auto [io, io_status] = run(dir.file("io.db"), [&](std::int64_t, int, int tap) {
+    if (tap == 2 && busy.fetch_add(1) == 0) throw store::StoreError("disk I/O error", 10 /* SQLITE_IOERR */);
+  });
+  EXPECT_EQ(io_status, "done");
+  store::SqliteStore e(dir.file("io.db"));
+  EXPECT_EQ(e.tasks(io).at(0).attempts, 2);
+  EXPECT_EQ(e.taps(io).size(), static_cast<std::size_t>(taps + 1));
 }
 
 }  // namespace
