@@ -40,6 +40,7 @@ const char* kUsage =
     "      centre, as the service places them)\n"
     "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
+    "               [--insecure-bind]\n"
     "      the HTTP service: a job queue on the SQLite store and W workers\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
     "  taplab sweep SWEEP.json [--server URL] [--follow]\n"
@@ -48,7 +49,7 @@ const char* kUsage =
     "      then the fits and the power laws across V\n"
     "  taplab status [ID] [--server URL]\n"
     "  taplab cancel ID [--server URL]\n"
-    "      the service's client (default server " "http://127.0.0.1:8080" ")\n";
+    "      the service's client (default server $TAPLAB_SERVER, else " "http://127.0.0.1:8080" ")\n";
 
 int usage_error(const std::string& why) {
   std::cerr << "taplab: " << why << "\n" << kUsage;
@@ -117,11 +118,12 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
   if (cmd == "analyze") return analyze::analyze_command(rest);
   if (cmd == "serve") {
     const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
-                                "--checkpoint-every", "--lease"}, {});
+                                "--checkpoint-every", "--lease"}, {"--insecure-bind"});
     if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
     ServeOptions opt;
     if (a.options.count("--db")) opt.db = a.options.at("--db");
     if (a.options.count("--bind")) opt.bind = a.options.at("--bind");
+    opt.insecure_bind = !a.switches.empty();
     if (a.options.count("--port"))
       opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
     if (a.options.count("--workers"))
@@ -141,7 +143,10 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     const bool follows = cmd == "submit" || cmd == "sweep";
     const Args a = parse(rest, {"--server"}, follows ? std::vector<std::string>{"--follow"}
                                                      : std::vector<std::string>{});
-    const std::string server = a.options.count("--server") ? a.options.at("--server") : kDefaultServer;
+    const char* from_env = std::getenv("TAPLAB_SERVER");
+    const std::string server = a.options.count("--server")       ? a.options.at("--server")
+                               : from_env && *from_env != '\0' ? std::string(from_env)
+                                                               : kDefaultServer;
     if (cmd == "submit") {
       if (a.positional.size() != 1) return usage_error("submit takes one scene file");
       return submit_command(a.positional[0], server, !a.switches.empty());

@@ -2,6 +2,8 @@
 
 #include <csignal>
 #include <pthread.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <sched.h>
 #include <unistd.h>
 
@@ -124,6 +126,11 @@ int Service::start() {
              " threads = " + std::to_string(threads) + " threads on " + std::to_string(cores_) +
              " core(s): the threads of a realization will wait for each other; give each thread a core");
 
+  if (!is_loopback(opt_.bind) && !opt_.insecure_bind)
+    throw std::runtime_error("refusing to listen on " + opt_.bind +
+                             ": the daemon has no authentication, so anyone who can reach the port could submit "
+                             "and cancel any job. Listen on 127.0.0.1 (the default) behind a proxy that "
+                             "authenticates, or pass --insecure-bind on a network you trust");
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
   if (port_ < 0) throw std::runtime_error("cannot bind " + opt_.bind + ":" + std::to_string(opt_.port));
@@ -355,6 +362,12 @@ void Service::routes() {
 }
 
 // ---------------------------------------------------------------------------------------------
+
+bool is_loopback(const std::string& address) {
+  if (address == "localhost" || address == "::1" || address == "[::1]") return true;
+  in_addr a{};
+  return inet_pton(AF_INET, address.c_str(), &a) == 1 && (ntohl(a.s_addr) >> 24) == 127;
+}
 
 int serve_command(const ServeOptions& options) {
   // Signals go to one thread that waits for them; the others never see them.

@@ -32,6 +32,9 @@ namespace taplab::server {
 struct ServeOptions {
   std::string db = "taplab.db";
   std::string bind = "127.0.0.1";
+  // The daemon has no authentication yet: it refuses an address other than loopback unless this
+  // says the network is trusted (anyone who reaches the port may submit and cancel any job).
+  bool insecure_bind = false;
   int port = 8080;                       // 0: an ephemeral port (tests)
   int workers = 1;
   int threads_per_worker = 1;
@@ -121,6 +124,9 @@ class Service {
   std::condition_variable wal_cv_;
   bool wal_stop_ = false;  // under wal_mu_
 };
+
+// 127.0.0.0/8, ::1 or "localhost": an address only this host reaches.
+bool is_loopback(const std::string& address);
 
 // `taplab serve ...` with signal handling (SIGTERM, SIGINT: clean stop). Returns the exit code.
 int serve_command(const ServeOptions& options);

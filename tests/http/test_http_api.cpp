@@ -648,3 +648,50 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
 
 }  // namespace
 }  // namespace taplab::server::test
+
+namespace taplab::server::test {
+namespace {
+
+TEST(HttpService, TheClientFindsTheServerInTaplabServer) {
+  LiveService svc(serve_options(1));
+  const std::int64_t id = submit(svc.port(), tiny_scene(1));
+  ::setenv("TAPLAB_SERVER", ("http://127.0.0.1:" + std::to_string(svc.port())).c_str(), 1);
+  Child status({taplab_binary(), "status", std::to_string(id)}, svc.dir().file("status.log"));
+  const auto code = status.wait_exit(30);
+  ::unsetenv("TAPLAB_SERVER");
+  ASSERT_TRUE(code.has_value());
+  EXPECT_TRUE(WIFEXITED(*code) && WEXITSTATUS(*code) == 0) << status.log();
+  EXPECT_NE(status.log().find("\"id\": " + std::to_string(id)), std::string::npos) << status.log();
+}
+
+TEST(HttpService, RefusesToListenBeyondLoopbackWithoutInsecureBind) {
+  for (const std::string a : {"127.0.0.1", "127.0.1.1", "::1", "localhost"}) EXPECT_TRUE(is_loopback(a)) << a;
+  for (const std::string a : {"0.0.0.0", "10.0.0.5", "192.168.1.2", "::", "example.org", ""})
+    EXPECT_FALSE(is_loopback(a)) << a;
+  TempDir dir;
+  ServeOptions o = serve_options(1);
+  o.db = dir.file("t.db");
+  o.bind = "0.0.0.0";
+  o.port = 0;
+  {
+    Service svc(o);
+    try {
+      svc.start();
+      ADD_FAILURE() << "started on 0.0.0.0 without --insecure-bind";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("--insecure-bind"), std::string::npos) << e.what();
+    }
+  }
+  o.insecure_bind = true;
+  Service svc(o);
+  const int port = svc.start();
+  EXPECT_GT(port, 0);
+  std::thread serving([&] { svc.run(); });
+  EXPECT_TRUE(wait_until([&] { return svc.running(); }, 10.0));
+  EXPECT_EQ(http_get(port, "/v1/health").status, 200);  // reached through the loopback
+  svc.stop();
+  serving.join();
+}
+
+}  // namespace
+}  // namespace taplab::server::test
