@@ -103,12 +103,29 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
   api::Sweep sweep = api::parse_sweep(body);  // api::SweepErrors: 422
   store::Store& st = reader(opt_.db);
   // What the scenes cannot say alone: a stored pack to start from (initial.from).
+  // Children that differ only in what the check does not read share its answer: a sweep over V
+  // from one preparation reads the packs once, not once per child.
   std::vector<api::SweepError> problems;
-  for (std::size_t k = 0; k < sweep.children.size(); ++k) try {
-      check_stored_pack(sweep.children[k].scene, st);
-    } catch (const api::SceneErrors& e) {
-      for (const auto& fe : e.errors) problems.push_back(api::child_error(sweep, k, fe));
+  std::map<std::string, std::vector<api::FieldError>> checked;
+  for (std::size_t k = 0; k < sweep.children.size(); ++k) {
+    const engine::Scene& sc = sweep.children[k].scene;
+    if (!sc.initial || !sc.initial->from) continue;
+    const std::string key = json::array({sc.initial->from->job, sc.initial->from->tap, sc.realizations,
+                                         sc.grains.count, sc.grains.diameter, sc.box.side, sc.box.max_height,
+                                         static_cast<int>(sc.floor.type)})
+                                .dump();
+    auto it = checked.find(key);
+    if (it == checked.end()) {
+      std::vector<api::FieldError> errors;
+      try {
+        check_stored_pack(sc, st);
+      } catch (const api::SceneErrors& e) {
+        errors = e.errors;
+      }
+      it = checked.emplace(key, std::move(errors)).first;
     }
+    for (const auto& fe : it->second) problems.push_back(api::child_error(sweep, k, fe));
+  }
   if (!problems.empty()) throw api::sweep_errors(std::move(problems));
   const std::int64_t n = static_cast<std::int64_t>(sweep.children.size());
   const std::string full = "a sweep of " + std::to_string(n) + " jobs would take the queue above its " +
