@@ -12,6 +12,9 @@ namespace {
 
 using nlohmann::json;
 
+// tau counts as determined when its fit error is at most this fraction of it.
+constexpr double kResolvedTauError = 0.5;
+
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
@@ -100,6 +103,11 @@ json sweep_summary(store::JobStore& st, const store::SweepRow& sweep, const Comp
         p["phi_last"] = value_error(c.phi.mean.back(), c.phi.standard_error.back());
       }
       p["fit"] = e["fit"];
+      // A converged fit can still leave tau undetermined (a curve that has not bent yet).
+      const auto& ff = c.fit.fit;
+      const bool resolved = ff.converged && std::isfinite(ff.sigma_tau) && ff.tau > 0 &&
+                            ff.sigma_tau <= kResolvedTauError * ff.tau;
+      p["tau_resolved"] = resolved;
       p["diffusion"] = e["diffusion"];
       if (e.contains("diffusion_note")) p["diffusion_note"] = e["diffusion_note"];
       const auto& f = c.fit.fit;
@@ -125,11 +133,13 @@ json sweep_summary(store::JobStore& st, const store::SweepRow& sweep, const Comp
     if (!has_v) break;
     json law{{"axes_held", group.first}};
     std::vector<double> v_tau, tau, s_tau, v_d, d, s_d, td;
-    json jobs = json::array();
+    json jobs = json::array(), unresolved = json::array();
     for (const std::size_t k : group.second) {
       const ComparedJob& c = *by_job.at(sweep.jobs[k]);
       jobs.push_back(c.job.id);
       const auto& f = c.fit.fit;
+      if (f.converged && !(std::isfinite(f.sigma_tau) && f.sigma_tau <= kResolvedTauError * f.tau))
+        unresolved.push_back(c.job.id);
       if (f.converged && f.tau > 0 && c.fluid_velocity > 0) {
         v_tau.push_back(c.fluid_velocity);
         tau.push_back(f.tau);
@@ -143,6 +153,9 @@ json sweep_summary(store::JobStore& st, const store::SweepRow& sweep, const Comp
       if (f.converged && c.diffusion) td.push_back(f.tau * c.diffusion->d);
     }
     law["jobs"] = jobs;
+    // Converged fits whose tau is not determined (error above half of it) enter the law with
+    // their large errors; they are named so that no one reads beta without seeing them.
+    law["tau_unresolved_jobs"] = unresolved;
     auto distinct = [](const std::vector<double>& x) { return std::set<double>(x.begin(), x.end()).size(); };
     if (distinct(v_tau) >= 2) law["tau"] = power_law_json(fit_power_law(v_tau, tau, s_tau), "tau = a V^(-beta)", -1.0);
     else {

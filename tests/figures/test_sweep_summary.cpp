@@ -84,6 +84,7 @@ TEST(SweepSummary, FitsEachPointAndRecoversTheLawAcrossV) {
     ASSERT_TRUE(p["fit"]["converged"].get<bool>()) << p.dump();
     EXPECT_NEAR(p["fit"]["parameters"]["tau"]["value"].get<double>(), tau_of[k], 1e-4 * tau_of[k]);
     EXPECT_NEAR(p["fit"]["parameters"]["c"]["value"].get<double>(), 0.8, 1e-4);
+    EXPECT_TRUE(p["tau_resolved"].get<bool>());
     EXPECT_TRUE(p["diffusion"].is_null());
     EXPECT_TRUE(p["tau_times_D"].is_null());
   }
@@ -96,6 +97,7 @@ TEST(SweepSummary, FitsEachPointAndRecoversTheLawAcrossV) {
     EXPECT_NEAR(law["tau"]["beta"]["value"].get<double>(), 1.17, 1e-4) << law.dump();
     EXPECT_NEAR(law["tau"]["prefactor"]["value"].get<double>(), t0 == 0.03 ? 40.0 : 20.0, 1e-2);
     EXPECT_TRUE(law["diffusion"].is_null());
+    EXPECT_TRUE(law["tau_unresolved_jobs"].empty());
     EXPECT_FALSE(law["diffusion_note"].get<std::string>().empty());
   }
   // The plots draw the children that are done.
