@@ -115,6 +115,7 @@ add_library(taplab_server
   server/http/routes_sweeps.cpp
   server/http/support.cpp
   server/http/metrics.cpp
+  server/http/auth.cpp
   # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
   server/jobs/worker_pool.cpp
   server/jobs/run_job.cpp

@@ -115,13 +115,14 @@ class JobStore {
   // Reads. Each one is a single statement, so it sees one consistent snapshot.
 
   virtual Counts counts() const = 0;
-  // status (if given) must be one of the five statuses.
-  virtual std::int64_t count_jobs(std::optional<std::string_view> status) const = 0;
+  // status (if given) must be one of the five statuses; owner (if given) keeps that owner's.
+  virtual std::int64_t count_jobs(std::optional<std::string_view> status,
+                                  std::optional<std::string_view> owner = {}) const = 0;
 
   virtual std::optional<JobRow> job(std::int64_t id) const = 0;
   // Newest first; status (if given) must be one of the five statuses. limit, offset >= 0.
-  virtual std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit,
-                                   int offset) const = 0;
+  virtual std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit, int offset,
+                                   std::optional<std::string_view> owner = {}) const = 0;
   // Ordered by realization, then tap; from_tap and to_tap are inclusive bounds.
   virtual std::vector<engine::TapRecord> taps(std::int64_t job, std::optional<int> realization = {},
                                               std::optional<int> from_tap = {},

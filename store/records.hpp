@@ -56,6 +56,8 @@ struct JobRow {
   // Schema 4: the cost predicted when the job was submitted (JSON text, server/jobs/cost.hpp); none
   // for jobs submitted before, or by a build that made no prediction.
   std::optional<std::string> prediction;
+  // Schema 10: who submitted it (the token's user, `taplab serve --auth`); none without auth.
+  std::optional<std::string> owner;
 };
 
 struct NewJob {
@@ -66,6 +68,7 @@ struct NewJob {
   int taps = 0;
   int grains = 0;
   std::optional<std::string> prediction;  // valid JSON text, stored as given
+  std::optional<std::string> owner;       // schema 10
 };
 
 // Schema 9: a sweep -- one base scene and its axes (scene fields by JSON pointer, each with a
@@ -76,6 +79,7 @@ struct NewSweep {
   std::optional<std::string> prediction;  // the whole sweep's predicted cost (JSON text)
   std::vector<NewJob> jobs;               // the children, in the order of the expansion
   std::vector<std::string> points;        // per child, its axis values {"pointer": value} (JSON)
+  std::optional<std::string> owner;       // schema 10
 };
 
 struct SweepRow {
@@ -86,6 +90,7 @@ struct SweepRow {
   std::optional<std::string> prediction;
   std::vector<std::int64_t> jobs;    // the children, in the order of the expansion
   std::vector<std::string> points;   // one per child
+  std::optional<std::string> owner;  // schema 10
 };
 
 // One tap record's cost, with its job's grain count (recent_tap_costs).

@@ -1,6 +1,7 @@
 #include "server/cli/client.hpp"
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -20,6 +21,7 @@ using nlohmann::json;
 
 std::unique_ptr<httplib::Client> connect(const std::string& server) {
   auto cli = std::make_unique<httplib::Client>(server);
+  if (const char* token = std::getenv("TAPLAB_TOKEN"); token && *token) cli->set_bearer_token_auth(token);
   cli->set_connection_timeout(5);
   cli->set_read_timeout(60);
   return cli;

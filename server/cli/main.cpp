@@ -40,8 +40,11 @@ const char* kUsage =
     "      centre, as the service places them)\n"
     "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
-    "               [--insecure-bind]\n"
-    "      the HTTP service: a job queue on the SQLite store and W workers\n"
+    "               [--auth tokens.json [--public-read]] [--insecure-bind]\n"
+    "      the HTTP service: a job queue on the SQLite store and W workers; --auth: every request\n"
+    "      needs a token of the file (SIGHUP re-reads it), jobs have owners\n"
+    "  taplab token add USER [--admin] --file tokens.json\n"
+    "      prints a new token once and appends its SHA-256 to the file\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
     "  taplab sweep SWEEP.json [--server URL] [--follow]\n"
     "      a sweep {\"scene\": {...}, \"axes\": {\"/protocol/fluid_velocity\": [...], ...}}: one\n"
@@ -49,7 +52,8 @@ const char* kUsage =
     "      then the fits and the power laws across V\n"
     "  taplab status [ID] [--server URL]\n"
     "  taplab cancel ID [--server URL]\n"
-    "      the service's client (default server $TAPLAB_SERVER, else " "http://127.0.0.1:8080" ")\n";
+    "      the service's client (default server $TAPLAB_SERVER, else " "http://127.0.0.1:8080" ";\n"
+    "      the token, if the daemon wants one, from $TAPLAB_TOKEN)\n";
 
 int usage_error(const std::string& why) {
   std::cerr << "taplab: " << why << "\n" << kUsage;
@@ -116,14 +120,27 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     return run_command(a.positional[0], opt);
   }
   if (cmd == "analyze") return analyze::analyze_command(rest);
+  if (cmd == "token") {
+    if (rest.empty() || rest[0] != "add") return usage_error("token takes: add USER [--admin] --file FILE");
+    const Args a = parse({rest.begin() + 1, rest.end()}, {"--file"}, {"--admin"});
+    if (a.positional.size() != 1) return usage_error("token add takes one user name");
+    if (!a.options.count("--file")) return usage_error("token add needs --file tokens.json");
+    return token_add_command(a.positional[0], !a.switches.empty(), a.options.at("--file"));
+  }
   if (cmd == "serve") {
     const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
-                                "--checkpoint-every", "--lease"}, {"--insecure-bind"});
+                                "--checkpoint-every", "--lease", "--auth"}, {"--insecure-bind", "--public-read"});
     if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
     ServeOptions opt;
     if (a.options.count("--db")) opt.db = a.options.at("--db");
     if (a.options.count("--bind")) opt.bind = a.options.at("--bind");
-    opt.insecure_bind = !a.switches.empty();
+    auto has = [&](const char* flag) {
+      return std::find(a.switches.begin(), a.switches.end(), flag) != a.switches.end();
+    };
+    opt.insecure_bind = has("--insecure-bind");
+    opt.public_read = has("--public-read");
+    if (a.options.count("--auth")) opt.auth_file = a.options.at("--auth");
+    if (opt.public_read && opt.auth_file.empty()) return usage_error("--public-read needs --auth");
     if (a.options.count("--port"))
       opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
     if (a.options.count("--workers"))

@@ -41,9 +41,11 @@ void Service::post_job(const httplib::Request& rq, httplib::Response& rs) {
   const json prediction =
       predict_cost(scene, st, throughput(st, scene.grains.count), opt_.workers, now_unix());
   store::Store::Created as_created;
+  const auto user = requester(rq);
   const std::optional<std::int64_t> created_id =
       st.create_job_if_room({rq.body, api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
-                             scene.grains.count, prediction.dump()},
+                             scene.grains.count, prediction.dump(),
+                             user ? std::optional<std::string>(user->user) : std::nullopt},
                             opt_.max_queued_jobs, &as_created);
   if (!created_id) throw StatusError(503, "queue full", full);
   const std::int64_t id = *created_id;
@@ -74,16 +76,19 @@ void Service::list_jobs(const httplib::Request& rq, httplib::Response& rs) {
   const int offset = int_param(rq, "offset").value_or(0);
   if (limit < 1 || limit > 1000 || offset < 0)
     throw StatusError(400, "bad parameter", "limit must be in [1, 1000], offset >= 0");
+  std::optional<std::string> owner;
+  if (rq.has_param("owner")) owner = rq.get_param_value("owner");
   store::Store& st = reader(opt_.db);
   const std::optional<std::string_view> filter =
       status ? std::optional<std::string_view>(*status) : std::nullopt;
+  const std::optional<std::string_view> of = owner ? std::optional<std::string_view>(*owner) : std::nullopt;
   json jobs = json::array();
-  for (const auto& j : st.jobs(filter, limit, offset)) {
+  for (const auto& j : st.jobs(filter, limit, offset, of)) {
     json v = job_view(j, st.tasks(j.id));
     v.erase("scene");
     jobs.push_back(v);
   }
-  reply(rs, 200, {{"jobs", jobs}, {"total", st.count_jobs(filter)}, {"limit", limit},
+  reply(rs, 200, {{"jobs", jobs}, {"total", st.count_jobs(filter, of)}, {"limit", limit},
                   {"offset", offset}});
 }
 
@@ -100,6 +105,7 @@ void Service::cancel_job(const httplib::Request& rq, httplib::Response& rs) {
   store::Store& st = reader(opt_.db);
   const store::JobRow job = require_job(rq, st);
   const std::int64_t id = job.id;
+  require_owner(rq, job.owner, "job " + std::to_string(id));
   if (!st.request_cancel(id))
     throw StatusError(409, "job already ended", "job " + std::to_string(id) + " is " + st.job(id)->status);
   workers_->cancel(id);

@@ -68,6 +68,7 @@ json sweep_view(const store::SweepRow& s, store::Store& st, bool with_jobs) {
   json out{{"id", s.id},
            {"status", sweep_status(children)},
            {"created", iso_time(s.created_at)},
+           {"owner", s.owner ? json(*s.owner) : json(nullptr)},
            {"axes", json::parse(s.axes)},
            {"children", s.jobs.size()},
            {"jobs_by_status", by_status},
@@ -133,6 +134,8 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
   if (st.count_jobs(std::string_view("queued")) + n > opt_.max_queued_jobs) throw StatusError(503, "queue full", full);
 
   store::NewSweep row;
+  const auto user = requester(rq);
+  if (user) row.owner = user->user;
   row.body = body.dump();
   row.axes = body.at("axes").dump();
   std::map<int, Throughput> rates;  // by grain count
@@ -146,7 +149,7 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
     predictions.push_back(prediction);
     const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
     row.jobs.push_back({child.given.dump(), api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
-                        scene.grains.count, prediction.dump()});
+                        scene.grains.count, prediction.dump(), row.owner});
     row.points.push_back(child.point.dump());
   }
   row.prediction = sum_predictions(predictions, opt_.workers).dump();
@@ -180,6 +183,7 @@ void Service::get_sweep(const httplib::Request& rq, httplib::Response& rs) {
 void Service::cancel_sweep(const httplib::Request& rq, httplib::Response& rs) {
   store::Store& st = reader(opt_.db);
   const store::SweepRow s = require_sweep(rq, st);
+  require_owner(rq, s.owner, "sweep " + std::to_string(s.id));
   int requested = 0;
   for (const std::int64_t job : s.jobs)
     if (st.request_cancel(job)) {

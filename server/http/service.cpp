@@ -126,11 +126,17 @@ int Service::start() {
              " threads = " + std::to_string(threads) + " threads on " + std::to_string(cores_) +
              " core(s): the threads of a realization will wait for each other; give each thread a core");
 
-  if (!is_loopback(opt_.bind) && !opt_.insecure_bind)
+  if (!opt_.auth_file.empty()) {
+    auto tokens = std::make_shared<const TokenFile>(TokenFile::load(opt_.auth_file));
+    std::lock_guard lock(auth_mu_);
+    tokens_ = std::move(tokens);
+  }
+  if (!is_loopback(opt_.bind) && !opt_.insecure_bind && opt_.auth_file.empty())
     throw std::runtime_error("refusing to listen on " + opt_.bind +
-                             ": the daemon has no authentication, so anyone who can reach the port could submit "
-                             "and cancel any job. Listen on 127.0.0.1 (the default) behind a proxy that "
-                             "authenticates, or pass --insecure-bind on a network you trust");
+                             ": without --auth the daemon has no authentication, so anyone who can reach the port "
+                             "could submit and cancel any job. Give --auth tokens.json, or listen on 127.0.0.1 "
+                             "(the default) behind a proxy that authenticates, or pass --insecure-bind on a "
+                             "network you trust");
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
   if (port_ < 0) throw std::runtime_error("cannot bind " + opt_.bind + ":" + std::to_string(opt_.port));
@@ -242,8 +248,28 @@ void Service::routes() {
   // algorithm on, a keep-alive client's delayed ACK held every body back ~40 ms (measured: GET
   // /phi took a median 42 ms over a kept-alive connection, 1-4 ms over fresh ones).
   svr.set_tcp_nodelay(true);
-  svr.set_pre_routing_handler([](const httplib::Request& rq, httplib::Response& rs) {
+  svr.set_pre_routing_handler([this](const httplib::Request& rq, httplib::Response& rs) {
     request_started = Clock::now();
+    // Tokens: every request but the health check names one (GET and HEAD need none under
+    // --public-read), answered 401 before anything else reads the request.
+    std::shared_ptr<const TokenFile> tokens;
+    {
+      std::lock_guard lock(auth_mu_);
+      tokens = tokens_;
+    }
+    const bool reading = rq.method == "GET" || rq.method == "HEAD";
+    if (tokens && rq.path != "/v1/health" && !(opt_.public_read && reading)) {
+      const std::string header = rq.get_header_value("Authorization");  // the token views it
+      const auto token = bearer_token(header);
+      if (!token || !tokens->authenticate(*token)) {
+        rs.set_header("WWW-Authenticate", "Bearer realm=\"taplab\"");
+        error_reply(rs, 401, "unauthorized",
+                    token ? "the token is not one of this daemon's (ask its admin for one: taplab token add)"
+                          : "this daemon needs a token: send 'Authorization: Bearer <token>' (the CLI reads "
+                            "TAPLAB_TOKEN)");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+    }
     // A body whose length the request does not say: the HTTP library would read until the client
     // closes (or its 5 s read timeout) before any handler saw it. Answered before it reads.
     if ((rq.method == "POST" || rq.method == "PUT" || rq.method == "PATCH") && !rq.has_header("Content-Length") &&
@@ -363,6 +389,38 @@ void Service::routes() {
 
 // ---------------------------------------------------------------------------------------------
 
+void Service::reload_auth() {
+  if (opt_.auth_file.empty()) return;
+  auto tokens = std::make_shared<const TokenFile>(TokenFile::load(opt_.auth_file));  // throws: kept
+  std::lock_guard lock(auth_mu_);
+  tokens_ = std::move(tokens);
+}
+
+std::optional<AuthUser> Service::requester(const httplib::Request& rq) const {
+  std::shared_ptr<const TokenFile> tokens;
+  {
+    std::lock_guard lock(auth_mu_);
+    tokens = tokens_;
+  }
+  if (!tokens) return std::nullopt;
+  const std::string header = rq.get_header_value("Authorization");  // the token views it
+  const auto token = bearer_token(header);
+  return token ? tokens->authenticate(*token) : std::nullopt;
+}
+
+void Service::require_owner(const httplib::Request& rq, const std::optional<std::string>& owner,
+                            const std::string& what) const {
+  {
+    std::lock_guard lock(auth_mu_);
+    if (!tokens_) return;
+  }
+  const auto user = requester(rq);
+  if (user && (user->admin || (owner && *owner == user->user))) return;
+  throw StatusError(403, "forbidden",
+                    what + (owner ? " belongs to " + *owner : " has no owner (submitted without a token)") +
+                        ": only its owner or an admin may cancel it");
+}
+
 bool is_loopback(const std::string& address) {
   if (address == "localhost" || address == "::1" || address == "[::1]") return true;
   in_addr a{};
@@ -375,6 +433,7 @@ int serve_command(const ServeOptions& options) {
   sigemptyset(&set);
   sigaddset(&set, SIGTERM);
   sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
@@ -386,10 +445,22 @@ int serve_command(const ServeOptions& options) {
     return 1;
   }
   std::thread waiter([&] {
-    int sig = 0;
-    sigwait(&set, &sig);
-    log_line(std::string("received ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT"));
-    service.stop();
+    for (;;) {
+      int sig = 0;
+      sigwait(&set, &sig);
+      if (sig == SIGHUP) {
+        try {
+          service.reload_auth();
+          log_line("received SIGHUP: the token file re-read");
+        } catch (const std::exception& e) {
+          log_line(std::string("received SIGHUP: the token file was not re-read, the old tokens stay: ") + e.what());
+        }
+        continue;
+      }
+      log_line(std::string("received ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT"));
+      service.stop();
+      return;
+    }
   });
   service.run();
   service.stop();

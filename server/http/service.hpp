@@ -17,6 +17,7 @@
 #include <utility>
 #include <vector>
 
+#include "server/http/auth.hpp"
 #include "server/jobs/cost.hpp"
 #include "server/http/metrics.hpp"
 #include "server/jobs/worker_pool.hpp"
@@ -32,9 +33,15 @@ namespace taplab::server {
 struct ServeOptions {
   std::string db = "taplab.db";
   std::string bind = "127.0.0.1";
-  // The daemon has no authentication yet: it refuses an address other than loopback unless this
-  // says the network is trusted (anyone who reaches the port may submit and cancel any job).
+  // Without `auth_file` the daemon has no authentication: it refuses an address other than
+  // loopback unless this says the network is trusted (anyone who reaches the port may submit and
+  // cancel any job).
   bool insecure_bind = false;
+  // Tokens and owners (server/http/auth.hpp): every request but GET /v1/health needs a bearer
+  // token of this file, each job records its owner, and only the owner or an admin cancels it.
+  // Re-read by reload_auth() (SIGHUP).
+  std::string auth_file;
+  bool public_read = false;  // with auth_file: GET and HEAD need no token
   int port = 8080;                       // 0: an ephemeral port (tests)
   int workers = 1;
   int threads_per_worker = 1;
@@ -60,9 +67,19 @@ class Service {
   void run();   // blocks until stop()
   void stop();  // stops accepting, lets running taps reach a checkpoint, stops the workers
   bool running() const;
+  // Re-reads the token file; on an error keeps the tokens it had and throws (the message names
+  // the entry). Does nothing without auth_file.
+  void reload_auth();
 
  private:
   void routes();  // the route table and the error answers
+  // Who sent the request: its token's user; nullopt without auth (or a GET under public_read
+  // without a token).
+  std::optional<AuthUser> requester(const httplib::Request& rq) const;
+  // Throws StatusError 403 unless `user` may cancel what `owner` owns (its owner or an admin);
+  // nothing without auth.
+  void require_owner(const httplib::Request& rq, const std::optional<std::string>& owner,
+                     const std::string& what) const;
 
   // routes_jobs.cpp
   void post_job(const httplib::Request& rq, httplib::Response& rs);
@@ -102,6 +119,8 @@ class Service {
   Throughput throughput(store::Store& st, int grains);
 
   ServeOptions opt_;
+  mutable std::mutex auth_mu_;
+  std::shared_ptr<const TokenFile> tokens_;  // under auth_mu_; null without auth_file
   std::string host_prefix_;  // "host/": the workers of every daemon on this machine
   std::mutex calibration_mu_;
   std::optional<Throughput> calibration_;

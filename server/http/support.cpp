@@ -113,7 +113,8 @@ json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks
            {"timings", timings},
            {"cost", {{"steps", job.steps}, {"particle_steps", job.particle_steps},
                      {"wall_seconds", job.wall_seconds}}},
-           {"error", job.error ? json(*job.error) : json(nullptr)}};
+           {"error", job.error ? json(*job.error) : json(nullptr)},
+           {"owner", job.owner ? json(*job.owner) : json(nullptr)}};
   const json predicted = job.prediction ? json::parse(*job.prediction, nullptr, false) : json(nullptr);
   out["cost"]["predicted"] = predicted.is_discarded() ? json(nullptr) : predicted;
   if (taps) {

@@ -17,7 +17,7 @@ namespace sqlite {
 JobStatements::JobStatements(Database& db) {
   insert_job = db.prepare(
       "INSERT INTO jobs (created_at, status, scene_given, scene_resolved, seed, realizations, "
-      "taps, grains, prediction) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+      "taps, grains, prediction, owner) VALUES (?1, 'queued', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
   mark_running = db.prepare(
       "UPDATE jobs SET status = 'running', started_at = ?2 WHERE id = ?1 AND status = 'queued'");
   finish_job = db.prepare(
@@ -92,13 +92,19 @@ JobStatements::JobStatements(Database& db) {
       "UNION ALL SELECT 'taps', NULL, count(*) FROM taps");
   count_jobs = db.prepare("SELECT count(*) FROM jobs");
   count_jobs_by_status = db.prepare("SELECT count(*) FROM jobs WHERE status = ?1");
+  select_jobs_of_owner = db.prepare(concat({"SELECT ", kJobColumns,
+                                            " FROM jobs WHERE owner = ?1 AND (?2 IS NULL OR status = ?2) "
+                                            "ORDER BY id DESC LIMIT ?3 OFFSET ?4"}));
+  count_jobs_of_owner =
+      db.prepare("SELECT count(*) FROM jobs WHERE owner = ?1 AND (?2 IS NULL OR status = ?2)");
   user_version = db.prepare("PRAGMA user_version");
   journal_mode = db.prepare("PRAGMA journal_mode");
-  insert_sweep = db.prepare("INSERT INTO sweeps (created_at, body, axes, prediction) VALUES (?1, ?2, ?3, ?4)");
+  insert_sweep = db.prepare(
+      "INSERT INTO sweeps (created_at, body, axes, prediction, owner) VALUES (?1, ?2, ?3, ?4, ?5)");
   insert_sweep_job =
       db.prepare("INSERT INTO sweep_jobs (sweep_id, position, job_id, point) VALUES (?1, ?2, ?3, ?4)");
   select_sweep = db.prepare(
-      "SELECT s.id, s.created_at, s.body, s.axes, s.prediction, j.job_id, j.point FROM sweeps AS s "
+      "SELECT s.id, s.created_at, s.body, s.axes, s.prediction, j.job_id, j.point, s.owner FROM sweeps AS s "
       "LEFT JOIN sweep_jobs AS j ON j.sweep_id = s.id WHERE s.id = ?1 ORDER BY j.position");
   select_sweeps = db.prepare(
       "SELECT id, created_at, body, axes, prediction FROM sweeps ORDER BY id DESC LIMIT ?1 OFFSET ?2");
@@ -148,6 +154,7 @@ std::int64_t SqliteStore::insert_job(const NewJob& job) {
       .bind(6, job.taps)
       .bind(7, job.grains)
       .bind(8, job.prediction)
+      .bind(9, job.owner)
       .run();
   const std::int64_t id = db_.last_insert_rowid();
   for (int r = 0; r < job.realizations; ++r) q_->insert_task.bind(1, id).bind(2, r).run();
@@ -283,15 +290,21 @@ std::optional<JobRow> SqliteStore::job(std::int64_t id) const {
   return read_job(j_->select_job);
 }
 
-std::vector<JobRow> SqliteStore::jobs(std::optional<std::string_view> status, int limit,
-                                int offset) const {
+std::vector<JobRow> SqliteStore::jobs(std::optional<std::string_view> status, int limit, int offset,
+                                      std::optional<std::string_view> owner) const {
   if (limit < 0 || offset < 0) throw StoreError("jobs: limit and offset must be >= 0");
   if (status && !is_status(*status))
     throw StoreError("jobs: unknown status '" + std::string(*status) + "'");
-  Statement& s = status ? j_->select_jobs_by_status : j_->select_jobs;
+  Statement& s = owner ? j_->select_jobs_of_owner : status ? j_->select_jobs_by_status : j_->select_jobs;
   StatementReset reset(s);
   int next = 1;
-  if (status) s.bind(next++, *status);
+  if (owner) {
+    s.bind(next++, *owner);
+    if (status) s.bind(next++, *status);
+    else s.bind(next++, nullptr);
+  } else if (status) {
+    s.bind(next++, *status);
+  }
   s.bind(next++, limit);
   s.bind(next, offset);
   std::vector<JobRow> rows;
@@ -374,12 +387,19 @@ Counts SqliteStore::counts() const {
   return c;
 }
 
-std::int64_t SqliteStore::count_jobs(std::optional<std::string_view> status) const {
+std::int64_t SqliteStore::count_jobs(std::optional<std::string_view> status,
+                                     std::optional<std::string_view> owner) const {
   if (status && !is_status(*status))
     throw StoreError("count_jobs: unknown status '" + std::string(*status) + "'");
-  Statement& s = status ? j_->count_jobs_by_status : j_->count_jobs;
+  Statement& s = owner ? j_->count_jobs_of_owner : status ? j_->count_jobs_by_status : j_->count_jobs;
   StatementReset reset(s);
-  if (status) s.bind(1, *status);
+  if (owner) {
+    s.bind(1, *owner);
+    if (status) s.bind(2, *status);
+    else s.bind(2, nullptr);
+  } else if (status) {
+    s.bind(1, *status);
+  }
   if (!s.step()) throw StoreError("count_jobs returned no row");
   return s.column_int64(0);
 }

@@ -185,6 +185,13 @@ CREATE TABLE sweep_jobs (
   PRIMARY KEY (sweep_id, position)
 ) WITHOUT ROWID;
 )sql",
+
+    // 10: owners (`taplab serve --auth`): the user whose token submitted a job or a sweep; NULL
+    // for those submitted without authentication.
+    R"sql(
+ALTER TABLE jobs ADD COLUMN owner TEXT;
+ALTER TABLE sweeps ADD COLUMN owner TEXT;
+)sql",
 };
 static_assert(std::size(kMigrations) == kSchemaVersion,
               "kSchemaVersion must equal the number of migrations");

@@ -7,7 +7,7 @@
 
 namespace taplab::store {
 
-inline constexpr int kSchemaVersion = 9;  // the newest schema this build knows
+inline constexpr int kSchemaVersion = 10;  // the newest schema this build knows
 
 namespace sqlite {
 

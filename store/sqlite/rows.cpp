@@ -25,6 +25,7 @@ JobRow read_job(const Statement& s) {
   row.particle_steps = s.column_int64(13);
   row.wall_seconds = s.column_double(14);
   row.prediction = s.column_optional_text(15);
+  row.owner = s.column_optional_text(16);
   return row;
 }
 

@@ -14,7 +14,7 @@ namespace taplab::store::sqlite {
 
 inline constexpr std::string_view kJobColumns =
     "id, created_at, started_at, finished_at, status, scene_given, scene_resolved, seed, "
-    "realizations, taps, grains, error, steps, particle_steps, wall_seconds, prediction";
+    "realizations, taps, grains, error, steps, particle_steps, wall_seconds, prediction, owner";
 JobRow read_job(const Statement& s);
 
 inline constexpr std::string_view kTapColumns =

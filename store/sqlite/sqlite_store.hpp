@@ -73,11 +73,12 @@ class SqliteStore final : public Store {
   std::vector<ObservableKey> observable_index(std::int64_t job) const override;
 
   Counts counts() const override;
-  std::int64_t count_jobs(std::optional<std::string_view> status) const override;
+  std::int64_t count_jobs(std::optional<std::string_view> status,
+                          std::optional<std::string_view> owner = {}) const override;
 
   std::optional<JobRow> job(std::int64_t id) const override;
-  std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit,
-                           int offset) const override;
+  std::vector<JobRow> jobs(std::optional<std::string_view> status, int limit, int offset,
+                           std::optional<std::string_view> owner = {}) const override;
   std::vector<engine::TapRecord> taps(std::int64_t job, std::optional<int> realization = {},
                                       std::optional<int> from_tap = {},
                                       std::optional<int> to_tap = {}) const override;

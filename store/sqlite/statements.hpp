@@ -41,6 +41,8 @@ struct JobStatements {
   Statement select_counts;
   Statement count_jobs;
   Statement count_jobs_by_status;
+  Statement select_jobs_of_owner;
+  Statement count_jobs_of_owner;
   Statement user_version;
   Statement journal_mode;
   // sweeps (store/sqlite/sweeps.cpp)

@@ -14,7 +14,12 @@ std::optional<std::int64_t> SqliteStore::create_sweep_if_room(const NewSweep& sw
   Transaction tx(db_);
   if (count_jobs(std::string_view("queued")) + static_cast<std::int64_t>(sweep.jobs.size()) > max_queued)
     return std::nullopt;
-  j_->insert_sweep.bind(1, now()).bind(2, sweep.body).bind(3, sweep.axes).bind(4, sweep.prediction).run();
+  j_->insert_sweep.bind(1, now())
+      .bind(2, sweep.body)
+      .bind(3, sweep.axes)
+      .bind(4, sweep.prediction)
+      .bind(5, sweep.owner)
+      .run();
   const std::int64_t id = db_.last_insert_rowid();
   for (std::size_t k = 0; k < sweep.jobs.size(); ++k) {
     const std::int64_t job = insert_job(sweep.jobs[k]);
@@ -48,6 +53,7 @@ std::optional<SweepRow> SqliteStore::sweep(std::int64_t id) const {
   j_->select_sweep.bind(1, id);
   if (!j_->select_sweep.step()) return std::nullopt;
   SweepRow row = read_sweep_head(j_->select_sweep);
+  row.owner = j_->select_sweep.column_optional_text(7);
   do {
     if (j_->select_sweep.column_is_null(5)) break;
     row.jobs.push_back(j_->select_sweep.column_int64(5));

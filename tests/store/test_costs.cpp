@@ -51,6 +51,7 @@ void roll_back_to(const std::string& path, int version) {
     const char* column;  // nullptr: the migration added the whole table
   };
   static constexpr Added kAdded[] = {
+      {10, "jobs", "owner"},            {10, "sweeps", "owner"},
       {9, "sweep_jobs", nullptr},       {9, "sweeps", nullptr},
       {8, "tasks", "furthest_tap"},     {8, "tasks", "stalled"},  {7, "taps", "sleeping_at_rest"},
       {7, "taps", "sleeping"},          {6, "taps", "rattlers"},

@@ -29,13 +29,13 @@ using namespace taplab::store::test;
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
-TEST(StoreSchema, NewDatabaseIsAtVersion9WithAllTables) {
+TEST(StoreSchema, NewDatabaseIsAtVersion10WithAllTables) {
   TempDir dir;
   const std::string path = dir.file("t.db");
   {
     SqliteStore store(path);
-    EXPECT_EQ(store.schema_version(), 9);
-    EXPECT_EQ(kSchemaVersion, 9);
+    EXPECT_EQ(store.schema_version(), 10);
+    EXPECT_EQ(kSchemaVersion, 10);
   }
   Database raw(path);
   Statement c = raw.prepare("SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'prediction'");

@@ -72,5 +72,28 @@ TEST(StoreSweeps, NothingIsWrittenWhenTheChildrenWouldOverfillTheQueueOrARowIsRe
   EXPECT_TRUE(st.create_sweep_if_room(sweep_of(2), 3).has_value());  // 1 + 2 <= 3
 }
 
+TEST(StoreOwners, JobsAndSweepsKeepTheirOwnerAndJobsFilterByIt) {
+  SqliteStore st(":memory:");
+  NewJob a = new_job(1), b = new_job(2), none = new_job(3);
+  a.owner = "alice";
+  b.owner = "bob";
+  const auto ia = st.create_job(a), ib = st.create_job(b), in = st.create_job(none);
+  EXPECT_EQ(st.job(ia)->owner, std::optional<std::string>("alice"));
+  EXPECT_FALSE(st.job(in)->owner.has_value());
+  const auto alices = st.jobs(std::nullopt, 10, 0, std::string_view("alice"));
+  ASSERT_EQ(alices.size(), 1u);
+  EXPECT_EQ(alices[0].id, ia);
+  EXPECT_EQ(st.count_jobs(std::nullopt, std::string_view("bob")), 1);
+  EXPECT_EQ(st.count_jobs(std::string_view("queued"), std::string_view("bob")), 1);
+  EXPECT_EQ(st.count_jobs(std::string_view("done"), std::string_view("bob")), 0);
+  EXPECT_TRUE(st.jobs(std::string_view("running"), 10, 0, std::string_view("bob")).empty());
+  EXPECT_EQ(st.jobs(std::nullopt, 10, 0).size(), 3u);
+  (void)ib;
+  NewSweep s = sweep_of(2);
+  s.owner = "carol";
+  const auto id = st.create_sweep_if_room(s, 100);
+  EXPECT_EQ(st.sweep(*id)->owner, std::optional<std::string>("carol"));
+}
+
 }  // namespace
 }  // namespace taplab::store
