@@ -4,7 +4,7 @@
 # paper's height, 2 realizations), then one sweep tapping those same packs at every fluid
 # velocity (sweeps/reduced.json: V = 0.2, 0.4, 0.8 cm/s, tau_0 = 0.03 s, 100 taps, every
 # observable); prints the table of the paper's claims beside taplab's values
-# (scripts/reproduce_table.py) and saves the sweep's figures. About an hour on 2 cores.
+# (scripts/reproduce_table.py) and saves the sweep's figures. 35 minutes on 2 cores (measured).
 # Results as they come: WORK/progress.log (a line per child), WORK/daemon.log.
 #
 #   [PORT=8765] [WORKERS=2] [PREP_JOB=J] bash scripts/reproduce-paper.sh [WORK]   (WORK: reproduce-work/)
