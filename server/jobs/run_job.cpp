@@ -175,7 +175,7 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                                            .count());
   const std::int64_t job = db.create_job({text, api::scene_to_json(scene).dump(), scene.seed,
                                           scene.realizations, taps, scene.grains.count,
-                                          prediction.dump()});
+                                          prediction.dump(), std::nullopt});
   db.mark_running(job);
   print_plan(job, opt.db, scene, md, taps, prediction);
 

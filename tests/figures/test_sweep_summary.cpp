@@ -51,7 +51,7 @@ TEST(SweepSummary, FitsEachPointAndRecoversTheLawAcrossV) {
       scene.protocol.fluid_velocity = v;
       scene.protocol.pulse_duration = t0;
       const std::string text = api::scene_to_json(scene).dump();
-      s.jobs.push_back({text, text, 1, 2, taps, 1, std::nullopt});
+      s.jobs.push_back({text, text, 1, 2, taps, 1, std::nullopt, std::nullopt});
       s.points.push_back(json({{"/protocol/fluid_velocity", v}, {"/protocol/pulse_duration", t0}}).dump());
       // The longer pulse compacts twice as fast, with the same exponent.
       tau_of.push_back((t0 == 0.03 ? 40.0 : 20.0) * std::pow(v, -1.17));

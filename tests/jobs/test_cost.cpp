@@ -73,7 +73,7 @@ TEST(CostModel, ATapSettlesAsEarlierTapsOfTheSameHeightAndDrivingDidOrSinksBackA
   const std::string text = R"({"grains": {"count": 400}, "box": {"side": 5.0},
                               "protocol": {"fluid_velocity": 0.4, "taps": 3}})";
   const engine::Scene stored = api::parse_scene(text);
-  const std::int64_t job = st.create_job({text, api::scene_to_json(stored).dump(), 1, 1, 3, 400, std::nullopt});
+  const std::int64_t job = st.create_job({text, api::scene_to_json(stored).dump(), 1, 1, 3, 400, std::nullopt, std::nullopt});
   st.mark_running(job);
   std::vector<engine::Vec3> x(400, engine::Vec3{1, 1, 1});
   for (int n = 0; n <= 3; ++n) {

@@ -225,7 +225,7 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
   {
     store::SqliteStore st(db);
     for (std::int64_t* id : {&same_pid, &dead, &live})
-      *id = st.create_job({tiny_scene(1).dump(), resolved, scene.seed, 1, 1, 40, std::nullopt});
+      *id = st.create_job({tiny_scene(1).dump(), resolved, scene.seed, 1, 1, 40, std::nullopt, std::nullopt});
     ASSERT_EQ(st.claim_task(prefix + std::to_string(getpid()) + "/0", 3600)->job, same_pid);
     ASSERT_EQ(st.claim_task(prefix + std::to_string(zombie) + "/0", 3600)->job, dead);
     ASSERT_EQ(st.claim_task(prefix + "1/0", 3600)->job, live);  // pid 1 is alive

@@ -129,7 +129,8 @@ inline NewJob new_job(std::uint64_t seed = 42) {
                 .realizations = 2,
                 .taps = 10,
                 .grains = 100,
-                .prediction = std::nullopt};
+                .prediction = std::nullopt,
+                .owner = std::nullopt};
 }
 
 // Every field distinct and not representable in few digits, so a swapped or rounded column shows.
