@@ -7,6 +7,9 @@ info:
     Nicodemi and Coniglio, PRE 73, 2006). A job is a scene (see /v1/scene.schema.json and
     docs/SCENE.md); each of its realizations is a task a worker claims; every tap's record is
     stored as it finishes. All units CGS. Errors are JSON objects {error, detail, field?}.
+    A daemon started with --auth tokens.json needs a bearer token on every request but
+    GET /v1/health (401 without one; with --public-read GET and HEAD need none); jobs and sweeps
+    record their owner, and only the owner or an admin may cancel them (403).
 servers:
   - url: http://127.0.0.1:8080
 paths:
@@ -39,6 +42,7 @@ paths:
       summary: List jobs, newest first
       parameters:
         - {name: status, in: query, schema: {type: string, enum: [queued, running, done, failed, cancelled]}}
+        - {name: owner, in: query, schema: {type: string}, description: "only this user's jobs (--auth)"}
         - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 1000, default: 50}}
         - {name: offset, in: query, schema: {type: integer, minimum: 0, default: 0}}
       responses:
@@ -460,6 +464,8 @@ paths:
       responses:
         "200": {description: application/schema+json}
 components:
+  securitySchemes:
+    bearer: {type: http, scheme: bearer, description: "a token of the daemon's --auth file (taplab token add); the CLI sends TAPLAB_TOKEN"}
   parameters:
     JobId: {name: id, in: path, required: true, schema: {type: integer, minimum: 1}}
     JobList: {name: jobs, in: query, required: true, schema: {type: string, example: "1,2,3"}, description: "distinct job ids, comma-separated, at most 50"}
