@@ -40,7 +40,8 @@ const char* kUsage =
     "      centre, as the service places them)\n"
     "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
-    "               [--auth tokens.json [--public-read]] [--insecure-bind]\n"
+    "               [--auth tokens.json [--public-read] [--user-max-queued N]\n"
+    "               [--user-max-grain-taps X]] [--insecure-bind]\n"
     "      the HTTP service: a job queue on the SQLite store and W workers; --auth: every request\n"
     "      needs a token of the file (SIGHUP re-reads it), jobs have owners\n"
     "  taplab token add USER [--admin] --file tokens.json\n"
@@ -129,7 +130,9 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
   }
   if (cmd == "serve") {
     const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
-                                "--checkpoint-every", "--lease", "--auth"}, {"--insecure-bind", "--public-read"});
+                                "--checkpoint-every", "--lease", "--auth", "--user-max-queued",
+                                "--user-max-grain-taps"},
+                         {"--insecure-bind", "--public-read"});
     if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
     ServeOptions opt;
     if (a.options.count("--db")) opt.db = a.options.at("--db");
@@ -140,7 +143,14 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     opt.insecure_bind = has("--insecure-bind");
     opt.public_read = has("--public-read");
     if (a.options.count("--auth")) opt.auth_file = a.options.at("--auth");
-    if (opt.public_read && opt.auth_file.empty()) return usage_error("--public-read needs --auth");
+    if (a.options.count("--user-max-queued"))
+      opt.user_max_queued =
+          static_cast<int>(whole_number("--user-max-queued", a.options.at("--user-max-queued"), 1, 1000000));
+    if (a.options.count("--user-max-grain-taps"))
+      opt.user_max_grain_taps = static_cast<double>(
+          whole_number("--user-max-grain-taps", a.options.at("--user-max-grain-taps"), 1, LONG_MAX));
+    if ((opt.public_read || opt.user_max_queued > 0 || opt.user_max_grain_taps > 0) && opt.auth_file.empty())
+      return usage_error("--public-read and the --user-max-* limits need --auth");
     if (a.options.count("--port"))
       opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
     if (a.options.count("--workers"))

@@ -42,6 +42,8 @@ void Service::post_job(const httplib::Request& rq, httplib::Response& rs) {
       predict_cost(scene, st, throughput(st, scene.grains.count), opt_.workers, now_unix());
   store::Store::Created as_created;
   const auto user = requester(rq);
+  require_within_limits(user, st, 1,
+                        static_cast<double>(scene.grains.count) * taps * static_cast<double>(scene.realizations));
   const std::optional<std::int64_t> created_id =
       st.create_job_if_room({rq.body, api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
                              scene.grains.count, prediction.dump(),

@@ -1,5 +1,6 @@
 // The routes of sweeps: one request expanded into child jobs (the product of its axes), shown,
 // cancelled, summarised (the compaction fits and the power laws across V) and plotted together.
+#include <algorithm>
 #include <map>
 #include <set>
 #include <string>
@@ -135,6 +136,13 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
 
   store::NewSweep row;
   const auto user = requester(rq);
+  double largest = 0;
+  for (const auto& child : sweep.children) {
+    const auto& sc = child.scene;
+    const int child_taps = sc.protocol.type == engine::ProtocolType::tap ? sc.protocol.taps : 1;
+    largest = std::max(largest, static_cast<double>(sc.grains.count) * child_taps * static_cast<double>(sc.realizations));
+  }
+  require_within_limits(user, st, n, largest);
   if (user) row.owner = user->user;
   row.body = body.dump();
   row.axes = body.at("axes").dump();

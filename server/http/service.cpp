@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -419,6 +420,25 @@ void Service::require_owner(const httplib::Request& rq, const std::optional<std:
   throw StatusError(403, "forbidden",
                     what + (owner ? " belongs to " + *owner : " has no owner (submitted without a token)") +
                         ": only its owner or an admin may cancel it");
+}
+
+void Service::require_within_limits(const std::optional<AuthUser>& user, store::JobStore& st,
+                                    std::int64_t jobs, double largest) const {
+  if (!user || user->admin) return;
+  if (opt_.user_max_grain_taps > 0 && largest > opt_.user_max_grain_taps) {
+    char text[160];
+    std::snprintf(text, sizeof text, "%.6g grains x taps x realizations, above the %.6g one user's job may have",
+                  largest, opt_.user_max_grain_taps);
+    throw StatusError(429, "over the user's limit", "the job is " + std::string(text) + " (--user-max-grain-taps)");
+  }
+  if (opt_.user_max_queued > 0) {
+    const std::int64_t queued = st.count_jobs(std::string_view("queued"), std::string_view(user->user));
+    if (queued + jobs > opt_.user_max_queued)
+      throw StatusError(429, "over the user's limit",
+                        user->user + " has " + std::to_string(queued) + " job(s) queued; " + std::to_string(jobs) +
+                            " more would pass the " + std::to_string(opt_.user_max_queued) +
+                            " one user may have queued (--user-max-queued)");
+  }
 }
 
 bool is_loopback(const std::string& address) {

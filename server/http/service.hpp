@@ -42,6 +42,10 @@ struct ServeOptions {
   // Re-read by reload_auth() (SIGHUP).
   std::string auth_file;
   bool public_read = false;  // with auth_file: GET and HEAD need no token
+  // Per-user limits with auth_file (admins are exempt; 0: none): jobs one user may have queued,
+  // and the size of one job, grains x taps x realizations. Answered 429.
+  int user_max_queued = 0;
+  double user_max_grain_taps = 0;
   int port = 8080;                       // 0: an ephemeral port (tests)
   int workers = 1;
   int threads_per_worker = 1;
@@ -80,6 +84,10 @@ class Service {
   // nothing without auth.
   void require_owner(const httplib::Request& rq, const std::optional<std::string>& owner,
                      const std::string& what) const;
+  // Throws StatusError 429 when `user` (not an admin) would pass a per-user limit by queueing
+  // `jobs` more jobs, the largest of `largest` grains x taps x realizations.
+  void require_within_limits(const std::optional<AuthUser>& user, store::JobStore& st, std::int64_t jobs,
+                             double largest) const;
 
   // routes_jobs.cpp
   void post_job(const httplib::Request& rq, httplib::Response& rs);

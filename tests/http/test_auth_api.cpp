@@ -70,14 +70,16 @@ TEST(Auth, TheTokenFileIsCheckedNamingTheEntry) {
 struct AuthedService {
   TempDir dir;
   std::unique_ptr<LiveService> svc;
-  explicit AuthedService(bool public_read = false) {
+  explicit AuthedService(bool public_read = false, int max_queued = 0, double max_grain_taps = 0, int workers = 1) {
     const std::string file = dir.file("tokens.json");
     write_text(file, token_file({{"alice", "alice-token", "user"}, {"bob", "bob-token", "user"},
                                  {"root", "root-token", "admin"}})
                          .dump());
-    ServeOptions o = serve_options(1);
+    ServeOptions o = serve_options(workers);
     o.auth_file = file;
     o.public_read = public_read;
+    o.user_max_queued = max_queued;
+    o.user_max_grain_taps = max_grain_taps;
     svc = std::make_unique<LiveService>(o);
   }
   int port() const { return svc->port(); }
@@ -148,6 +150,31 @@ TEST(Auth, PublicReadOpensTheReadsOnly) {
   EXPECT_EQ(http_get(port, "/v1/jobs/" + job.doc["id"].dump()).status, 200);
   EXPECT_EQ(http_delete(port, "/v1/jobs/" + job.doc["id"].dump()).status, 401);
   EXPECT_EQ(request(port, "DELETE", "/v1/jobs/" + job.doc["id"].dump(), "alice-token").status, 202);
+}
+
+TEST(Auth, PerUserLimitsAnswer429AndSpareAdmins) {
+  // No workers: what is submitted stays queued. At most 2 queued per user, 20 000 grain-taps a job.
+  AuthedService a(false, 2, 20000, /*workers=*/0);
+  const int port = a.port();
+  const std::string small = tiny_scene(100).dump();  // 40 grains x 100 taps x 1 = 4000
+  EXPECT_EQ(request(port, "POST", "/v1/jobs", "alice-token", small).status, 201);
+  EXPECT_EQ(request(port, "POST", "/v1/jobs", "alice-token", small).status, 201);
+  const Reply third = request(port, "POST", "/v1/jobs", "alice-token", small);
+  EXPECT_EQ(third.status, 429) << third.body;
+  EXPECT_EQ(third.doc.value("error", ""), "over the user's limit");
+  EXPECT_NE(third.doc.value("detail", "").find("alice has 2 job(s) queued"), std::string::npos) << third.body;
+  EXPECT_EQ(request(port, "POST", "/v1/jobs", "bob-token", small).status, 201);  // per user
+  // A sweep counts all its children, and is refused whole.
+  const json sweep{{"scene", tiny_scene(100)}, {"axes", {{"/seed", {1, 2}}}}};
+  EXPECT_EQ(request(port, "POST", "/v1/sweeps", "bob-token", sweep.dump()).status, 429);
+  EXPECT_EQ(request(port, "GET", "/v1/jobs?owner=bob", "bob-token").doc["total"], 1);
+  // Too large a job: 40 x 300 x 2 = 24 000 grain-taps.
+  const Reply big = request(port, "POST", "/v1/jobs", "bob-token", tiny_scene(300, 2).dump());
+  EXPECT_EQ(big.status, 429) << big.body;
+  EXPECT_NE(big.doc.value("detail", "").find("--user-max-grain-taps"), std::string::npos) << big.body;
+  // Admins are exempt from both.
+  EXPECT_EQ(request(port, "POST", "/v1/jobs", "root-token", tiny_scene(300, 2).dump()).status, 201);
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(request(port, "POST", "/v1/jobs", "root-token", small).status, 201);
 }
 
 TEST(Auth, TheDaemonRereadsItsTokensOnSighupAndTheClientSendsTaplabToken) {
