@@ -19,7 +19,6 @@ using nlohmann::json;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
 
 std::string number(double v) {
   char buf[32];

@@ -33,11 +33,7 @@ PhiMean phi_mean(const std::vector<engine::TapRecord>& taps) {
   return m;
 }
 
-namespace {
-
 json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
-
-}  // namespace
 
 json phi_json(const store::JobRow& job, const std::vector<engine::TapRecord>& taps) {
   std::map<int, std::pair<json, json>> by_real;

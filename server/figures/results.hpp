@@ -24,6 +24,9 @@ struct PhiMean {
 };
 PhiMean phi_mean(const std::vector<engine::TapRecord>& taps);
 
+// A number, or null when it is not finite (NaN errors, an undefined fit): JSON has no NaN.
+nlohmann::json finite_or_null(double x);
+
 // GET /v1/jobs/{id}/phi.
 nlohmann::json phi_json(const store::JobRow& job, const std::vector<engine::TapRecord>& taps);
 

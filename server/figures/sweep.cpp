@@ -17,7 +17,6 @@ constexpr double kResolvedTauError = 0.5;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-json finite_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
 json value_error(double v, double e) { return {{"value", finite_or_null(v)}, {"error", finite_or_null(e)}}; }
 
 std::vector<store::JobRow> children_of(store::JobStore& st, const store::SweepRow& sweep) {
@@ -27,10 +26,11 @@ std::vector<store::JobRow> children_of(store::JobStore& st, const store::SweepRo
   return out;
 }
 
-std::vector<ComparedJob> done_children(store::JobStore& st, const store::SweepRow& sweep,
+// The children that are done, read and fitted.
+std::vector<ComparedJob> done_children(store::JobStore& st, const std::vector<store::JobRow>& children,
                                        const CompareFitOptions& options) {
   std::vector<std::int64_t> done;
-  for (const auto& j : children_of(st, sweep))
+  for (const auto& j : children)
     if (j.status == "done") done.push_back(j.id);
   return load_comparison(st, done, options);
 }
@@ -65,7 +65,9 @@ std::string sweep_status(const std::vector<store::JobRow>& children) {
 
 json sweep_summary(store::JobStore& st, const store::SweepRow& sweep, const CompareFitOptions& options) {
   const std::vector<store::JobRow> children = children_of(st, sweep);
-  const std::vector<ComparedJob> done = done_children(st, sweep, options);
+  const std::vector<ComparedJob> done = done_children(st, children, options);
+  std::map<std::int64_t, std::string> status_of;
+  for (const auto& j : children) status_of[j.id] = j.status;
   const json compared = compare_json(done, options);
   std::map<std::int64_t, const ComparedJob*> by_job;
   std::map<std::int64_t, json> entry_of;
@@ -82,10 +84,8 @@ json sweep_summary(store::JobStore& st, const store::SweepRow& sweep, const Comp
     const std::int64_t id = sweep.jobs[k];
     const json point = json::parse(sweep.points[k]);
     json p{{"child", k}, {"job", id}, {"point", point}};
-    std::string status = "missing";
-    for (const auto& j : children)
-      if (j.id == id) status = j.status;
-    p["status"] = status;
+    const auto known = status_of.find(id);
+    p["status"] = known == status_of.end() ? std::string("missing") : known->second;
     const auto it = by_job.find(id);
     if (it == by_job.end()) {
       pending.push_back(id);
@@ -205,7 +205,7 @@ std::string sweep_plot(store::JobStore& st, const store::SweepRow& sweep, const 
     for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
     throw CompareError(404, "no such plot", "a sweep's plots are " + list + " (.svg)");
   }
-  const std::vector<ComparedJob> done = done_children(st, sweep, {});
+  const std::vector<ComparedJob> done = done_children(st, children_of(st, sweep), {});
   if (done.empty())
     throw CompareError(409, "no child done", "sweep " + std::to_string(sweep.id) + " has no child job done yet");
   if (name == "phi") return compare_phi_svg(done);

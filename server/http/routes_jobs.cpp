@@ -36,24 +36,20 @@ void Service::post_job(const httplib::Request& rq, httplib::Response& rs) {
   // counts again inside its transaction, which is what keeps the limit.
   if (st.count_jobs(std::string_view("queued")) >= opt_.max_queued_jobs)
     throw StatusError(503, "queue full", full);
-  const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
+  const auto user = requester(rq);
+  require_within_limits(user, st, 1, grain_taps(scene));  // 429, before the prediction's work
   // The cost is predicted now, before any worker runs the job, from what the store holds.
   const json prediction =
       predict_cost(scene, st, throughput(st, scene.grains.count), opt_.workers, now_unix());
   store::Store::Created as_created;
-  const auto user = requester(rq);
-  require_within_limits(user, st, 1,
-                        static_cast<double>(scene.grains.count) * taps * static_cast<double>(scene.realizations));
-  const std::optional<std::int64_t> created_id =
-      st.create_job_if_room({rq.body, api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
-                             scene.grains.count, prediction.dump(),
-                             user ? std::optional<std::string>(user->user) : std::nullopt},
-                            opt_.max_queued_jobs, &as_created);
+  const store::NewJob row =
+      new_job(rq.body, scene, prediction, user ? std::optional<std::string>(user->user) : std::nullopt);
+  const std::optional<std::int64_t> created_id = st.create_job_if_room(row, opt_.max_queued_jobs, &as_created);
   if (!created_id) throw StatusError(503, "queue full", full);
   const std::int64_t id = *created_id;
   log_line("job " + std::to_string(id) + ": queued (" + std::to_string(scene.grains.count) +
            " grains, " + std::to_string(scene.realizations) + " realization(s), " +
-           std::to_string(taps) + " taps)");
+           std::to_string(row.taps) + " taps)");
   // The answer shows the job as created (queued), read in the transaction that created it: a
   // worker polling the queue may claim it right after the commit, and a read after it could
   // already say "running".

@@ -51,18 +51,17 @@ json sweep_view(const store::SweepRow& s, store::Store& st, bool with_jobs) {
     if (!job) continue;
     children.push_back(*job);
     ++by_status[job->status];
-    const json v = job_view(*job, st.tasks(job->id));
-    done += v["progress"]["records_done"].get<long long>();
-    total += v["progress"]["records_total"].get<long long>();
+    json progress = job_progress(*job, st.tasks(job->id));
+    done += progress["records_done"].get<long long>();
+    total += progress["records_total"].get<long long>();
     if (with_jobs) {
-      json progress = v["progress"];
       progress.erase("realizations");
       jobs.push_back({{"child", k},
                       {"job", job->id},
                       {"point", json::parse(s.points[k])},
                       {"status", job->status},
                       {"progress", progress},
-                      {"error", v["error"]}});
+                      {"error", job->error ? json(*job->error) : json(nullptr)}});
     }
   }
   const json prediction = s.prediction ? json::parse(*s.prediction, nullptr, false) : json(nullptr);
@@ -85,15 +84,9 @@ json sweep_view(const store::SweepRow& s, store::Store& st, bool with_jobs) {
 }
 
 store::SweepRow require_sweep(const httplib::Request& rq, store::JobStore& st) {
-  const std::string text = rq.matches[1];
-  std::int64_t id = 0;
-  try {
-    id = std::stoll(text);
-  } catch (const std::exception&) {
-    throw StatusError(404, "no such sweep", "sweep " + text);
-  }
-  auto s = st.sweep(id);
-  if (!s) throw StatusError(404, "no such sweep", "sweep " + text);
+  const auto id = route_id(rq);
+  auto s = id ? st.sweep(*id) : std::nullopt;
+  if (!s) throw StatusError(404, "no such sweep", "sweep " + std::string(rq.matches[1]));
   return *s;
 }
 
@@ -137,11 +130,7 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
   store::NewSweep row;
   const auto user = requester(rq);
   double largest = 0;
-  for (const auto& child : sweep.children) {
-    const auto& sc = child.scene;
-    const int child_taps = sc.protocol.type == engine::ProtocolType::tap ? sc.protocol.taps : 1;
-    largest = std::max(largest, static_cast<double>(sc.grains.count) * child_taps * static_cast<double>(sc.realizations));
-  }
+  for (const auto& child : sweep.children) largest = std::max(largest, grain_taps(child.scene));
   require_within_limits(user, st, n, largest);
   if (user) row.owner = user->user;
   row.body = body.dump();
@@ -155,9 +144,7 @@ void Service::post_sweep(const httplib::Request& rq, httplib::Response& rs) {
     if (rate == rates.end()) rate = rates.emplace(scene.grains.count, throughput(st, scene.grains.count)).first;
     const json prediction = predict_cost(scene, st, rate->second, opt_.workers, now);
     predictions.push_back(prediction);
-    const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
-    row.jobs.push_back({child.given.dump(), api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
-                        scene.grains.count, prediction.dump(), row.owner});
+    row.jobs.push_back(new_job(child.given.dump(), scene, prediction, row.owner));
     row.points.push_back(child.point.dump());
   }
   row.prediction = sum_predictions(predictions, opt_.workers).dump();

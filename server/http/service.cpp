@@ -127,11 +127,7 @@ int Service::start() {
              " threads = " + std::to_string(threads) + " threads on " + std::to_string(cores_) +
              " core(s): the threads of a realization will wait for each other; give each thread a core");
 
-  if (!opt_.auth_file.empty()) {
-    auto tokens = std::make_shared<const TokenFile>(TokenFile::load(opt_.auth_file));
-    std::lock_guard lock(auth_mu_);
-    tokens_ = std::move(tokens);
-  }
+  reload_auth();  // the token file, if any: a broken one stops the start
   if (!is_loopback(opt_.bind) && !opt_.insecure_bind && opt_.auth_file.empty())
     throw std::runtime_error("refusing to listen on " + opt_.bind +
                              ": without --auth the daemon has no authentication, so anyone who can reach the port "
@@ -253,11 +249,7 @@ void Service::routes() {
     request_started = Clock::now();
     // Tokens: every request but the health check names one (GET and HEAD need none under
     // --public-read), answered 401 before anything else reads the request.
-    std::shared_ptr<const TokenFile> tokens;
-    {
-      std::lock_guard lock(auth_mu_);
-      tokens = tokens_;
-    }
+    const std::shared_ptr<const TokenFile> tokens = this->tokens();
     const bool reading = rq.method == "GET" || rq.method == "HEAD";
     if (tokens && rq.path != "/v1/health" && !(opt_.public_read && reading)) {
       const std::string header = rq.get_header_value("Authorization");  // the token views it
@@ -397,12 +389,13 @@ void Service::reload_auth() {
   tokens_ = std::move(tokens);
 }
 
+std::shared_ptr<const TokenFile> Service::tokens() const {
+  std::lock_guard lock(auth_mu_);
+  return tokens_;
+}
+
 std::optional<AuthUser> Service::requester(const httplib::Request& rq) const {
-  std::shared_ptr<const TokenFile> tokens;
-  {
-    std::lock_guard lock(auth_mu_);
-    tokens = tokens_;
-  }
+  const std::shared_ptr<const TokenFile> tokens = this->tokens();
   if (!tokens) return std::nullopt;
   const std::string header = rq.get_header_value("Authorization");  // the token views it
   const auto token = bearer_token(header);
@@ -411,10 +404,7 @@ std::optional<AuthUser> Service::requester(const httplib::Request& rq) const {
 
 void Service::require_owner(const httplib::Request& rq, const std::optional<std::string>& owner,
                             const std::string& what) const {
-  {
-    std::lock_guard lock(auth_mu_);
-    if (!tokens_) return;
-  }
+  if (!tokens()) return;
   const auto user = requester(rq);
   if (user && (user->admin || (owner && *owner == user->user))) return;
   throw StatusError(403, "forbidden",

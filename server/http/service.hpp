@@ -80,6 +80,7 @@ class Service {
   // Who sent the request: its token's user; nullopt without auth (or a GET under public_read
   // without a token).
   std::optional<AuthUser> requester(const httplib::Request& rq) const;
+  std::shared_ptr<const TokenFile> tokens() const;  // the current token file (null without auth)
   // Throws StatusError 403 unless `user` may cancel what `owner` owns (its owner or an admin);
   // nothing without auth.
   void require_owner(const httplib::Request& rq, const std::optional<std::string>& owner,

@@ -66,29 +66,46 @@ bool tap_protocol(const store::JobRow& job) {
   }
 }
 
-// Records expected per realization: tap 0 (the prepared pack) and taps 1..T for the tap
-// protocol; one record for a plain run.
-int records_per_realization(const store::JobRow& job) {
-  return tap_protocol(job) ? job.taps + 1 : 1;
+
+store::NewJob new_job(const std::string& given, const engine::Scene& scene, const json& prediction,
+                      std::optional<std::string> owner) {
+  const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
+  return {given, api::scene_to_json(scene).dump(), scene.seed, scene.realizations, taps,
+          scene.grains.count, prediction.dump(), std::move(owner)};
+}
+
+double grain_taps(const engine::Scene& scene) {
+  const int taps = scene.protocol.type == engine::ProtocolType::tap ? scene.protocol.taps : 1;
+  return static_cast<double>(scene.grains.count) * taps * static_cast<double>(scene.realizations);
+}
+
+json job_progress(const store::JobRow& job, const std::vector<store::TaskRow>& tasks) {
+  // Records expected per realization: tap 0 (the prepared pack) and taps 1..T for the tap
+  // protocol; one record for a plain run. The scene is read once, not once per task.
+  const bool tap = tap_protocol(job);
+  const int per = tap ? job.taps + 1 : 1;
+  json reals = json::array();
+  int done = 0;
+  for (const auto& t : tasks) {
+    const int recorded = tap ? t.taps_done + 1 : (t.taps_done >= 1 ? 1 : 0);
+    done += std::max(0, recorded);
+    json r{{"realization", t.realization}, {"status", t.status},
+           {"taps_done", std::max(0, tap ? t.taps_done : recorded)},
+           {"taps_total", tap ? job.taps : 1}, {"attempts", t.attempts}};
+    if (t.error) r["error"] = *t.error;
+    reals.push_back(r);
+  }
+  const int total = per * job.realizations;
+  return {{"records_done", done}, {"records_total", total},
+          {"fraction", total > 0 ? static_cast<double>(done) / total : 0.0}, {"realizations", reals}};
 }
 
 // `taps` (the job's tap records), when given, adds the measured cost and the accuracy indicators
 // (the single-job views); the list leaves them out.
 json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks,
               const std::vector<engine::TapRecord>* taps) {
-  const int per = records_per_realization(job);
-  json reals = json::array();
-  int done = 0;
-  for (const auto& t : tasks) {
-    const int recorded = tap_protocol(job) ? t.taps_done + 1 : (t.taps_done >= 1 ? 1 : 0);
-    done += std::max(0, recorded);
-    json r{{"realization", t.realization}, {"status", t.status},
-           {"taps_done", std::max(0, tap_protocol(job) ? t.taps_done : recorded)},
-           {"taps_total", tap_protocol(job) ? job.taps : 1}, {"attempts", t.attempts}};
-    if (t.error) r["error"] = *t.error;
-    reals.push_back(r);
-  }
-  const int total = per * job.realizations;
+  const json progress = job_progress(job, tasks);
+  const int done = progress["records_done"], total = progress["records_total"];
   json timings;
   timings["created"] = iso_time(job.created_at);
   timings["started"] = nullable_time(job.started_at);
@@ -107,9 +124,7 @@ json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks
            {"grains", job.grains},
            {"realizations", job.realizations},
            {"taps", job.taps},
-           {"progress", {{"records_done", done}, {"records_total", total},
-                         {"fraction", total > 0 ? static_cast<double>(done) / total : 0.0},
-                         {"realizations", reals}}},
+           {"progress", progress},
            {"timings", timings},
            {"cost", {{"steps", job.steps}, {"particle_steps", job.particle_steps},
                      {"wall_seconds", job.wall_seconds}}},
@@ -159,9 +174,7 @@ std::optional<int> int_param(const httplib::Request& rq, const char* name) {
   return n;
 }
 
-// The {id} of a job route. Digits too many for an int64 name no job: nullopt, answered 404
-// (not a std::out_of_range, which would be answered 500).
-std::optional<std::int64_t> job_id(const httplib::Request& rq) {
+std::optional<std::int64_t> route_id(const httplib::Request& rq) {
   const std::string v = rq.matches[1];
   std::int64_t id = 0;
   const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), id);
@@ -171,7 +184,7 @@ std::optional<std::int64_t> job_id(const httplib::Request& rq) {
 
 // The job a /v1/jobs/{id}... route names, read through `st`; StatusError 404 when there is none.
 store::JobRow require_job(const httplib::Request& rq, store::JobStore& st) {
-  const auto id = job_id(rq);
+  const auto id = route_id(rq);
   std::optional<store::JobRow> job = id ? st.job(*id) : std::nullopt;
   if (!job) throw StatusError(404, "no such job", "job " + std::string(rq.matches[1]));
   return *job;

@@ -38,6 +38,15 @@ double now_unix();
 
 // A job as the API shows it. `taps` (the job's tap records), when given, adds the measured cost
 // and the accuracy indicators (the single-job views); the list leaves them out.
+// The store's row for a scene about to be queued: the text as given, the resolved scene, its
+// predicted cost and owner.
+store::NewJob new_job(const std::string& given, const engine::Scene& scene, const nlohmann::json& prediction,
+                      std::optional<std::string> owner);
+// Grains x taps x realizations: a job's size, as the per-user limit counts it.
+double grain_taps(const engine::Scene& scene);
+
+// Its progress alone (job_view's "progress"): records done and expected, and per realization.
+nlohmann::json job_progress(const store::JobRow& job, const std::vector<store::TaskRow>& tasks);
 nlohmann::json job_view(const store::JobRow& job, const std::vector<store::TaskRow>& tasks,
                         const std::vector<engine::TapRecord>* taps = nullptr);
 nlohmann::json tap_view(const engine::TapRecord& t);
@@ -55,6 +64,10 @@ void check_json_body(const std::string& body);
 
 // ?from=, ?to=, ?c=: the compaction fit's taps and fixed exponent, for each job compared.
 CompareFitOptions fit_options_param(const httplib::Request& rq);
+
+// The {id} of a /v1/jobs/{id} or /v1/sweeps/{id} route. Digits too many for an int64 name
+// nothing: nullopt, answered 404 (not a std::out_of_range, which would be answered 500).
+std::optional<std::int64_t> route_id(const httplib::Request& rq);
 
 // The job a /v1/jobs/{id}... route names; StatusError 404 "no such job" when there is none.
 store::JobRow require_job(const httplib::Request& rq, store::JobStore& st);

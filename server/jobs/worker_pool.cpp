@@ -137,6 +137,16 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     db.add_cost(job, t.steps, t.steps * scene.grains.count, t.record.wall_seconds);
     metrics_.tap_finished(t.steps * scene.grains.count, t.record.wall_seconds);
   };
+  // How a fault ends the claim: the task fails with the reason, or goes back to the queue with
+  // it, to be retried from its checkpoint.
+  auto fail = [&](const std::string& why) {
+    const std::string status = db.finish_task(job, r, worker, "failed", why);
+    log_line(who + ": failed: " + why + "; job " + std::to_string(job) + " is " + status);
+  };
+  auto release = [&](const std::string& why) {
+    db.release_task(job, r, worker, why);
+    log_line(who + ": " + why + "; released, to be retried from its checkpoint");
+  };
 
   try {
     for (const auto& t : db.tasks(job))
@@ -216,26 +226,18 @@ void WorkerPool::run_task(const std::string& worker, store::Store& db, const sto
     log_line(who + ": lost its lease, abandoned (" + e.what() + ")");
   } catch (const engine::SimulationError& e) {
     // The engine is deterministic: from the same checkpoint it would fail the same way again.
-    const std::string status = db.finish_task(job, r, worker, "failed", std::string(e.what()));
-    log_line(who + ": failed: " + e.what() + "; job " + std::to_string(job) + " is " + status);
+    fail(e.what());
   } catch (const store::StoreError& e) {
-    if (e.code() == 0) {
-      // The store refused what this tap would write (a non-finite value, an observable it
-      // cannot take): the replay from the checkpoint computes the same bits and is refused again.
-      const std::string why = std::string("the store refused this realization's results: ") + e.what();
-      const std::string status = db.finish_task(job, r, worker, "failed", why);
-      log_line(who + ": failed: " + why + "; job " + std::to_string(job) + " is " + status);
-    } else {
-      // The backend failed (busy, I/O, full): it may not fail again.
-      db.release_task(job, r, worker, e.what());
-      log_line(who + ": " + e.what() + "; released, to be retried from its checkpoint");
-    }
+    // The store refused what this tap would write (code 0: a non-finite value, an observable it
+    // cannot take): the replay from the checkpoint computes the same bits and is refused again.
+    // The backend failing (busy, I/O, full) may not happen again.
+    if (e.code() == 0) fail(std::string("the store refused this realization's results: ") + e.what());
+    else release(e.what());
   } catch (const std::exception& e) {
-    // Anything else (the store, memory, a fault of this worker) may not come again: the next
-    // claim retries from the checkpoint. Claims that get no further are counted
-    // (TaskRow::stalled) and end the task, with this reason.
-    db.release_task(job, r, worker, e.what());
-    log_line(who + ": " + e.what() + "; released, to be retried from its checkpoint");
+    // Anything else (memory, a fault of this worker) may not come again: the next claim retries
+    // from the checkpoint. Claims that get no further are counted (TaskRow::stalled) and end the
+    // task, with this reason.
+    release(e.what());
   }
 }
 
