@@ -23,6 +23,7 @@ find_package(SQLite3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 # Debian's cpp-httplib is a compiled library; its pkg-config flags must match the build of the .so.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(PQXX REQUIRED IMPORTED_TARGET libpqxx)
 
 # engine/: the DEM engine, no JSON, HTTP or SQL.
 add_library(taplab_engine
@@ -81,7 +82,8 @@ target_compile_definitions(taplab_api PRIVATE
   TAPLAB_SCENE_SCHEMA_PATH="${CMAKE_CURRENT_SOURCE_DIR}/api/scene.schema.json")
 
 # store/: persistence behind two interfaces (store/job_store.hpp, store/task_queue.hpp); the
-# SQLite backend in store/sqlite/ is the only code that includes sqlite3.h.
+# SQLite backend in store/sqlite/ is the only code that includes sqlite3.h, the PostgreSQL one in
+# store/postgres/ the only code that includes libpqxx.
 add_library(taplab_store
   store/checks.cpp
   store/codec.cpp
@@ -93,9 +95,14 @@ add_library(taplab_store
   store/sqlite/sqlite_store.cpp
   store/sqlite/task_queue.cpp
   store/sqlite/sweeps.cpp
+  store/postgres/convert.cpp
+  store/postgres/job_store.cpp
+  store/postgres/migrations.cpp
+  store/postgres/pg_store.cpp
+  store/postgres/task_queue.cpp
 )
 target_include_directories(taplab_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3)
+target_link_libraries(taplab_store PUBLIC taplab_engine PRIVATE SQLite::SQLite3 PkgConfig::PQXX)
 
 # server/: the process, one folder per concern: http/ (the daemon), jobs/ (running taps),
 # figures/ (plots), cli/ (the command line).
@@ -118,6 +125,7 @@ add_library(taplab_server
   server/http/auth.cpp
   # jobs/: the worker pool, the tap runner shared with `taplab run`, observation, the cost model
   server/jobs/worker_pool.cpp
+  server/jobs/worker_command.cpp
   server/jobs/run_job.cpp
   server/jobs/tap_runner.cpp
   server/jobs/observe.cpp

@@ -5,6 +5,7 @@
 
 #include <memory>
 #include <string>
+#include <string_view>
 
 #include "store/job_store.hpp"
 #include "store/records.hpp"
@@ -25,8 +26,13 @@ struct OpenOptions {
   int wal_autocheckpoint = -1;
 };
 
-// Opens the store at `location`: a file path (created if missing) or ":memory:" opens the
-// embedded SQLite store. Throws StoreError when it cannot be opened, naming the location.
+// Opens the store at `location`: "postgresql://…" or "postgres://…" (a libpq connection URI)
+// opens the PostgreSQL store, the lab-wide queue; a file path (created if missing) or ":memory:"
+// opens the embedded SQLite store. Throws StoreError when it cannot be opened, naming the
+// location (without a password).
 std::unique_ptr<Store> open_store(const std::string& location, const OpenOptions& options = {});
+
+// Whether open_store opens `location` with the PostgreSQL store.
+bool is_postgres_location(std::string_view location);
 
 }  // namespace taplab::store

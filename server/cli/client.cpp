@@ -304,4 +304,13 @@ int cancel_command(std::int64_t job, const std::string& server) {
   return 0;
 }
 
+int health_command(const std::string& server) {
+  auto cli = connect(server);
+  cli->set_read_timeout(10);
+  auto res = cli->Get("/v1/health");
+  if (!res || res->status != 200) return report_failure(res, server);
+  std::cout << res->body << (res->body.empty() || res->body.back() != '\n' ? "\n" : "");
+  return 0;
+}
+
 }  // namespace taplab::server

@@ -12,6 +12,8 @@ inline constexpr const char* kDefaultServer = "http://127.0.0.1:8080";
 int submit_command(const std::string& scene_path, const std::string& server, bool follow);
 int status_command(std::optional<std::int64_t> job, const std::string& server);
 int cancel_command(std::int64_t job, const std::string& server);
+// GET /v1/health: prints the body and exits 0 on 200, else says why and exits 1.
+int health_command(const std::string& server);
 // Submits a sweep (POST /v1/sweeps) and prints its id, its children and its predicted cost; with
 // follow, one line per child each time its progress or status changes, until every child has
 // ended, then the summary (fits per point, the power laws across V). Exit 0 when every child is

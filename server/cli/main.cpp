@@ -9,6 +9,7 @@
 #include "server/cli/analyze.hpp"
 #include "server/cli/client.hpp"
 #include "server/jobs/run_job.hpp"
+#include "server/jobs/worker_command.hpp"
 #include "server/http/service.hpp"
 
 namespace {
@@ -38,12 +39,21 @@ const char* kUsage =
     "      arrays, without each frame's report); --walls: the z walls instead of\n"
     "      the box's (pack: at the lowest grain's bottom and d above the highest grain's\n"
     "      centre, as the service places them)\n"
-    "  taplab serve [--db FILE] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
+    "  taplab serve [--store FILE|URL] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
     "               [--auth tokens.json [--public-read] [--user-max-queued N]\n"
     "               [--user-max-grain-taps X]] [--insecure-bind]\n"
-    "      the HTTP service: a job queue on the SQLite store and W workers; --auth: every request\n"
-    "      needs a token of the file (SIGHUP re-reads it), jobs have owners\n"
+    "      the HTTP service: a job queue and W workers (0: none; `taplab worker`s run the tasks);\n"
+    "      --store: an SQLite file (default taplab.db; --db is the same) or a shared PostgreSQL\n"
+    "      store, postgresql://user@host/db; --auth: every request needs a token of the file\n"
+    "      (SIGHUP re-reads it), jobs have owners\n"
+    "  taplab worker --store URL [--workers W] [--threads T] [--checkpoint-every K]\n"
+    "                [--lease SECONDS] [--exit-when-idle]\n"
+    "      runs the queue's tasks on this host (W side by side, T threads sharing each one's\n"
+    "      steps) next to a daemon elsewhere on the same store; SIGTERM checkpoints and releases\n"
+    "      them; --exit-when-idle: exit once nothing is left to claim (a batch job's worker)\n"
+    "  taplab health [--server URL]\n"
+    "      exit 0 when the daemon answers GET /v1/health with 200 (a container's health check)\n"
     "  taplab token add USER [--admin] --file tokens.json\n"
     "      prints a new token once and appends its SHA-256 to the file\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
@@ -129,13 +139,16 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     return token_add_command(a.positional[0], !a.switches.empty(), a.options.at("--file"));
   }
   if (cmd == "serve") {
-    const Args a = parse(rest, {"--db", "--bind", "--port", "--workers", "--threads-per-worker",
+    const Args a = parse(rest, {"--db", "--store", "--bind", "--port", "--workers", "--threads-per-worker",
                                 "--checkpoint-every", "--lease", "--auth", "--user-max-queued",
                                 "--user-max-grain-taps"},
                          {"--insecure-bind", "--public-read"});
     if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
     ServeOptions opt;
+    if (a.options.count("--db") && a.options.count("--store"))
+      return usage_error("give --store or --db (the same option), not both");
     if (a.options.count("--db")) opt.db = a.options.at("--db");
+    if (a.options.count("--store")) opt.db = a.options.at("--store");
     if (a.options.count("--bind")) opt.bind = a.options.at("--bind");
     auto has = [&](const char* flag) {
       return std::find(a.switches.begin(), a.switches.end(), flag) != a.switches.end();
@@ -154,7 +167,7 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     if (a.options.count("--port"))
       opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
     if (a.options.count("--workers"))
-      opt.workers = static_cast<int>(whole_number("--workers", a.options.at("--workers"), 1, 256));
+      opt.workers = static_cast<int>(whole_number("--workers", a.options.at("--workers"), 0, 256));
     if (a.options.count("--threads-per-worker"))
       opt.threads_per_worker = static_cast<int>(
           whole_number("--threads-per-worker", a.options.at("--threads-per-worker"), 1, 256));
@@ -166,7 +179,26 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
           whole_number("--lease", a.options.at("--lease"), 2, 86400));
     return serve_command(opt);
   }
-  if (cmd == "submit" || cmd == "sweep" || cmd == "status" || cmd == "cancel") {
+  if (cmd == "worker") {
+    const Args a = parse(rest, {"--store", "--workers", "--threads", "--checkpoint-every", "--lease"},
+                         {"--exit-when-idle"});
+    if (!a.positional.empty()) return usage_error("worker takes no positional arguments");
+    if (!a.options.count("--store")) return usage_error("worker needs --store (the queue's store)");
+    WorkerCommandOptions opt;
+    opt.store = a.options.at("--store");
+    opt.exit_when_idle = !a.switches.empty();
+    if (a.options.count("--workers"))
+      opt.workers = static_cast<int>(whole_number("--workers", a.options.at("--workers"), 1, 256));
+    if (a.options.count("--threads"))
+      opt.threads = static_cast<int>(whole_number("--threads", a.options.at("--threads"), 1, 256));
+    if (a.options.count("--checkpoint-every"))
+      opt.checkpoint_every = static_cast<int>(
+          whole_number("--checkpoint-every", a.options.at("--checkpoint-every"), 1, 1000000));
+    if (a.options.count("--lease"))
+      opt.lease_seconds = static_cast<double>(whole_number("--lease", a.options.at("--lease"), 2, 86400));
+    return worker_command(opt);
+  }
+  if (cmd == "submit" || cmd == "sweep" || cmd == "status" || cmd == "cancel" || cmd == "health") {
     const bool follows = cmd == "submit" || cmd == "sweep";
     const Args a = parse(rest, {"--server"}, follows ? std::vector<std::string>{"--follow"}
                                                      : std::vector<std::string>{});
@@ -174,6 +206,10 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     const std::string server = a.options.count("--server")       ? a.options.at("--server")
                                : from_env && *from_env != '\0' ? std::string(from_env)
                                                                : kDefaultServer;
+    if (cmd == "health") {
+      if (!a.positional.empty()) return usage_error("health takes no positional arguments");
+      return health_command(server);
+    }
     if (cmd == "submit") {
       if (a.positional.size() != 1) return usage_error("submit takes one scene file");
       return submit_command(a.positional[0], server, !a.switches.empty());

@@ -41,20 +41,6 @@ using Clock = std::chrono::steady_clock;
 
 thread_local Clock::time_point request_started;
 
-// Whether a process with this pid may still be running a daemon. kill(pid, 0) alone took EPERM (a
-// live process of another user) for dead, and a zombie (exited, not yet reaped by its parent) for
-// alive.
-bool process_alive(pid_t pid) {
-  if (kill(pid, 0) != 0) return errno == EPERM;
-  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
-  std::string line;
-  if (!std::getline(stat, line)) return true;  // no /proc: trust kill()
-  const auto close = line.rfind(')');          // "pid (comm) S ...": comm may hold spaces
-  if (close == std::string::npos || close + 2 >= line.size()) return true;
-  const char state = line[close + 2];
-  return state != 'Z' && state != 'X';
-}
-
 }  // namespace
 
 Service::Service(ServeOptions options) : opt_(std::move(options)) {
@@ -63,8 +49,6 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
   cores_ = sched_getaffinity(0, sizeof allowed, &allowed) == 0
                ? CPU_COUNT(&allowed)
                : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  char host[256] = "host";
-  gethostname(host, sizeof host - 1);
   WorkerOptions wo;
   wo.db = opt_.db;
   wo.workers = opt_.workers;
@@ -73,8 +57,8 @@ Service::Service(ServeOptions options) : opt_(std::move(options)) {
   wo.lease_seconds = opt_.lease_seconds;
   wo.before_tap_for_tests = opt_.before_tap_for_tests;
   if (opt_.wal_checkpoint_seconds > 0) wo.wal_autocheckpoint = kDaemonWalAutocheckpointPages;
-  wo.id_prefix = std::string(host) + "/" + std::to_string(getpid()) + "/";
-  host_prefix_ = std::string(host) + "/";
+  host_prefix_ = host_worker_prefix();
+  wo.id_prefix = process_worker_prefix();
   workers_ = std::make_unique<WorkerPool>(wo, metrics_);
   http_ = std::make_unique<httplib::Server>();
   routes();
@@ -86,25 +70,10 @@ int Service::start() {
   // Creates and migrates the store before anyone else opens it.
   const std::unique_ptr<store::Store> opened = store::open_store(opt_.db);
   store::Store& db = *opened;
-  // A daemon that died on this host left its tasks leased to workers that no longer exist.
-  // Before our workers start, no task can be held by this process: one marked with our own pid
-  // belongs to an earlier daemon that had the same pid (a container's daemon is pid 1 on every
-  // start). Each dead daemon's prefix is released once, so the log counts each task once.
-  char host[256] = "host";
-  gethostname(host, sizeof host - 1);
-  const std::string prefix = std::string(host) + "/";
-  std::set<pid_t> gone;
-  for (const auto& job : db.jobs(std::string_view("running"), 100000, 0))
-    for (const auto& t : db.tasks(job.id)) {
-      if (t.status != "running" || !t.worker || t.worker->rfind(prefix, 0) != 0) continue;
-      const std::string rest = t.worker->substr(prefix.size());
-      const pid_t pid = static_cast<pid_t>(std::atol(rest.c_str()));
-      if (pid > 0 && (pid == getpid() || !process_alive(pid))) gone.insert(pid);
-    }
-  int released = 0;
-  for (const pid_t pid : gone) released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
-  if (released > 0)
-    log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
+  // A daemon or worker that died on this host left its tasks leased to workers that no longer
+  // exist: give them back before our workers start.
+  if (const int released = release_tasks_of_dead_processes(db, host_prefix_); released > 0)
+    log_line("resuming " + std::to_string(released) + " task(s) left by a process that stopped");
 
   // Predictions need this machine's throughput: its taps in the store, or a short engine run now.
   if (db.recent_tap_costs(host_prefix_, std::nullopt, 1, opt_.threads_per_worker).empty()) {
@@ -137,7 +106,7 @@ int Service::start() {
   if (opt_.port == 0) port_ = http_->bind_to_any_port(opt_.bind);
   else port_ = http_->bind_to_port(opt_.bind, opt_.port) ? opt_.port : -1;
   if (port_ < 0) throw std::runtime_error("cannot bind " + opt_.bind + ":" + std::to_string(opt_.port));
-  if (opt_.wal_checkpoint_seconds > 0) {
+  if (opt_.wal_checkpoint_seconds > 0 && !store::is_postgres_location(opt_.db)) {
     set_reader_wal_pages(kDaemonWalAutocheckpointPages);
     wal_thread_ = std::thread([this] { checkpoint_wal_loop(); });
   }

@@ -1,6 +1,11 @@
 #include "server/jobs/worker_pool.hpp"
 
 #include <chrono>
+#include <csignal>
+#include <cerrno>
+#include <fstream>
+#include <set>
+#include <unistd.h>
 #include <iostream>
 #include <memory>
 #include <sstream>
@@ -28,6 +33,47 @@ constexpr int kMaxStalledClaims = 4;
 
 }  // namespace
 
+std::string host_worker_prefix() {
+  char host[256] = "host";
+  gethostname(host, sizeof host - 1);
+  return std::string(host) + "/";
+}
+
+std::string process_worker_prefix() { return host_worker_prefix() + std::to_string(getpid()) + "/"; }
+
+namespace {
+
+// Whether a process with this pid may still be running workers. kill(pid, 0) alone took EPERM (a
+// live process of another user) for dead, and a zombie (exited, not yet reaped by its parent) for
+// alive.
+bool process_alive(pid_t pid) {
+  if (kill(pid, 0) != 0) return errno == EPERM;
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string line;
+  if (!std::getline(stat, line)) return true;  // no /proc: trust kill()
+  const auto close = line.rfind(')');          // "pid (comm) S ...": comm may hold spaces
+  if (close == std::string::npos || close + 2 >= line.size()) return true;
+  const char state = line[close + 2];
+  return state != 'Z' && state != 'X';
+}
+
+}  // namespace
+
+int release_tasks_of_dead_processes(store::Store& db, const std::string& prefix) {
+  // Each dead process's prefix is released once, so the count counts each task once.
+  std::set<pid_t> gone;
+  for (const auto& job : db.jobs(std::string_view("running"), 100000, 0))
+    for (const auto& t : db.tasks(job.id)) {
+      if (t.status != "running" || !t.worker || t.worker->rfind(prefix, 0) != 0) continue;
+      const std::string rest = t.worker->substr(prefix.size());
+      const pid_t pid = static_cast<pid_t>(std::atol(rest.c_str()));
+      if (pid > 0 && (pid == getpid() || !process_alive(pid))) gone.insert(pid);
+    }
+  int released = 0;
+  for (const pid_t pid : gone) released += db.release_tasks_of(prefix + std::to_string(pid) + "/");
+  return released;
+}
+
 WorkerPool::WorkerPool(WorkerOptions options, Metrics& metrics)
     : opt_(std::move(options)), metrics_(metrics) {}
 
@@ -36,6 +82,8 @@ WorkerPool::~WorkerPool() { stop(); }
 void WorkerPool::start() {
   for (int k = 0; k < opt_.workers; ++k) threads_.emplace_back([this, k] { work(k); });
 }
+
+bool WorkerPool::idle() const { return waiting_.load() == opt_.workers; }
 
 void WorkerPool::notify() {
   {
@@ -80,17 +128,22 @@ void WorkerPool::stop() {
 void WorkerPool::work(int k) {
   const std::string worker = opt_.id_prefix + std::to_string(k);
   std::unique_ptr<store::Store> db;
+  bool waiting = false;  // counted in waiting_
   while (!stopping_) {
     try {
       if (!db) db = store::open_store(opt_.db, {.wal_autocheckpoint = opt_.wal_autocheckpoint});
       std::optional<store::Claim> claim = db->claim_task(worker, opt_.lease_seconds);
       if (!claim) {
+        if (!waiting) waiting_.fetch_add(1);
+        waiting = true;
         std::unique_lock lock(mu_);
         const std::uint64_t seen = wakeups_;
         cv_.wait_for(lock, std::chrono::milliseconds(500),
                      [&] { return stopping_ || wakeups_ != seen; });
         continue;
       }
+      if (waiting) waiting_.fetch_sub(1);
+      waiting = false;
       run_task(worker, *db, *claim);
     } catch (const std::exception& e) {
       log_line(worker + ": " + e.what());

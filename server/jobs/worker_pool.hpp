@@ -8,6 +8,7 @@
 #include <functional>
 #include <cstdint>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <string>
 #include <thread>
@@ -43,6 +44,17 @@ struct WorkerOptions {
   std::function<void(std::int64_t, int, int)> before_tap_for_tests;
 };
 
+// Worker names are "host/pid/k": the host's prefix "host/" (its taps give the cost model this
+// machine's speed), the process's "host/pid/".
+std::string host_worker_prefix();
+std::string process_worker_prefix();
+
+// Gives back (TaskQueue::release_tasks_of) every running task held by a worker of this host whose
+// process is no longer alive -- or has this process's own pid, which before our workers start can
+// only be an earlier process's (a container's first process is pid 1 on every start). Returns how
+// many tasks it released. Call before this process's workers claim anything.
+int release_tasks_of_dead_processes(store::Store& db, const std::string& host_prefix);
+
 class WorkerPool {
  public:
   WorkerPool(WorkerOptions options, Metrics& metrics);
@@ -50,6 +62,8 @@ class WorkerPool {
 
   void start();
   void notify();                      // new work may be queued
+  // Every worker's latest claim found nothing to claim, and none is running a task.
+  bool idle() const;
   void cancel(std::int64_t job);      // prompt in-process cancellation (the store holds the flag too)
   // Stops claiming; running tasks finish their current tap, write a checkpoint and are released
   // for the next daemon to resume. Blocks until every worker has stopped.
@@ -68,6 +82,7 @@ class WorkerPool {
   std::condition_variable cv_;
   std::set<std::int64_t> cancelled_;
   std::uint64_t wakeups_ = 0;
+  std::atomic<int> waiting_{0};  // workers whose latest claim found nothing
 };
 
 }  // namespace taplab::server
