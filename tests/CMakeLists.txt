@@ -1,6 +1,13 @@
 find_package(GTest REQUIRED CONFIG)
 include(GoogleTest)
 
+# The suites whose tests also run on PostgreSQL (tests/common/postgres.hpp). Under ctest they share
+# one throwaway server, started by the fixture test postgres_server_start (below) before the
+# first of them and stopped by postgres_server_stop after the last: ctest runs every discovered
+# test as a process of its own, which must not start a server each.
+set(TAPLAB_POSTGRES_SUITES test_store)
+set(TAPLAB_POSTGRES_TEST_DIR ${CMAKE_BINARY_DIR}/postgres-test)
+
 # One executable per layer; every test file in the layer's folder joins it.
 function(taplab_test_suite name folder)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp)
@@ -8,9 +15,31 @@ function(taplab_test_suite name folder)
     add_executable(${name} ${sources})
     target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main)
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+    set(properties TIMEOUT 600)
+    set(options "")
+    if(name IN_LIST TAPLAB_POSTGRES_SUITES)
+      # Named Suite.Test/Sqlite and Suite.Test/Postgresql, without gtest's "# GetParam() = ...".
+      set(options NO_PRETTY_VALUES)
+      target_link_libraries(${name} PRIVATE PkgConfig::PQXX)
+      # Where a test binary run by hand finds tests/postgres-server.sh for a server of its own.
+      target_compile_definitions(${name} PRIVATE TAPLAB_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+      list(APPEND properties FIXTURES_REQUIRED taplab_postgres
+           ENVIRONMENT TAPLAB_TEST_POSTGRES_FILE=${TAPLAB_POSTGRES_TEST_DIR}/url)
+    endif()
+    gtest_discover_tests(${name} ${options} DISCOVERY_TIMEOUT 60 PROPERTIES ${properties})
   endif()
 endfunction()
+
+if(NOT TARGET PkgConfig::PQXX)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(PQXX REQUIRED IMPORTED_TARGET libpqxx)
+endif()
+add_test(NAME postgres_server_start
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/postgres-server.sh start ${TAPLAB_POSTGRES_TEST_DIR})
+add_test(NAME postgres_server_stop
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/postgres-server.sh stop ${TAPLAB_POSTGRES_TEST_DIR})
+set_tests_properties(postgres_server_start PROPERTIES FIXTURES_SETUP taplab_postgres TIMEOUT 120)
+set_tests_properties(postgres_server_stop PROPERTIES FIXTURES_CLEANUP taplab_postgres TIMEOUT 120)
 
 taplab_test_suite(test_engine engine taplab_engine)
 taplab_test_suite(test_observables observables taplab_observables)
@@ -27,3 +56,4 @@ foreach(suite test_http test_jobs)
     add_dependencies(${suite} taplab)
   endif()
 endforeach()
+add_subdirectory(docker)

@@ -73,7 +73,7 @@ int Service::start() {
   // A daemon or worker that died on this host left its tasks leased to workers that no longer
   // exist: give them back before our workers start.
   if (const int released = release_tasks_of_dead_processes(db, host_prefix_); released > 0)
-    log_line("resuming " + std::to_string(released) + " task(s) left by a process that stopped");
+    log_line("resuming " + std::to_string(released) + " task(s) left by a daemon that stopped");
 
   // Predictions need this machine's throughput: its taps in the store, or a short engine run now.
   if (db.recent_tap_costs(host_prefix_, std::nullopt, 1, opt_.threads_per_worker).empty()) {

@@ -33,6 +33,13 @@ PgStore::PgStore(const std::string& url) {
                      postgres::kConnectionCode);
   }
   try {
+    // A transaction of this store never waits between its statements (nothing is computed inside
+    // one), so one idle for seconds belongs to a process that was stopped or lost mid-transaction:
+    // the server ends it, and with it the row locks that would keep its task from being claimed
+    // (FOR UPDATE SKIP LOCKED skips locked rows) after its lease runs out. libpqxx restores the
+    // variables it set when it reconnects.
+    c_->conn.set_variable("idle_in_transaction_session_timeout", "10000");  // [ms]
+    c_->conn.set_variable("application_name", "taplab");
     postgres::migrate(c_->conn, where);
   } catch (const StoreError&) {
     throw;

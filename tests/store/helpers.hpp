@@ -1,7 +1,9 @@
-// Shared by the store tests: a temporary directory, sample jobs, records and point sets whose
-// every bit matters, and bit-exact comparisons.
+// Shared by the store tests: the backends the tests run on and a fresh store location of each,
+// a temporary directory, sample jobs, records and point sets whose every bit matters, and
+// bit-exact comparisons.
 #pragma once
 
+#include "tests/common/postgres.hpp"
 #include "tests/common/temp_dir.hpp"
 
 #include <gtest/gtest.h>
@@ -10,16 +12,20 @@
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
+#include <memory>
+#include <ostream>
 #include <stdexcept>
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <unistd.h>
 #include <vector>
 
 #include "engine/records.hpp"
 #include "engine/vec3.hpp"
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 namespace taplab::store::test {
 
@@ -27,6 +33,95 @@ using engine::TapRecord;
 using engine::Vec3;
 
 using taplab::test::TempDir;  // tests/common/temp_dir.hpp
+
+// ---- The backends ----------------------------------------------------------------------------
+//
+// A test that holds for every backend is a TEST_P of a suite whose fixture derives from
+// BackendTest, instantiated with TAPLAB_ON_EVERY_BACKEND(Suite): it runs once per backend, named
+// Suite.Test/Sqlite and Suite.Test/Postgresql. It asks the fixture for store locations and opens
+// them with open_store (store/store.hpp), as many times as it needs connections. A test of SQLite
+// itself (its files, pragmas, migrations, SqliteStore's own methods) stays a plain TEST.
+
+enum class Backend { sqlite, postgresql };
+
+inline std::string backend_name(const testing::TestParamInfo<Backend>& info) {
+  return info.param == Backend::sqlite ? "Sqlite" : "Postgresql";
+}
+inline void PrintTo(Backend backend, std::ostream* os) {
+  *os << (backend == Backend::sqlite ? "sqlite" : "postgresql");
+}
+
+#define TAPLAB_ON_EVERY_BACKEND(suite)                                                       \
+  INSTANTIATE_TEST_SUITE_P(, suite,                                                          \
+                           testing::Values(::taplab::store::test::Backend::sqlite,           \
+                                           ::taplab::store::test::Backend::postgresql),      \
+                           ::taplab::store::test::backend_name)
+
+// One fresh, empty store of a backend, for as long as the object lives: a file in a new
+// temporary directory, or ":memory:" (`in_memory`: a private database per connection, for tests
+// that open it once), for SQLite; a new database on the test server for PostgreSQL.
+class StoreLocation {
+ public:
+  StoreLocation(Backend backend, bool in_memory) {
+    if (backend == Backend::postgresql) {
+      database_ = std::make_unique<taplab::test::TestDatabase>();
+      location_ = database_->url();
+    } else if (in_memory) {
+      location_ = ":memory:";
+    } else {
+      dir_ = std::make_unique<TempDir>("store");
+      location_ = dir_->file("store.db");
+    }
+  }
+  const std::string& location() const { return location_; }
+
+ private:
+  std::unique_ptr<TempDir> dir_;
+  std::unique_ptr<taplab::test::TestDatabase> database_;
+  std::string location_;
+};
+
+// The fixture of the tests that run on every backend; GetParam() is the backend. On PostgreSQL
+// the test fails at once when there is no server (what is missing is the message), and skips
+// only when TAPLAB_SKIP_POSTGRES=1.
+class BackendTest : public testing::TestWithParam<Backend> {
+ protected:
+  void SetUp() override {
+    if (GetParam() != Backend::postgresql) return;
+    if (taplab::test::postgres_skipped()) GTEST_SKIP() << taplab::test::kPostgresSkipReason;
+    try {
+      (void)taplab::test::postgres_server_url();
+    } catch (const std::exception& e) {
+      FAIL() << e.what();
+    }
+  }
+
+  Backend backend() const { return GetParam(); }
+
+  // A fresh, empty store for this test, kept until the test ends; every open_store of it is
+  // another connection to the same store.
+  std::string fresh_location() { return add(false); }
+  // The same for a test that opens its store once: ":memory:" on SQLite.
+  std::string single_connection_location() { return add(true); }
+  // A location of this backend that cannot be opened: a file in a directory that does not
+  // exist, a database that does not exist on the test server.
+  std::string unopenable_location() {
+    if (backend() == Backend::postgresql)
+      return taplab::test::postgres_url_with_database(
+          taplab::test::postgres_server_url(),
+          "taplab_no_such_database_" + std::to_string(::getpid()));
+    dirs_.push_back(std::make_unique<TempDir>("store"));
+    return dirs_.back()->file("no/such/dir/x.db");
+  }
+
+ private:
+  std::string add(bool in_memory) {
+    locations_.push_back(std::make_unique<StoreLocation>(backend(), in_memory));
+    return locations_.back()->location();
+  }
+  std::vector<std::unique_ptr<StoreLocation>> locations_;
+  std::vector<std::unique_ptr<TempDir>> dirs_;
+};
 
 // The schema of version 1, exactly as migration 1 creates it.
 inline constexpr std::string_view kSchemaV1 = R"sql(

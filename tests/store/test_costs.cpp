@@ -3,6 +3,7 @@
 // each tap.
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -18,6 +19,10 @@ namespace {
 using engine::TapRecord;
 using namespace taplab::store::test;
 
+// The suite that runs on every backend (tests/store/helpers.hpp).
+class StoreCosts : public BackendTest {};
+TAPLAB_ON_EVERY_BACKEND(StoreCosts);
+
 NewJob one_realization(int grains) {
   NewJob j = new_job();
   j.realizations = 1;
@@ -25,8 +30,9 @@ NewJob one_realization(int grains) {
   return j;
 }
 
-TEST(StoreCosts, PredictionRoundTripsAndMustBeJson) {
-  SqliteStore st(":memory:");
+TEST_P(StoreCosts, PredictionRoundTripsAndMustBeJson) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   NewJob j = new_job();
   j.prediction = R"({"steps_per_tap": 22014, "settle_basis": {"kind": "rough"}})";
   const std::int64_t id = st.create_job(j);
@@ -85,8 +91,9 @@ TEST(StoreMigration, Version3DatabaseGainsThePredictionColumn) {
   EXPECT_EQ(st.job(st.create_job(j))->prediction, j.prediction);
 }
 
-TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
-  SqliteStore st(":memory:");
+TEST_P(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   const std::int64_t a = st.create_job(one_realization(100));
   const std::int64_t b = st.create_job(one_realization(100));
   const std::int64_t c = st.create_job(one_realization(50));
@@ -129,8 +136,9 @@ TEST(StoreCosts, RecentTapCostsAreOneMachinesNewestFirst) {
   EXPECT_THROW(st.recent_tap_costs("hostA/", std::nullopt, -1), StoreError);
 }
 
-TEST(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
-  SqliteStore st(":memory:");
+TEST_P(StoreCosts, ATapSaysHowManyThreadsSteppedItAndCostsCanBeAskedPerCount) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   const std::int64_t a = st.create_job(one_realization(100));
   ASSERT_TRUE(st.claim_task("hostA/11/0", 60).has_value());
   // helpers' record(): threads 1, 2, 3, 1, 2 for taps 0..4 of realization 0

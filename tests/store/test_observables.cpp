@@ -4,6 +4,7 @@
 // beyond its checkpoint.
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -34,10 +35,16 @@ std::int64_t job_with_taps(Store& store, int taps, bool both = false) {
   return job;
 }
 
-std::int64_t count_rows(Store& store, const std::string& path, const char* table) {
-  (void)store;
-  Database raw(path);
-  Statement s = raw.prepare(std::string("SELECT count(*) FROM ") + table);
+// The rows of `table` in the store at `location`, through a connection of its own.
+std::int64_t count_rows(Backend backend, const std::string& location, const char* table) {
+  const std::string sql = std::string("SELECT count(*) FROM ") + table;
+  if (backend == Backend::postgresql) {
+    pqxx::connection c(location);
+    pqxx::nontransaction tx(c);
+    return tx.exec1(sql)[0].as<std::int64_t>();
+  }
+  Database raw(location);
+  Statement s = raw.prepare(sql);
   StatementReset reset(s);
   EXPECT_TRUE(s.step());
   return s.column_int64(0);
@@ -48,9 +55,13 @@ void expect_same_doubles(const std::vector<double>& got, const std::vector<doubl
   for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(same_bits(got[i], want[i])) << "value " << i;
 }
 
+// The suite that runs on every backend (tests/store/helpers.hpp).
+class StoreObservables : public BackendTest {};
+TAPLAB_ON_EVERY_BACKEND(StoreObservables);
+
 // ---- Encoding
 
-TEST(StoreObservables, PerGrainValuesAreLittleEndianBinary64) {
+TEST(StoreEncoding, PerGrainValuesAreLittleEndianBinary64) {
   const std::vector<double> v = {1.0, -0.0};
   const auto bytes = encode_doubles(v);
   ASSERT_EQ(bytes.size(), 16u);
@@ -64,8 +75,9 @@ TEST(StoreObservables, PerGrainValuesAreLittleEndianBinary64) {
 
 // ---- Storing and reading
 
-TEST(StoreObservables, ResultAndPerGrainValuesRoundTripExactly) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, ResultAndPerGrainValuesRoundTripExactly) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t job = job_with_taps(store, 3);
   const std::string text = R"({"tap": 2, "histogram": {"edges": [0.6, 0.61], "counts": [3]}, "k": null})";
   // Subnormals, -0.0, a NaN (undefined for that grain), the extremes.
@@ -88,8 +100,9 @@ TEST(StoreObservables, ResultAndPerGrainValuesRoundTripExactly) {
   EXPECT_FALSE(store.observable_grains(job + 1, 0, 2, "voronoi").has_value());
 }
 
-TEST(StoreObservables, FiltersOrderAndIndex) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, FiltersOrderAndIndex) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t job = job_with_taps(store, 3, true);
   const std::int64_t other = job_with_taps(store, 1);
   // Stored out of order on purpose.
@@ -134,8 +147,9 @@ TEST(StoreObservables, FiltersOrderAndIndex) {
 
 // ---- What is refused
 
-TEST(StoreObservables, DuplicateIsRefusedAndTheFirstStays) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, DuplicateIsRefusedAndTheFirstStays) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t job = job_with_taps(store, 1);
   store.put_observable(job, 0, 0, "forces", "{\"first\":1}", std::vector<double>{1.5});
   expect_store_error([&] { store.put_observable(job, 0, 0, "forces", "{\"second\":2}", std::vector<double>{2.5}); },
@@ -146,10 +160,10 @@ TEST(StoreObservables, DuplicateIsRefusedAndTheFirstStays) {
   EXPECT_EQ(*store.observable_grains(job, 0, 0, "forces"), (std::vector<double>{1.5}));
 }
 
-TEST(StoreObservables, RefusalsWriteNothing) {
-  TempDir dir;
-  const std::string path = dir.file("o.db");
-  SqliteStore store(path);
+TEST_P(StoreObservables, RefusalsWriteNothing) {
+  const std::string path = fresh_location();
+  const auto opened = open_store(path);
+  Store& store = *opened;
   const std::int64_t job = job_with_taps(store, 2);
   // A tap that is not recorded, a job that does not exist.
   expect_store_error([&] { store.put_observable(job, 0, 2, "voronoi", "{}"); }, "not recorded");
@@ -169,18 +183,19 @@ TEST(StoreObservables, RefusalsWriteNothing) {
   expect_store_error([&] { store.put_observable(job, 0, 0, "", "{}"); }, "needs a name");
   expect_store_error([&] { store.put_observable(job, -1, 0, "voronoi", "{}"); }, ">= 0");
   expect_store_error([&] { store.put_observable(job, 0, -1, "voronoi", "{}"); }, ">= 0");
-  EXPECT_EQ(count_rows(store, path, "observables"), 0);
-  EXPECT_EQ(count_rows(store, path, "observable_grains"), 0);
+  EXPECT_EQ(count_rows(backend(), path, "observables"), 0);
+  EXPECT_EQ(count_rows(backend(), path, "observable_grains"), 0);
   // And after all that the same key can be stored.
   store.put_observable(job, 0, 0, "voronoi", "{}", std::vector<double>{kNaN});
-  EXPECT_EQ(count_rows(store, path, "observables"), 1);
-  EXPECT_EQ(count_rows(store, path, "observable_grains"), 1);
+  EXPECT_EQ(count_rows(backend(), path, "observables"), 1);
+  EXPECT_EQ(count_rows(backend(), path, "observable_grains"), 1);
 }
 
 // ---- With the tap, in one transaction
 
-TEST(StoreObservables, AppendTapStoresTheTapsObservablesOrNothing) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, AppendTapStoresTheTapsObservablesOrNothing) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t job = store.create_job(new_job());
   const std::vector<ObservableInput> good = {{"voronoi", "{\"v\":1}", {0.9, 1.1}}, {"gr", "{\"g\":[]}", {}}};
   store.append_tap(job, record(0, 0), grains(2, 0), good);
@@ -200,8 +215,9 @@ TEST(StoreObservables, AppendTapStoresTheTapsObservablesOrNothing) {
   EXPECT_FALSE(store.positions(job, 0, 1).has_value());
 }
 
-TEST(StoreObservables, AppendTaskTapStoresThemUnderTheLease) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, AppendTaskTapStoresThemUnderTheLease) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t job = store.create_job(new_job());
   const auto claim = store.claim_task("w1", 60);
   ASSERT_TRUE(claim.has_value());
@@ -222,8 +238,9 @@ TEST(StoreObservables, AppendTaskTapStoresThemUnderTheLease) {
 
 // ---- Resuming
 
-TEST(StoreObservables, ResumedClaimDeletesTheObservablesBeyondTheCheckpoint) {
-  SqliteStore store(":memory:");
+TEST_P(StoreObservables, ResumedClaimDeletesTheObservablesBeyondTheCheckpoint) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   double clock = 1000;
   store.set_clock_for_tests([&] { return clock; });
   NewJob nj = new_job();
@@ -342,7 +359,7 @@ TEST(StoreMigration, Version2DatabaseGainsTheObservablesTables) {
   EXPECT_EQ(again.observable_index(1).size(), 2u);
 }
 
-TEST(StoreObservables, DeletingTheTapOrTheJobDeletesItsObservables) {
+TEST(StoreObservablesSqlite, DeletingTheTapOrTheJobDeletesItsObservables) {
   TempDir dir;
   const std::string path = dir.file("c.db");
   std::int64_t job = 0;

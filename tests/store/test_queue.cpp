@@ -3,6 +3,7 @@
 // its tasks', cancellation, releasing a dead daemon's tasks, counts, and concurrent claims.
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -11,6 +12,7 @@
 #include <cstdint>
 #include <limits>
 #include <map>
+#include <memory>
 #include <optional>
 #include <set>
 #include <string>
@@ -44,12 +46,20 @@ std::vector<std::byte> bytes(std::string_view text) {
 
 // A store whose clock reads `clock`, which the test moves by hand.
 struct ClockedStore {
-  explicit ClockedStore(const std::string& path = ":memory:") : store(path) {
+  explicit ClockedStore(const std::string& location)
+      : connection(open_store(location)), store(*connection) {
     store.set_clock_for_tests([this] { return clock; });
   }
   double clock = kT0;
-  SqliteStore store;
+  std::unique_ptr<Store> connection;
+  Store& store;
 };
+
+// The suites that run on every backend (tests/store/helpers.hpp).
+class StoreQueue : public BackendTest {};
+class StoreQueueConcurrency : public BackendTest {};
+TAPLAB_ON_EVERY_BACKEND(StoreQueue);
+TAPLAB_ON_EVERY_BACKEND(StoreQueueConcurrency);
 
 // Runs f, expects exactly a LeaseLost whose message contains `needle`.
 template <class F>
@@ -144,8 +154,9 @@ TEST(StoreMigration, Version1DatabaseIsMigratedWithoutInventingTasks) {
 
 // ---- Tasks --------------------------------------------------------------------------------
 
-TEST(StoreQueue, CreateJobMakesOneQueuedTaskPerRealization) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, CreateJobMakesOneQueuedTaskPerRealization) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(3));
   const auto tasks = store.tasks(id);
   ASSERT_EQ(tasks.size(), 3u);
@@ -168,9 +179,8 @@ TEST(StoreQueue, CreateJobMakesOneQueuedTaskPerRealization) {
   expect_store_error([&] { store.cancel_requested(999); }, "no job 999");
 }
 
-TEST(StoreQueue, TwoWorkersClaimDifferentTasks) {
-  TempDir dir;
-  const std::string path = dir.file("q.db");
+TEST_P(StoreQueue, TwoWorkersClaimDifferentTasks) {
+  const std::string path = fresh_location();
   ClockedStore a(path), b(path);
   const std::int64_t id = a.store.create_job(job_with(2));
 
@@ -201,8 +211,8 @@ TEST(StoreQueue, TwoWorkersClaimDifferentTasks) {
   EXPECT_EQ(job->started_at, std::optional<double>(kT0));
 }
 
-TEST(StoreQueue, ClaimsFollowJobIdThenRealizationAndSkipEndedJobs) {
-  ClockedStore c;
+TEST_P(StoreQueue, ClaimsFollowJobIdThenRealizationAndSkipEndedJobs) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t a = store.create_job(job_with(2));
   const std::int64_t b = store.create_job(job_with(1));
@@ -221,8 +231,8 @@ TEST(StoreQueue, ClaimsFollowJobIdThenRealizationAndSkipEndedJobs) {
   EXPECT_EQ(order, (P{{a, 0}, {a, 1}, {d, 0}, {d, 1}, {d, 2}}));
 }
 
-TEST(StoreQueue, ExpiredLeaseIsClaimedAgainAndResumesFromTheCheckpoint) {
-  ClockedStore c;
+TEST_P(StoreQueue, ExpiredLeaseIsClaimedAgainAndResumesFromTheCheckpoint) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(1));
   const auto first = store.claim_task("a", 30);
@@ -279,8 +289,8 @@ TEST(StoreQueue, ExpiredLeaseIsClaimedAgainAndResumesFromTheCheckpoint) {
 // counts 1, a claim after an attempt that recorded a tap beyond the furthest before starts again
 // at 1, a claim after one that got no further counts one more; lost taps beyond a checkpoint,
 // recomputed by the next holder, are not progress the second time.
-TEST(StoreQueue, StalledCountsOnlyTheClaimsThatFollowNoProgress) {
-  ClockedStore c;
+TEST_P(StoreQueue, StalledCountsOnlyTheClaimsThatFollowNoProgress) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(1));
   double lease_ends = kT0 + 30;
@@ -314,8 +324,8 @@ TEST(StoreQueue, StalledCountsOnlyTheClaimsThatFollowNoProgress) {
   EXPECT_EQ(store.tasks(id).at(0).attempts, 5);  // every claim still counts as an attempt
 }
 
-TEST(StoreQueue, ResumeWithoutACheckpointStartsTheTaskOver) {
-  ClockedStore c;
+TEST_P(StoreQueue, ResumeWithoutACheckpointStartsTheTaskOver) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_EQ(store.claim_task("a", 10)->realization, 0);
@@ -346,8 +356,8 @@ TEST(StoreQueue, ResumeWithoutACheckpointStartsTheTaskOver) {
   EXPECT_EQ(store.taps(id, 0).size(), 1u);
 }
 
-TEST(StoreQueue, WorkerThatLostItsLeaseWritesNothing) {
-  ClockedStore c;
+TEST_P(StoreQueue, WorkerThatLostItsLeaseWritesNothing) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
@@ -389,8 +399,8 @@ TEST(StoreQueue, WorkerThatLostItsLeaseWritesNothing) {
   EXPECT_EQ(store.tasks(id)[0].lease_until, std::optional<double>(kT0 + 65));
 }
 
-TEST(StoreQueue, CheckpointIsReplacedOnlyByAppendsThatCarryOne) {
-  ClockedStore c;
+TEST_P(StoreQueue, CheckpointIsReplacedOnlyByAppendsThatCarryOne) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
@@ -434,8 +444,8 @@ TEST(StoreQueue, CheckpointIsReplacedOnlyByAppendsThatCarryOne) {
 
 // ---- Ending tasks and deriving the job ----------------------------------------------------
 
-TEST(StoreQueue, AllTasksDoneMakeTheJobDone) {
-  ClockedStore c;
+TEST_P(StoreQueue, AllTasksDoneMakeTheJobDone) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
@@ -468,8 +478,8 @@ TEST(StoreQueue, AllTasksDoneMakeTheJobDone) {
                      "not one of");
 }
 
-TEST(StoreQueue, OneFailedTaskFailsTheJobAndCancelsTheOthers) {
-  ClockedStore c;
+TEST_P(StoreQueue, OneFailedTaskFailsTheJobAndCancelsTheOthers) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(3));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());  // realization 0
@@ -499,8 +509,9 @@ TEST(StoreQueue, OneFailedTaskFailsTheJobAndCancelsTheOthers) {
   EXPECT_FALSE(store.request_cancel(id));
 }
 
-TEST(StoreQueue, FailureWithoutAReasonIsStillExplained) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, FailureWithoutAReasonIsStillExplained) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   EXPECT_EQ(store.finish_task(id, 0, "a", "failed", std::nullopt), "failed");
@@ -509,8 +520,8 @@ TEST(StoreQueue, FailureWithoutAReasonIsStillExplained) {
   EXPECT_EQ(error->rfind("realization 0: ", 0), 0u) << *error;
 }
 
-TEST(StoreQueue, CancellingAQueuedJobEndsItAtOnce) {
-  ClockedStore c;
+TEST_P(StoreQueue, CancellingAQueuedJobEndsItAtOnce) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(3));
   c.clock = kT0 + 2;
@@ -528,8 +539,8 @@ TEST(StoreQueue, CancellingAQueuedJobEndsItAtOnce) {
   EXPECT_FALSE(store.request_cancel(id));  // already ended
 }
 
-TEST(StoreQueue, CancellingARunningJobWaitsForItsWorkers) {
-  ClockedStore c;
+TEST_P(StoreQueue, CancellingARunningJobWaitsForItsWorkers) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(3));
   const std::int64_t other = store.create_job(job_with(1));
@@ -563,8 +574,9 @@ TEST(StoreQueue, CancellingARunningJobWaitsForItsWorkers) {
   EXPECT_EQ(store.job(other)->status, "running");  // untouched
 }
 
-TEST(StoreQueue, CancellingARunningJobWithOnlyQueuedTasksLeftEndsIt) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, CancellingARunningJobWithOnlyQueuedTasksLeftEndsIt) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_EQ(store.claim_task("a", 10)->realization, 0);
   EXPECT_EQ(store.finish_task(id, 0, "a", "done", std::nullopt), "running");
@@ -574,8 +586,9 @@ TEST(StoreQueue, CancellingARunningJobWithOnlyQueuedTasksLeftEndsIt) {
   EXPECT_EQ(store.tasks(id)[1].status, "cancelled");
 }
 
-TEST(StoreQueue, RequestCancelOnAnEndedJobReturnsFalseAndChangesNothing) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, RequestCancelOnAnEndedJobReturnsFalseAndChangesNothing) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t done = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   ASSERT_EQ(store.finish_task(done, 0, "a", "done", std::nullopt), "done");
@@ -591,8 +604,9 @@ TEST(StoreQueue, RequestCancelOnAnEndedJobReturnsFalseAndChangesNothing) {
   expect_store_error([&] { store.request_cancel(12345); }, "no job 12345");
 }
 
-TEST(StoreQueue, TaskMayEndCancelledOnlyWhenItsJobWasCancelled) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, TaskMayEndCancelledOnlyWhenItsJobWasCancelled) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(1));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   try {
@@ -608,8 +622,8 @@ TEST(StoreQueue, TaskMayEndCancelledOnlyWhenItsJobWasCancelled) {
   store.renew_lease(id, 0, "a", 10);  // still held
 }
 
-TEST(StoreQueue, DeadWorkerOfACancelledJobIsEndedByTheNextClaim) {
-  ClockedStore c;
+TEST_P(StoreQueue, DeadWorkerOfACancelledJobIsEndedByTheNextClaim) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
@@ -631,8 +645,8 @@ TEST(StoreQueue, DeadWorkerOfACancelledJobIsEndedByTheNextClaim) {
 
 // ---- The single-process path --------------------------------------------------------------
 
-TEST(StoreQueue, SingleProcessRunKeepsItsTasksOutOfTheQueue) {
-  ClockedStore c;
+TEST_P(StoreQueue, SingleProcessRunKeepsItsTasksOutOfTheQueue) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(2));
   store.mark_running(id);
@@ -665,8 +679,9 @@ TEST(StoreQueue, SingleProcessRunKeepsItsTasksOutOfTheQueue) {
   }
 }
 
-TEST(StoreQueue, FinishJobEndsAQueueJobsTasksAndCheckpoints) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, FinishJobEndsAQueueJobsTasksAndCheckpoints) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(2));
   ASSERT_TRUE(store.claim_task("a", 10).has_value());
   store.append_task_tap(id, record(0, 0), grains(2, 0.0), "a", 10, bytes("ckpt"));
@@ -679,8 +694,8 @@ TEST(StoreQueue, FinishJobEndsAQueueJobsTasksAndCheckpoints) {
 
 // ---- Releasing a dead daemon's tasks ------------------------------------------------------
 
-TEST(StoreQueue, ReleaseTasksOfMakesAPrefixsTasksClaimableNow) {
-  ClockedStore c;
+TEST_P(StoreQueue, ReleaseTasksOfMakesAPrefixsTasksClaimableNow) {
+  ClockedStore c(single_connection_location());
   Store& store = c.store;
   const std::int64_t id = store.create_job(job_with(4));
   ASSERT_EQ(store.claim_task("hostA:100/0", 3600)->realization, 0);
@@ -710,8 +725,9 @@ TEST(StoreQueue, ReleaseTasksOfMakesAPrefixsTasksClaimableNow) {
 
 // ---- Counts -------------------------------------------------------------------------------
 
-TEST(StoreQueue, CountsAndJobTotals) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, CountsAndJobTotals) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   Counts c = store.counts();
   EXPECT_EQ(c.queued_tasks, 0);
   EXPECT_EQ(c.running_tasks, 0);
@@ -750,8 +766,9 @@ TEST(StoreQueue, CountsAndJobTotals) {
 
 // ---- Arguments ----------------------------------------------------------------------------
 
-TEST(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
-  SqliteStore store(":memory:");
+TEST_P(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(job_with(1));
   expect_store_error([&] { store.claim_task("", 10); }, "worker must not be empty");
   expect_store_error([&] { store.claim_task("w", 0); }, "lease_seconds must be > 0");
@@ -767,8 +784,9 @@ TEST(StoreQueue, BadArgumentsAreRefusedBeforeAnythingChanges) {
 
 // ---- Concurrent claims --------------------------------------------------------------------
 
-TEST(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
-  SqliteStore st(":memory:");
+TEST_P(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   const auto a = st.create_job_if_room(job_with(2), 2);
   ASSERT_TRUE(a.has_value());
   EXPECT_EQ(st.tasks(*a).size(), 2u);
@@ -791,10 +809,9 @@ TEST(StoreQueue, CreateJobIfRoomCountsQueuedJobsOnly) {
 
 // Many connections at once, each submitting until refused: the limit holds between them (a
 // count followed by an insert let every caller pass the count before any inserted).
-TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
-  TempDir dir;
-  const std::string path = dir.file("limit.db");
-  { SqliteStore setup(path); }
+TEST_P(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
+  const std::string path = fresh_location();
+  { const auto setup = open_store(path); }
   constexpr int kThreads = 8, kLimit = 5;
   std::vector<int> created(kThreads, 0);
   std::vector<std::string> errors(kThreads);
@@ -802,7 +819,8 @@ TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
   for (int k = 0; k < kThreads; ++k) {
     threads.emplace_back([&, k] {
       try {
-        SqliteStore store(path);
+        const auto opened = open_store(path);
+        Store& store = *opened;
         for (int i = 0; i < kLimit + 1; ++i)
           if (store.create_job_if_room(job_with(1), kLimit)) ++created[static_cast<std::size_t>(k)];
       } catch (const std::exception& e) {
@@ -817,19 +835,20 @@ TEST(StoreQueueConcurrency, EightThreadsNeverQueueMoreThanTheLimit) {
     total += created[static_cast<std::size_t>(k)];
   }
   EXPECT_EQ(total, kLimit);
-  SqliteStore check(path);
+  const auto check_connection = open_store(path);
+  Store& check = *check_connection;
   EXPECT_EQ(check.count_jobs(std::nullopt), kLimit);
 }
 
-TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
-  TempDir dir;
-  const std::string path = dir.file("claims.db");
+TEST_P(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
+  const std::string path = fresh_location();
   constexpr int kJobs = 8;
   constexpr int kRealizations = 5;
   constexpr int kThreads = 4;
   std::vector<std::int64_t> ids;
   {
-    SqliteStore setup(path);
+    const auto setup_connection = open_store(path);
+    Store& setup = *setup_connection;
     for (int j = 0; j < kJobs; ++j) ids.push_back(setup.create_job(job_with(kRealizations)));
   }
 
@@ -839,7 +858,8 @@ TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   for (int k = 0; k < kThreads; ++k) {
     threads.emplace_back([&, k] {
       try {
-        SqliteStore store(path);  // a connection per thread
+        const auto opened = open_store(path);  // a connection per thread
+        Store& store = *opened;
         const std::string worker = "w" + std::to_string(k) + "/";
         // Bounded: never more claims than there are tasks, plus the one that finds none.
         for (int i = 0; i <= kJobs * kRealizations; ++i) {
@@ -870,7 +890,8 @@ TEST(StoreQueueConcurrency, FourThreadsNeverClaimTheSameTask) {
   EXPECT_EQ(total, static_cast<std::size_t>(kJobs * kRealizations));
   EXPECT_EQ(seen.size(), static_cast<std::size_t>(kJobs * kRealizations));
 
-  SqliteStore check(path);
+  const auto check_connection = open_store(path);
+  Store& check = *check_connection;
   for (std::int64_t id : ids) {
     EXPECT_EQ(check.job(id)->status, "done") << "job " << id;
     EXPECT_EQ(check.taps(id).size(), static_cast<std::size_t>(kRealizations));

@@ -2,6 +2,7 @@
 // refused or failed write leaves nothing behind, and several connections sharing one file.
 #include "store/codec.hpp"
 #include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 #include <gtest/gtest.h>
 
@@ -26,6 +27,20 @@ namespace {
 using engine::TapRecord;
 using engine::Vec3;
 using namespace taplab::store::test;
+
+// The suites that run on every backend (tests/store/helpers.hpp).
+class OpenStore : public BackendTest {};
+class StoreReopening : public BackendTest {};
+class StoreJobs : public BackendTest {};
+class StoreTaps : public BackendTest {};
+class StoreFloors : public BackendTest {};
+class StoreConcurrency : public BackendTest {};
+TAPLAB_ON_EVERY_BACKEND(OpenStore);
+TAPLAB_ON_EVERY_BACKEND(StoreReopening);
+TAPLAB_ON_EVERY_BACKEND(StoreJobs);
+TAPLAB_ON_EVERY_BACKEND(StoreTaps);
+TAPLAB_ON_EVERY_BACKEND(StoreFloors);
+TAPLAB_ON_EVERY_BACKEND(StoreConcurrency);
 
 // ---- Schema and pragmas -------------------------------------------------------------------
 
@@ -76,9 +91,8 @@ TEST(StoreSchema, FileDatabaseUsesWal) {
 
 // A caller that holds only the interfaces (store/store.hpp) runs a job's whole life: the job store
 // writes and reads it, the task queue hands out its task and takes its tap, both on one store.
-TEST(OpenStore, AFileOpensTheEmbeddedStoreBehindBothInterfaces) {
-  TempDir dir;
-  const std::string path = dir.file("opened.db");
+TEST_P(OpenStore, ALocationOpensTheStoreBehindBothInterfaces) {
+  const std::string path = fresh_location();
   const std::unique_ptr<Store> opened = open_store(path, {.wal_autocheckpoint = 0});
   JobStore& jobs = *opened;
   TaskQueue& queue = *opened;
@@ -92,26 +106,29 @@ TEST(OpenStore, AFileOpensTheEmbeddedStoreBehindBothInterfaces) {
   // One of its two realizations done: the job runs on.
   EXPECT_EQ(queue.finish_task(id, claim->realization, "w/1", "done", std::nullopt), "running");
   EXPECT_EQ(jobs.job(id)->status, "running");
-  // The same file through a second object sees what the first wrote.
+  // The same store through a second object sees what the first wrote.
   EXPECT_EQ(open_store(path)->taps(id).size(), 1u);
-  // Where a store cannot be opened, the error names the location.
-  expect_store_error([&] { open_store(dir.file("no/such/dir/x.db")); }, "no/such/dir/x.db");
+  // Where a store cannot be opened (SQLite: a file in a directory that does not exist;
+  // PostgreSQL: a database that does not exist), the error names the location.
+  const std::string unopenable = unopenable_location();
+  expect_store_error([&] { open_store(unopenable); }, unopenable);
 }
 
-TEST(StoreSchema, ReopeningKeepsTheData) {
-  TempDir dir;
-  const std::string path = dir.file("keep.db");
+TEST_P(StoreReopening, ReopeningKeepsTheData) {
+  const std::string path = fresh_location();
   std::int64_t id = 0;
   const std::vector<Vec3> pos = grains(5, 2.0);
   const std::vector<Vec3> floor = grains(3, -1.0);
   {
-    SqliteStore store(path);
+    const auto opened = open_store(path);
+    Store& store = *opened;
     id = store.create_job(new_job(7));
     store.mark_running(id);
     store.append_tap(id, record(0, 0), pos);
     store.put_floor(id, 0, floor);
   }
-  SqliteStore store(path);
+  const auto opened = open_store(path);
+  Store& store = *opened;
   EXPECT_EQ(store.schema_version(), kSchemaVersion);
   const auto job = store.job(id);
   ASSERT_TRUE(job.has_value());
@@ -175,8 +192,9 @@ TEST(StoreEncoding, TruncatedDataIsAnError) {
 
 // ---- Jobs ---------------------------------------------------------------------------------
 
-TEST(StoreJobs, LifecycleSetsStatusAndOrderedTimes) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, LifecycleSetsStatusAndOrderedTimes) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   auto job = store.job(id);
   ASSERT_TRUE(job.has_value());
@@ -210,8 +228,9 @@ TEST(StoreJobs, LifecycleSetsStatusAndOrderedTimes) {
   EXPECT_FALSE(job->error.has_value());
 }
 
-TEST(StoreJobs, FailedJobKeepsItsReason) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, FailedJobKeepsItsReason) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   store.mark_running(id);
   store.finish_job(id, "failed", "grain 17 left the box");
@@ -220,8 +239,9 @@ TEST(StoreJobs, FailedJobKeepsItsReason) {
   EXPECT_EQ(job->error, std::optional<std::string>("grain 17 left the box"));
 }
 
-TEST(StoreJobs, QueuedJobMayBeCancelledButNotDone) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, QueuedJobMayBeCancelledButNotDone) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t a = store.create_job(new_job());
   expect_store_error([&] { store.finish_job(a, "done", std::nullopt); }, "is 'queued'");
   EXPECT_EQ(store.job(a)->status, "queued");
@@ -233,8 +253,9 @@ TEST(StoreJobs, QueuedJobMayBeCancelledButNotDone) {
   expect_store_error([&] { store.mark_running(a); }, "is 'cancelled'");
 }
 
-TEST(StoreJobs, IllegalTransitionsAreRefused) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, IllegalTransitionsAreRefused) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   expect_store_error([&] { store.finish_job(id, "running", std::nullopt); }, "not one of");
   expect_store_error([&] { store.finish_job(id, "bogus", std::nullopt); }, "not one of");
@@ -248,16 +269,18 @@ TEST(StoreJobs, IllegalTransitionsAreRefused) {
   EXPECT_FALSE(store.job(id)->error.has_value());
 }
 
-TEST(StoreJobs, UnknownJobIsAbsentOrAnError) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, UnknownJobIsAbsentOrAnError) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   EXPECT_FALSE(store.job(99).has_value());
   expect_store_error([&] { store.mark_running(99); }, "no job 99");
   expect_store_error([&] { store.finish_job(99, "done", std::nullopt); }, "no job 99");
   expect_store_error([&] { store.add_cost(99, 1, 1, 1.0); }, "no job 99");
 }
 
-TEST(StoreJobs, CostAccumulates) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, CostAccumulates) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   store.add_cost(id, 1000, 100000, 0.5);
   store.add_cost(id, 3000, std::int64_t{1} << 40, 0.25);
@@ -270,8 +293,9 @@ TEST(StoreJobs, CostAccumulates) {
   EXPECT_EQ(store.job(id)->steps, 4000);
 }
 
-TEST(StoreJobs, LargestUint64SeedRoundTrips) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, LargestUint64SeedRoundTrips) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::uint64_t seed = 18446744073709551615ull;
   static_assert(seed == std::numeric_limits<std::uint64_t>::max());
   const std::int64_t id = store.create_job(new_job(seed));
@@ -279,8 +303,9 @@ TEST(StoreJobs, LargestUint64SeedRoundTrips) {
   EXPECT_EQ(store.job(store.create_job(new_job(0)))->seed, 0u);
 }
 
-TEST(StoreJobs, FilterByStatusAndPageNewestFirst) {
-  SqliteStore store(":memory:");
+TEST_P(StoreJobs, FilterByStatusAndPageNewestFirst) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   std::vector<std::int64_t> ids;
   for (int i = 0; i < 6; ++i) ids.push_back(store.create_job(new_job(i)));
   store.mark_running(ids[1]);
@@ -318,8 +343,9 @@ TEST(StoreJobs, FilterByStatusAndPageNewestFirst) {
 
 // ---- Taps, positions, floors --------------------------------------------------------------
 
-TEST(StoreTaps, RecordAndPositionsRoundTripBitExact) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, RecordAndPositionsRoundTripBitExact) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> pos = {{1e-300, -0.0, 0.1 + 0.2},
                                  {5e-324, std::numeric_limits<double>::max(), -1.5e10},
@@ -339,8 +365,9 @@ TEST(StoreTaps, RecordAndPositionsRoundTripBitExact) {
   EXPECT_FALSE(store.positions(id + 1, 1, 3).has_value());
 }
 
-TEST(StoreTaps, EmptyPositionsArePresentAndEmpty) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, EmptyPositionsArePresentAndEmpty) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   store.append_tap(id, record(0, 0), {});
   const auto got = store.positions(id, 0, 0);
@@ -348,8 +375,9 @@ TEST(StoreTaps, EmptyPositionsArePresentAndEmpty) {
   EXPECT_TRUE(got->empty());
 }
 
-TEST(StoreTaps, FilteredAndOrderedByRealizationThenTap) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, FilteredAndOrderedByRealizationThenTap) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   const std::int64_t other = store.create_job(new_job());
   // Appended out of order; read back sorted.
@@ -375,8 +403,9 @@ TEST(StoreTaps, FilteredAndOrderedByRealizationThenTap) {
   for (const auto& t : store.taps(id)) expect_same_record(t, record(t.realization, t.tap));
 }
 
-TEST(StoreTaps, DuplicateTapIsRefusedAndTheFirstStays) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, DuplicateTapIsRefusedAndTheFirstStays) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> first = grains(4, 1.0);
   store.append_tap(id, record(0, 5), first);
@@ -391,8 +420,9 @@ TEST(StoreTaps, DuplicateTapIsRefusedAndTheFirstStays) {
   expect_same_bits(store.positions(id, 0, 5).value(), first);
 }
 
-TEST(StoreTaps, NonFiniteRecordFieldIsRefusedByName) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, NonFiniteRecordFieldIsRefusedByName) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   const double bad[] = {std::nan(""), std::numeric_limits<double>::infinity(),
                         -std::numeric_limits<double>::infinity()};
@@ -419,8 +449,9 @@ TEST(StoreTaps, NonFiniteRecordFieldIsRefusedByName) {
   EXPECT_FALSE(store.positions(id, 0, 1).has_value());
 }
 
-TEST(StoreTaps, NonFinitePositionIsRefusedByIndex) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, NonFinitePositionIsRefusedByIndex) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   std::vector<Vec3> pos = grains(4, 0.0);
   pos[2].y = std::numeric_limits<double>::infinity();
@@ -432,14 +463,15 @@ TEST(StoreTaps, NonFinitePositionIsRefusedByIndex) {
   EXPECT_FALSE(store.positions(id, 0, 1).has_value());
 }
 
-TEST(StoreTaps, TapOfUnknownJobIsRefused) {
-  SqliteStore store(":memory:");
+TEST_P(StoreTaps, TapOfUnknownJobIsRefused) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   expect_store_error([&] { store.append_tap(5, record(0, 0), grains(1, 0)); }, "no job 5");
   expect_store_error([&] { store.put_floor(5, 0, grains(1, 0)); }, "no job 5");
   EXPECT_TRUE(store.taps(5).empty());
 }
 
-TEST(StoreTaps, FailedPositionsInsertRollsBackTheTapRow) {
+TEST(StoreTapsSqlite, FailedPositionsInsertRollsBackTheTapRow) {
   TempDir dir;
   const std::string path = dir.file("atomic.db");
   SqliteStore store(path);
@@ -474,8 +506,9 @@ TEST(StoreTaps, FailedPositionsInsertRollsBackTheTapRow) {
   EXPECT_EQ(store.taps(id).size(), 2u);
 }
 
-TEST(StoreFloors, RoundTripDuplicateAndNonFinite) {
-  SqliteStore store(":memory:");
+TEST_P(StoreFloors, RoundTripDuplicateAndNonFinite) {
+  const auto opened = open_store(single_connection_location());
+  Store& store = *opened;
   const std::int64_t id = store.create_job(new_job());
   const std::vector<Vec3> floor = {{0.5, 0.25, -0.0}, {1e-300, 2.0 / 3.0, 0.1 + 0.2}};
   store.put_floor(id, 1, floor);
@@ -504,11 +537,12 @@ TEST(StoreMove, MovedStoreKeepsWorking) {
 
 // ---- Several connections on one file ------------------------------------------------------
 
-TEST(StoreConcurrency, ReaderSeesAConsistentPrefixWhileAWriterAppends) {
-  TempDir dir;
-  const std::string path = dir.file("shared.db");
-  SqliteStore writer(path);
-  SqliteStore reader(path);
+TEST_P(StoreConcurrency, ReaderSeesAConsistentPrefixWhileAWriterAppends) {
+  const std::string path = fresh_location();
+  const auto writer_connection = open_store(path);
+  const auto reader_connection = open_store(path);
+  Store& writer = *writer_connection;
+  Store& reader = *reader_connection;
   const std::int64_t id = writer.create_job(new_job());
   constexpr int kTaps = 150;
   constexpr int kGrains = 20;
@@ -564,11 +598,12 @@ TEST(StoreConcurrency, ReaderSeesAConsistentPrefixWhileAWriterAppends) {
   EXPECT_EQ(reader.taps(id).size(), static_cast<std::size_t>(kTaps));
 }
 
-TEST(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
-  TempDir dir;
-  const std::string path = dir.file("writers.db");
-  SqliteStore a(path);
-  SqliteStore b(path);
+TEST_P(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
+  const std::string path = fresh_location();
+  const auto a_connection = open_store(path);
+  const auto b_connection = open_store(path);
+  Store& a = *a_connection;
+  Store& b = *b_connection;
   const std::int64_t id = a.create_job(new_job());
   constexpr int kTaps = 100;
 
@@ -590,7 +625,8 @@ TEST(StoreConcurrency, TwoWritersOnOneFileBothSucceed) {
 
   EXPECT_EQ(errors[0], "");
   EXPECT_EQ(errors[1], "");
-  SqliteStore check(path);
+  const auto check_connection = open_store(path);
+  Store& check = *check_connection;
   EXPECT_EQ(check.taps(id, 0).size(), static_cast<std::size_t>(kTaps));
   EXPECT_EQ(check.taps(id, 1).size(), static_cast<std::size_t>(kTaps));
   const auto job = check.job(id);

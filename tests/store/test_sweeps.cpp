@@ -1,13 +1,19 @@
 // Sweeps in the store (schema 9): a sweep and its child jobs are written together or not at all.
 #include <gtest/gtest.h>
 
-#include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 #include "tests/store/helpers.hpp"
 
 namespace taplab::store {
 namespace {
 
 using namespace taplab::store::test;
+
+// The suites that run on every backend (tests/store/helpers.hpp).
+class StoreSweeps : public BackendTest {};
+class StoreOwners : public BackendTest {};
+TAPLAB_ON_EVERY_BACKEND(StoreSweeps);
+TAPLAB_ON_EVERY_BACKEND(StoreOwners);
 
 NewSweep sweep_of(int children) {
   NewSweep s;
@@ -21,8 +27,9 @@ NewSweep sweep_of(int children) {
   return s;
 }
 
-TEST(StoreSweeps, ASweepAndItsChildrenAreWrittenInOneTransactionAndReadBackInOrder) {
-  SqliteStore st(":memory:");
+TEST_P(StoreSweeps, ASweepAndItsChildrenAreWrittenInOneTransactionAndReadBackInOrder) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   const auto id = st.create_sweep_if_room(sweep_of(3), 100);
   ASSERT_TRUE(id.has_value());
   const auto row = st.sweep(*id);
@@ -50,8 +57,9 @@ TEST(StoreSweeps, ASweepAndItsChildrenAreWrittenInOneTransactionAndReadBackInOrd
   EXPECT_EQ(st.sweeps(1, 1).at(0).id, *id);
 }
 
-TEST(StoreSweeps, NothingIsWrittenWhenTheChildrenWouldOverfillTheQueueOrARowIsRefused) {
-  SqliteStore st(":memory:");
+TEST_P(StoreSweeps, NothingIsWrittenWhenTheChildrenWouldOverfillTheQueueOrARowIsRefused) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   st.create_job(new_job());
   EXPECT_FALSE(st.create_sweep_if_room(sweep_of(3), 3).has_value());  // 1 + 3 > 3
   EXPECT_EQ(st.count_jobs(std::nullopt), 1);
@@ -72,8 +80,9 @@ TEST(StoreSweeps, NothingIsWrittenWhenTheChildrenWouldOverfillTheQueueOrARowIsRe
   EXPECT_TRUE(st.create_sweep_if_room(sweep_of(2), 3).has_value());  // 1 + 2 <= 3
 }
 
-TEST(StoreOwners, JobsAndSweepsKeepTheirOwnerAndJobsFilterByIt) {
-  SqliteStore st(":memory:");
+TEST_P(StoreOwners, JobsAndSweepsKeepTheirOwnerAndJobsFilterByIt) {
+  const auto opened = open_store(single_connection_location());
+  Store& st = *opened;
   NewJob a = new_job(1), b = new_job(2), none = new_job(3);
   a.owner = "alice";
   b.owner = "bob";
