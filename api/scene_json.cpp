@@ -1086,6 +1086,33 @@ void check_geometry(const Scene& s, Diagnostics& d) {
                                 "neighbour range, got " + exact(side));
   }
 
+  // What the engine allocates grows with the base measured in diameters: a rough floor has about
+  // (L/d)^2 grains, built by scanning 100 (L/d)^2 points, and the cell grids of the engine and of
+  // this validator have (L/d)^2 columns. The bound keeps every scene that fits a machine (the
+  // paper's base is 10 d) and refuses here what would exhaust the memory in the preparation.
+  constexpr double kMaxSideDiameters = 1000;
+  if (d.usable({"/box/side", "/grains/diameter"}) && !(side <= kMaxSideDiameters * dia))
+    d.report("/box/side", "must be at most 1000 d = " + approx(kMaxSideDiameters * dia) +
+                              " cm: the engine's cell grid and a rough floor (about (L/d)^2 grains) grow with "
+                              "the base squared, got " + exact(side));
+  // Heights in diameters: a column of 10^7 grains (the most a scene has) on the narrowest base is
+  // far below this; beyond it a grain's position keeps fewer than 10 significant digits of d.
+  constexpr double kMaxHeightDiameters = 1e6;
+  if (d.usable({"/box/max_height", "/grains/diameter"}) && !(height <= kMaxHeightDiameters * dia))
+    d.report("/box/max_height", "must be at most 1e6 d = " + approx(kMaxHeightDiameters * dia) +
+                                    " cm, got " + exact(height));
+  // The positions after every tap are stored: N x 24 bytes a tap and realization.
+  constexpr double kMaxStoredBytes = 1099511627776.0;  // 1 TiB
+  if (d.usable({"/grains/count", "/protocol/taps", "/realizations"})) {
+    const double records = s.protocol.type == engine::ProtocolType::tap ? s.protocol.taps + 1.0 : 1.0;
+    const double bytes = 24.0 * s.grains.count * records * s.realizations;
+    if (!(bytes <= kMaxStoredBytes))
+      d.report("/protocol/taps", "the positions of " + std::to_string(s.grains.count) + " grains after each of " +
+                                     approx(records) + " records of " + std::to_string(s.realizations) +
+                                     " realization(s) take " + approx(bytes / 1073741824.0) +
+                                     " GiB, more than a job may store (1 TiB): fewer taps, grains or realizations");
+  }
+
   if (d.usable({"/grains/count", "/grains/diameter", "/box/side", "/box/max_height"})) {
     const double grains_volume = s.grains.count * std::numbers::pi / 6 * dia * dia * dia;
     const double room = 0.74 * side * side * (height - dia);

@@ -1228,3 +1228,40 @@ TEST(SceneSchema, TypesAndBoundsMatchTheValidator) {
 
 }  // namespace
 }  // namespace taplab::api
+
+namespace taplab::api {
+namespace {
+
+// Sizes that would exhaust the engine's memory or the store are refused at submission, with the
+// bound in the message, instead of failing in the preparation (a box of 1e308 cm once failed
+// there with "grain fell through the floor", one of 1e6 cm with std::bad_alloc).
+TEST(SceneSizes, WhatTheEngineCannotAllocateIsRefusedWithItsBound) {
+  for (const double side : {1e308, 1e6, 1001.0}) {
+    const std::string m = single_error(with("/box/side", side), "/box/side");
+    EXPECT_NE(m.find("at most 1000 d"), std::string::npos) << side << ": " << m;
+  }
+  {
+    json doc = with("/box/side", 1000.0);  // the bound itself is fine
+    EXPECT_EQ(errors_at(errors_of(doc), "/box/side"), 0) << listing(errors_of(doc));
+  }
+  for (const double height : {1e300, 2e6}) {
+    const std::string m = single_error(with("/box/max_height", height), "/box/max_height");
+    EXPECT_NE(m.find("at most 1e6 d"), std::string::npos) << m;
+  }
+  // Ten million grains x 10^4 taps x 1 realization: 2.4 TB of positions.
+  json big = with("/protocol/taps", 10000);
+  big["grains"]["count"] = 10'000'000;
+  big["box"]["side"] = 1000.0;
+  const auto errors = errors_of(big);
+  ASSERT_EQ(errors_at(errors, "/protocol/taps"), 1) << listing(errors);
+  for (const auto& e : errors) {
+    if (e.pointer == "/protocol/taps") {
+      EXPECT_NE(e.message.find("more than a job may store (1 TiB)"), std::string::npos);
+    }
+  }
+  // The paper's full scene stores 1600 x 301 x 32 x 24 bytes = 370 MB: fine.
+  EXPECT_TRUE(errors_of(with("/realizations", 32)).empty()) << listing(errors_of(with("/realizations", 32)));
+}
+
+}  // namespace
+}  // namespace taplab::api
