@@ -42,11 +42,12 @@ const char* kUsage =
     "  taplab serve [--store FILE|URL] [--bind 127.0.0.1] [--port 8080] [--workers W]\n"
     "               [--threads-per-worker T] [--checkpoint-every K] [--lease SECONDS]\n"
     "               [--auth tokens.json [--public-read] [--user-max-queued N]\n"
-    "               [--user-max-grain-taps X]] [--insecure-bind]\n"
+    "               [--user-max-grain-taps X]] [--insecure-bind] [--max-queued N]\n"
     "      the HTTP service: a job queue and W workers (0: none; `taplab worker`s run the tasks);\n"
     "      --store: an SQLite file (default taplab.db; --db is the same) or a shared PostgreSQL\n"
     "      store, postgresql://user@host/db; --auth: every request needs a token of the file\n"
-    "      (SIGHUP re-reads it), jobs have owners\n"
+    "      (SIGHUP re-reads it), jobs have owners; --max-queued: queued jobs past which a\n"
+    "      submission is refused with 503 (default 1000)\n"
     "  taplab worker --store URL [--workers W] [--threads T] [--checkpoint-every K]\n"
     "                [--lease SECONDS] [--exit-when-idle]\n"
     "      runs the queue's tasks on this host (W side by side, T threads sharing each one's\n"
@@ -141,7 +142,7 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
   if (cmd == "serve") {
     const Args a = parse(rest, {"--db", "--store", "--bind", "--port", "--workers", "--threads-per-worker",
                                 "--checkpoint-every", "--lease", "--auth", "--user-max-queued",
-                                "--user-max-grain-taps"},
+                                "--user-max-grain-taps", "--max-queued"},
                          {"--insecure-bind", "--public-read"});
     if (!a.positional.empty()) return usage_error("serve takes no positional arguments");
     ServeOptions opt;
@@ -166,6 +167,9 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
       return usage_error("--public-read and the --user-max-* limits need --auth");
     if (a.options.count("--port"))
       opt.port = static_cast<int>(whole_number("--port", a.options.at("--port"), 0, 65535));
+    if (a.options.count("--max-queued"))
+      opt.max_queued_jobs =
+          static_cast<int>(whole_number("--max-queued", a.options.at("--max-queued"), 1, 10000000));
     if (a.options.count("--workers"))
       opt.workers = static_cast<int>(whole_number("--workers", a.options.at("--workers"), 0, 256));
     if (a.options.count("--threads-per-worker"))
