@@ -5,7 +5,7 @@ include(GoogleTest)
 # one throwaway server, started by the fixture test postgres_server_start (below) before the
 # first of them and stopped by postgres_server_stop after the last: ctest runs every discovered
 # test as a process of its own, which must not start a server each.
-set(TAPLAB_POSTGRES_SUITES test_store)
+set(TAPLAB_POSTGRES_SUITES test_store test_http test_jobs)
 set(TAPLAB_POSTGRES_TEST_DIR ${CMAKE_BINARY_DIR}/postgres-test)
 
 # One executable per layer; every test file in the layer's folder joins it.

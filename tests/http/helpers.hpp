@@ -1,10 +1,11 @@
-// Shared by the server tests: temporary directories, tiny scenes, an in-process service on an
-// ephemeral loopback port, child processes of the real `taplab` binary (fork/exec, always killed
-// in the destructor), and HTTP polling with deadlines. Every wait here is bounded in time and in
-// the number of rounds; nothing asserts on how long anything took.
+// Shared by the server tests: the backends a test runs on, temporary directories, tiny scenes,
+// an in-process service on an ephemeral loopback port, child processes of the real `taplab`
+// binary (fork/exec, always killed in the destructor), and HTTP polling with deadlines. Every wait
+// here is bounded in time and in the number of rounds; nothing asserts on how long anything took.
 #pragma once
 
 #include "tests/common/temp_dir.hpp"
+#include "tests/store/helpers.hpp"  // the backends: BackendTest, TAPLAB_ON_EVERY_BACKEND
 
 #include <gtest/gtest.h>
 
@@ -39,12 +40,27 @@
 
 #include "server/http/service.hpp"
 #include "store/codec.hpp"
-#include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 
 namespace taplab::server::test {
 
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
+
+// ---- The backends
+//
+// A test of the service holds for every store (`ServeOptions::db` and `taplab serve --store` take
+// any location store::open_store opens): it is a TEST_P of a suite whose fixture derives from
+// ServiceTest, instantiated with TAPLAB_ON_EVERY_BACKEND(Suite), as the store's own tests are
+// (tests/store/helpers.hpp). It runs once per backend, named Suite.Test/Sqlite and
+// Suite.Test/Postgresql. fresh_location() is a new, empty store of the test's backend (an SQLite
+// file in a temporary directory, or a database of its own on the test server), kept until the
+// test ends: the service is given it, and the test reads it only through
+// store::open_store(location). A test of SQLite itself (its files, its WAL) stays a plain TEST,
+// on a file, and says so.
+
+using store::test::Backend;
+using ServiceTest = store::test::BackendTest;
 
 // ---- Temporary files
 
@@ -270,10 +286,12 @@ inline std::map<std::string, double> parse_metrics(const std::string& text) {
 
 // ---- An in-process service on an ephemeral loopback port, run() on its own thread.
 
+// The service's store is `location` (any location store::open_store opens); dir() is a
+// temporary directory of its own, for the files a test writes beside it (logs, scenes).
 class LiveService {
  public:
-  explicit LiveService(ServeOptions opt, const std::string& db_path = "") : dir_() {
-    opt.db = db_path.empty() ? dir_.file("taplab.db") : db_path;
+  LiveService(ServeOptions opt, const std::string& location) : dir_() {
+    opt.db = location;
     opt.bind = "127.0.0.1";
     opt.port = 0;
     opt_ = opt;
@@ -297,7 +315,7 @@ class LiveService {
   }
 
   int port() const { return port_; }
-  const std::string& db() const { return opt_.db; }
+  const std::string& db() const { return opt_.db; }  // the store's location
   const TempDir& dir() const { return dir_; }
 
  private:
@@ -418,20 +436,20 @@ class Child {
 
 inline std::string taplab_binary() { return TAPLAB_BINARY; }
 
-// `taplab serve` on a free loopback port, ready when /v1/health answers 200. Retries with another
-// port if the child exits at start (its port was taken meanwhile).
+// `taplab serve --store LOCATION` on a free loopback port, ready when /v1/health answers 200.
+// Retries with another port if the child exits at start (its port was taken meanwhile).
 struct Daemon {
   std::unique_ptr<Child> child;
   int port = 0;
 };
 
-inline Daemon start_daemon(const std::string& db, const std::string& log_path,
+inline Daemon start_daemon(const std::string& location, const std::string& log_path,
                            const std::vector<std::string>& extra = {}) {
   for (int attempt = 0; attempt < 5; ++attempt) {
     Daemon d;
     d.port = free_port();
-    std::vector<std::string> argv{taplab_binary(), "serve",  "--db",   db,
-                                  "--bind",        "127.0.0.1", "--port", std::to_string(d.port)};
+    std::vector<std::string> argv{taplab_binary(), "serve",     "--store", location,
+                                  "--bind",        "127.0.0.1", "--port",  std::to_string(d.port)};
     argv.insert(argv.end(), extra.begin(), extra.end());
     d.child = std::make_unique<Child>(argv, log_path);
     const bool up = wait_until(
@@ -446,16 +464,15 @@ inline Daemon start_daemon(const std::string& db, const std::string& log_path,
   return {};
 }
 
-// ---- Store reads
+// ---- Store reads, through a connection of their own to the store at `location`
 
-inline std::vector<engine::TapRecord> store_taps(const std::string& db, std::int64_t job,
+inline std::vector<engine::TapRecord> store_taps(const std::string& location, std::int64_t job,
                                                  std::optional<int> realization = {}) {
-  store::SqliteStore st(db);
-  return st.taps(job, realization);
+  return store::open_store(location)->taps(job, realization);
 }
 
-inline int taps_recorded(const std::string& db, std::int64_t job, int realization) {
-  return static_cast<int>(store_taps(db, job, realization).size());
+inline int taps_recorded(const std::string& location, std::int64_t job, int realization) {
+  return static_cast<int>(store_taps(location, job, realization).size());
 }
 
 inline bool same_bits(double a, double b) {

@@ -26,7 +26,7 @@ Reply request(int port, const std::string& method, const std::string& path, cons
   return to_reply(res);
 }
 
-TEST(Auth, Sha256MatchesTheStandardsExamples) {
+TEST(AuthTokens, Sha256MatchesTheStandardsExamples) {
   EXPECT_EQ(hash_of(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
   EXPECT_EQ(hash_of("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
   EXPECT_EQ(hash_of("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
@@ -34,7 +34,7 @@ TEST(Auth, Sha256MatchesTheStandardsExamples) {
   EXPECT_EQ(hash_of(std::string(1000000, 'a')), "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
 }
 
-TEST(Auth, TheTokenFileIsCheckedNamingTheEntry) {
+TEST(AuthTokens, TheTokenFileIsCheckedNamingTheEntry) {
   const std::string ok = token_file({{"alice", "t1", "user"}, {"root", "t2", "admin"}}).dump();
   const TokenFile f = TokenFile::parse(ok, "tokens.json");
   EXPECT_EQ(f.size(), 2u);
@@ -67,10 +67,16 @@ TEST(Auth, TheTokenFileIsCheckedNamingTheEntry) {
   EXPECT_FALSE(bearer_token("Bearer "));
 }
 
+// The tests of a daemon with --auth run on every backend (tests/http/helpers.hpp); the ones above
+// read no store.
+class Auth : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(Auth);
+
 struct AuthedService {
   TempDir dir;
   std::unique_ptr<LiveService> svc;
-  explicit AuthedService(bool public_read = false, int max_queued = 0, double max_grain_taps = 0, int workers = 1) {
+  explicit AuthedService(const std::string& location, bool public_read = false, int max_queued = 0,
+                         double max_grain_taps = 0, int workers = 1) {
     const std::string file = dir.file("tokens.json");
     write_text(file, token_file({{"alice", "alice-token", "user"}, {"bob", "bob-token", "user"},
                                  {"root", "root-token", "admin"}})
@@ -80,13 +86,13 @@ struct AuthedService {
     o.public_read = public_read;
     o.user_max_queued = max_queued;
     o.user_max_grain_taps = max_grain_taps;
-    svc = std::make_unique<LiveService>(o);
+    svc = std::make_unique<LiveService>(o, location);
   }
   int port() const { return svc->port(); }
 };
 
-TEST(Auth, EveryRequestButTheHealthCheckNeedsAToken) {
-  AuthedService a;
+TEST_P(Auth, EveryRequestButTheHealthCheckNeedsAToken) {
+  AuthedService a(fresh_location());
   const int port = a.port();
   EXPECT_EQ(http_get(port, "/v1/health").status, 200);
   for (const std::string path : {"/v1/jobs", "/v1/jobs/1", "/metrics", "/", "/v1/sweeps", "/v1/openapi.yaml"}) {
@@ -105,8 +111,8 @@ TEST(Auth, EveryRequestButTheHealthCheckNeedsAToken) {
   EXPECT_EQ(http_get(port, "/v1/jobs").status, 401);
 }
 
-TEST(Auth, JobsAndSweepsHaveOwnersAndOnlyTheOwnerOrAnAdminCancels) {
-  AuthedService a;
+TEST_P(Auth, JobsAndSweepsHaveOwnersAndOnlyTheOwnerOrAnAdminCancels) {
+  AuthedService a(fresh_location());
   const int port = a.port();
   const Reply job = request(port, "POST", "/v1/jobs", "alice-token", tiny_scene(300).dump());
   ASSERT_EQ(job.status, 201) << job.body;
@@ -140,8 +146,8 @@ TEST(Auth, JobsAndSweepsHaveOwnersAndOnlyTheOwnerOrAnAdminCancels) {
   EXPECT_EQ(request(port, "DELETE", "/v1/sweeps/" + sid, "bob-token").status, 202);
 }
 
-TEST(Auth, PublicReadOpensTheReadsOnly) {
-  AuthedService a(/*public_read=*/true);
+TEST_P(Auth, PublicReadOpensTheReadsOnly) {
+  AuthedService a(fresh_location(), /*public_read=*/true);
   const int port = a.port();
   EXPECT_EQ(http_get(port, "/v1/jobs").status, 200);
   EXPECT_EQ(http_post(port, "/v1/jobs", tiny_scene(1).dump()).status, 401);
@@ -152,9 +158,9 @@ TEST(Auth, PublicReadOpensTheReadsOnly) {
   EXPECT_EQ(request(port, "DELETE", "/v1/jobs/" + job.doc["id"].dump(), "alice-token").status, 202);
 }
 
-TEST(Auth, PerUserLimitsAnswer429AndSpareAdmins) {
+TEST_P(Auth, PerUserLimitsAnswer429AndSpareAdmins) {
   // No workers: what is submitted stays queued. At most 2 queued per user, 20 000 grain-taps a job.
-  AuthedService a(false, 2, 20000, /*workers=*/0);
+  AuthedService a(fresh_location(), false, 2, 20000, /*workers=*/0);
   const int port = a.port();
   const std::string small = tiny_scene(100).dump();  // 40 grains x 100 taps x 1 = 4000
   EXPECT_EQ(request(port, "POST", "/v1/jobs", "alice-token", small).status, 201);
@@ -177,7 +183,7 @@ TEST(Auth, PerUserLimitsAnswer429AndSpareAdmins) {
   for (int k = 0; k < 3; ++k) EXPECT_EQ(request(port, "POST", "/v1/jobs", "root-token", small).status, 201);
 }
 
-TEST(Auth, TheDaemonRereadsItsTokensOnSighupAndTheClientSendsTaplabToken) {
+TEST_P(Auth, TheDaemonRereadsItsTokensOnSighupAndTheClientSendsTaplabToken) {
   TempDir dir;
   const std::string file = dir.file("tokens.json");
   // `taplab token add` prints the token once and keeps its hash.
@@ -196,7 +202,7 @@ TEST(Auth, TheDaemonRereadsItsTokensOnSighupAndTheClientSendsTaplabToken) {
   EXPECT_EQ(WEXITSTATUS(*again_status), 2) << again.log();
 
   const int port = free_port();
-  Child daemon({taplab_binary(), "serve", "--db", dir.file("t.db"), "--port", std::to_string(port), "--auth", file},
+  Child daemon({taplab_binary(), "serve", "--store", fresh_location(), "--port", std::to_string(port), "--auth", file},
                dir.file("daemon.log"));
   ASSERT_TRUE(wait_until([&] { return http_get(port, "/v1/health").status == 200; }, 20.0)) << daemon.log();
   EXPECT_EQ(request(port, "GET", "/v1/jobs", token).status, 200);

@@ -14,8 +14,11 @@ using taplab::test::count;
 
 std::string id_text(std::int64_t id) { return std::to_string(id); }
 
-TEST(HttpCompare, JobsAtSeveralVelocitiesSideBySide) {
-  LiveService svc(serve_options(2));
+class HttpCompare : public ServiceTest {};  // on every backend (tests/http/helpers.hpp)
+TAPLAB_ON_EVERY_BACKEND(HttpCompare);
+
+TEST_P(HttpCompare, JobsAtSeveralVelocitiesSideBySide) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   json slow = tiny_scene(8, 2, 1, 3.0), fast = tiny_scene(8, 2, 1, 5.0);
   slow["observe"] = fast["observe"] = {{"msd", {{"waiting_taps", 2}}}};

@@ -16,14 +16,17 @@ namespace {
 
 engine::Model model_of(const json& scene) { return engine::derive_model(api::parse_scene(scene.dump())); }
 
+class HttpCost : public ServiceTest {};  // on every backend (tests/http/helpers.hpp)
+TAPLAB_ON_EVERY_BACKEND(HttpCost);
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-TEST(HttpCost, PredictedBeforeTheRunMeasuredAfter) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpCost, PredictedBeforeTheRunMeasuredAfter) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   const json scene = tiny_scene(3, 1);
   const engine::Model md = model_of(scene);
@@ -141,9 +144,8 @@ TEST(HttpCost, PredictedBeforeTheRunMeasuredAfter) {
 // A wall time is a cost only with the thread count that produced it: a daemon sharing each
 // realization among two threads neither goes by the taps of one-thread workers nor calibrates
 // with one thread, and its own taps say 2.
-TEST(HttpCost, ThroughputGoesByTheWorkersThreadCount) {
-  TempDir dir;
-  const std::string db = dir.file("shared.db");
+TEST_P(HttpCost, ThroughputGoesByTheWorkersThreadCount) {
+  const std::string db = fresh_location();
   const json scene = tiny_scene(2, 1);
   double one_thread_rate = 0;
   {

@@ -1,6 +1,7 @@
 // The real `taplab serve` as a child process: a clean stop on SIGTERM, and a SIGKILL in the
-// middle of a job after which a new daemon on the same database finishes it with the very bits
-// an uninterrupted run gives.
+// middle of a job after which a new daemon on the same store finishes it with the very bits an
+// uninterrupted run gives; on every backend (`serve --store`: an SQLite file, a PostgreSQL
+// database).
 #include <ctime>
 
 #include "tests/http/helpers.hpp"
@@ -27,9 +28,13 @@ bool exited_with(const std::optional<int>& status, int code) {
   return status && WIFEXITED(*status) && WEXITSTATUS(*status) == code;
 }
 
-TEST(Daemon, SigtermStopsCleanlyAndTheNextDaemonFinishesTheJob) {
-  TempDir dir;
-  const std::string db = dir.file("lab.db");
+// The daemon's tests run on every backend (tests/http/helpers.hpp).
+class DaemonProcess : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(DaemonProcess);
+
+TEST_P(DaemonProcess, SigtermStopsCleanlyAndTheNextDaemonFinishesTheJob) {
+  TempDir dir;  // the logs
+  const std::string db = fresh_location();
   const int taps = 40;
   // No periodic checkpoint: the one the stop writes is what the next daemon resumes from.
   const std::vector<std::string> flags{"--workers", "1", "--checkpoint-every", "1000"};
@@ -46,7 +51,8 @@ TEST(Daemon, SigtermStopsCleanlyAndTheNextDaemonFinishesTheJob) {
   EXPECT_NE(first.child->log().find("received SIGTERM"), std::string::npos);
 
   {
-    store::SqliteStore st(db);
+    const auto opened = store::open_store(db);
+    store::Store& st = *opened;
     EXPECT_EQ(st.job(id)->status, "running");
     const auto tasks = st.tasks(id);
     ASSERT_EQ(tasks.size(), 1u);
@@ -82,14 +88,15 @@ TEST(Daemon, SigtermStopsCleanlyAndTheNextDaemonFinishesTheJob) {
   EXPECT_TRUE(exited_with(second.child->wait_exit(30), 0));
 }
 
-TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
+TEST_P(DaemonProcess, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   TempDir dir;
   const int taps = 12, reals = 2, every = 3;
   const json scene = tiny_scene(taps, reals, 3);
   const std::string scene_path = dir.file("scene.json");
   write_text(scene_path, scene.dump());
 
-  // The reference: the same scene, never interrupted (`taplab run`, same binary, another db).
+  // The reference: the same scene, never interrupted (`taplab run`, same binary, on an SQLite file
+  // of its own, whichever backend the daemon's store is).
   const std::string ref_db = dir.file("reference.db");
   {
     Child run({taplab_binary(), "run", scene_path, "--db", ref_db, "--threads", "2"},
@@ -98,7 +105,7 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
     ASSERT_TRUE(exited_with(st, 0)) << run.log();
   }
 
-  const std::string db = dir.file("crash.db");
+  const std::string db = fresh_location();
   const std::vector<std::string> flags{"--workers", "2", "--checkpoint-every",
                                        std::to_string(every)};
   Daemon first = start_daemon(db, dir.file("first.log"), flags);
@@ -110,7 +117,8 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   bool past = false, over = false;
   ASSERT_TRUE(wait_until(
       [&] {
-        store::SqliteStore st(db);
+        const auto opened = store::open_store(db);
+        store::Store& st = *opened;
         over = st.job(id)->status != "running" && st.job(id)->status != "queued";
         for (const auto& t : st.tasks(id))
           if (t.status == "running" && t.taps_done >= 4 && t.taps_done % every == 1) past = true;
@@ -122,7 +130,8 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
 
   int beyond = 0;  // realizations with records after their checkpoint: the resume drops them
   {
-    store::SqliteStore st(db);
+    const auto opened = store::open_store(db);
+    store::Store& st = *opened;
     ASSERT_EQ(st.job(id)->status, "running");
     for (int r = 0; r < reals; ++r) {
       int ck = -1;
@@ -146,7 +155,8 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
   second.child->signal(SIGTERM);
   EXPECT_TRUE(exited_with(second.child->wait_exit(30), 0));
 
-  store::SqliteStore a(db), b(ref_db);
+  const auto opened_a = store::open_store(db), opened_b = store::open_store(ref_db);
+  store::Store &a = *opened_a, &b = *opened_b;
   const auto got = a.taps(id), want = b.taps(1);
   expect_every_tap_once(got, reals, taps);
   expect_every_tap_once(want, reals, taps);
@@ -182,10 +192,10 @@ TEST(Daemon, KilledMidJobResumesFromCheckpointsWithTheSameBits) {
 // A daemon killed again and again while its tasks move on between kills: each kill leaves the
 // tasks to be claimed once more, and the job still finishes, every tap once (a task used to be
 // failed after five claims, "its workers died", whatever it had recorded in between).
-TEST(Daemon, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
-  TempDir dir;
+TEST_P(DaemonProcess, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
+  TempDir dir;  // the logs
   const int taps = 40, reals = 2;
-  const std::string db = dir.file("lab.db");
+  const std::string db = fresh_location();
   const std::vector<std::string> flags{"--workers", "2", "--checkpoint-every", "1"};
   Daemon daemon = start_daemon(db, dir.file("daemon-0.log"), flags);
   ASSERT_TRUE(daemon.child);
@@ -197,8 +207,7 @@ TEST(Daemon, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
     bool ended = false;
     ASSERT_TRUE(wait_until(
         [&] {
-          store::SqliteStore st(db);
-          const std::string status = st.job(id)->status;
+          const std::string status = store::open_store(db)->job(id)->status;
           ended = status != "queued" && status != "running";
           for (int r = 0; r < reals; ++r)
             if (taps_recorded(db, id, r) <= before[r]) return ended;
@@ -214,7 +223,8 @@ TEST(Daemon, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
   EXPECT_EQ(wait_ended(daemon.port, id, 180), "done") << daemon.child->log();
   daemon.child->signal(SIGTERM);
   EXPECT_TRUE(exited_with(daemon.child->wait_exit(30), 0));
-  store::SqliteStore st(db);
+  const auto opened = store::open_store(db);
+  store::Store& st = *opened;
   expect_every_tap_once(st.taps(id), reals, taps);
   for (const auto& t : st.tasks(id)) {
     EXPECT_EQ(t.status, "done");
@@ -224,6 +234,7 @@ TEST(Daemon, KilledSixTimesWhileItsTasksMoveOnTheJobStillFinishes) {
 
 // `taplab run` counts each tap's own steps in the job's cost (the record and its steps used to be
 // two arguments of one call, evaluated in no set order: each tap was charged the previous one's).
+// The run command and the engine are what these check, not the store: they stay on an SQLite file.
 TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
   TempDir dir;
   const std::string scene_path = dir.file("scene.json");
@@ -231,7 +242,8 @@ TEST(RunCommand, CostCountsEveryTapsOwnSteps) {
   const std::string db_path = dir.file("run.db");
   Child run({taplab_binary(), "run", scene_path, "--db", db_path}, dir.file("run.log"));
   ASSERT_TRUE(exited_with(run.wait_exit(120), 0)) << run.log();
-  taplab::store::SqliteStore db(db_path);
+  const auto opened = store::open_store(db_path);
+  store::Store& db = *opened;
   const auto job = db.job(1);
   ASSERT_TRUE(job);
   std::int64_t steps = 0;
@@ -252,8 +264,7 @@ TEST(RunCommand, SpareThreadsShareARealizationsSteps) {
     Child child({taplab_binary(), "run", scene_path, "--db", db_path, "--threads", std::to_string(threads)},
                 dir.file("run.log"));
     EXPECT_TRUE(exited_with(child.wait_exit(120), 0)) << child.log();
-    taplab::store::SqliteStore db(db_path);
-    return db.taps(1);
+    return store::open_store(db_path)->taps(1);
   };
   const auto one = run(1, 1), shared = run(1, 2), side_by_side = run(2, 2);
   ASSERT_EQ(one.size(), 3u);

@@ -24,36 +24,54 @@ std::string svg_ok(int port, const std::string& path) {
 }
 
 // One finished job that asked for every figure of this file (2 realizations, 5 taps), shared by
-// the tests below: each checks one figure, so that a failure names it.
-class HttpFigures : public ::testing::Test {
+// the tests below: each checks one figure, so that a failure names it. One such job per backend,
+// made by the first test of the backend and kept (with its store) until the suite ends.
+class HttpFigures : public ServiceTest {
  protected:
-  static void SetUpTestSuite() {
-    svc_ = new LiveService(serve_options(2));
-    json scene = tiny_scene(5, 2);
-    scene["observe"] = {{"displacements", {{"taps", "all"}}},
-                        {"heterogeneity", {{"taps", "all"}}},
-                        {"correlations", {{"taps", "all"}}},
-                        {"trajectories", {{"grains", {0, 3}}}},
-                        {"msd", {{"waiting_taps", 1}}}};
-    id_ = submit(svc_->port(), scene);
-    status_ = wait_ended(svc_->port(), id_, 180);
-  }
-  static void TearDownTestSuite() {
-    delete svc_;
-    svc_ = nullptr;
-  }
-  void SetUp() override { ASSERT_EQ(status_, "done"); }
-  static int port() { return svc_->port(); }
-  static std::string plots() { return "/v1/jobs/" + std::to_string(id_) + "/plots/"; }
+  struct Shared {
+    explicit Shared(const std::string& location) : svc(serve_options(2), location) {
+      json scene = tiny_scene(5, 2);
+      scene["observe"] = {{"displacements", {{"taps", "all"}}},
+                          {"heterogeneity", {{"taps", "all"}}},
+                          {"correlations", {{"taps", "all"}}},
+                          {"trajectories", {{"grains", {0, 3}}}},
+                          {"msd", {{"waiting_taps", 1}}}};
+      id = submit(svc.port(), scene);
+      status = wait_ended(svc.port(), id, 180);
+    }
+    LiveService svc;
+    std::int64_t id = 0;
+    std::string status;
+  };
+  // Declared before the services, so that each service stops before its store goes.
+  static inline std::map<Backend, std::unique_ptr<store::test::StoreLocation>> locations_;
+  static inline std::map<Backend, std::unique_ptr<Shared>> shared_;
 
-  static inline LiveService* svc_ = nullptr;
-  static inline std::int64_t id_ = 0;
-  static inline std::string status_;
+  static void TearDownTestSuite() {
+    shared_.clear();
+    locations_.clear();
+  }
+  void SetUp() override {
+    ServiceTest::SetUp();
+    if (IsSkipped() || HasFatalFailure()) return;
+    if (!shared_.count(backend())) {
+      auto& location = locations_[backend()];
+      location = std::make_unique<store::test::StoreLocation>(backend(), /*in_memory=*/false);
+      shared_[backend()] = std::make_unique<Shared>(location->location());
+    }
+    ASSERT_EQ(shared_.at(backend())->status, "done");
+  }
+  int port() const { return shared_.at(backend())->svc.port(); }
+  std::string plots() const { return "/v1/jobs/" + std::to_string(id()) + "/plots/"; }
+  std::int64_t id() const { return shared_.at(backend())->id; }
 };
+TAPLAB_ON_EVERY_BACKEND(HttpFigures);
+class HttpFigureErrors : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(HttpFigureErrors);
 
 // xi_p against p: four of the five taps (spread over the run), the random expectation drawn;
 // against the taps: every tap, one curve per p.
-TEST_F(HttpFigures, HeterogeneityAgainstPAndAgainstTheTaps) {
+TEST_P(HttpFigures, HeterogeneityAgainstPAndAgainstTheTaps) {
   const std::string het = svg_ok(port(), plots() + "heterogeneity.svg");
   for (const char* tap : {">tap 1</text>", ">tap 2</text>", ">tap 4</text>", ">tap 5</text>"})
     EXPECT_NE(het.find(tap), std::string::npos) << tap;
@@ -67,13 +85,13 @@ TEST_F(HttpFigures, HeterogeneityAgainstPAndAgainstTheTaps) {
   EXPECT_EQ(count(over.substr(g, over.find("</g>", g) - g), "/>"), 5u);
 }
 
-TEST_F(HttpFigures, CorrelationsInEachViewWithTheirSlopes) {
+TEST_P(HttpFigures, CorrelationsInEachViewWithTheirSlopes) {
   for (const char* q : {"correlations.svg", "correlations.svg?view=compression", "correlations.svg?view=volume"})
     EXPECT_NE(svg_ok(port(), plots() + q).find("slope"), std::string::npos) << q;
   EXPECT_EQ(http_get(port(), plots() + "correlations.svg?view=sideways").status, 404);
 }
 
-TEST_F(HttpFigures, TrajectoriesOfTheChosenGrainsPerRealization) {
+TEST_P(HttpFigures, TrajectoriesOfTheChosenGrainsPerRealization) {
   const std::string traj = svg_ok(port(), plots() + "trajectories.svg");
   EXPECT_NE(traj.find("grain 0 ("), std::string::npos);
   EXPECT_NE(traj.find("grain 3 ("), std::string::npos);
@@ -87,7 +105,7 @@ TEST_F(HttpFigures, TrajectoriesOfTheChosenGrainsPerRealization) {
 
 // alpha_2 of the total displacement since n0: the scene's t_w by default, or n0 = 3; and the
 // single-tap alpha_2.
-TEST_F(HttpFigures, KurtosisSinceN0AndOfSingleTaps) {
+TEST_P(HttpFigures, KurtosisSinceN0AndOfSingleTaps) {
   EXPECT_NE(svg_ok(port(), plots() + "displacements.svg?view=kurtosis").find("since tap 1"), std::string::npos);
   EXPECT_NE(svg_ok(port(), plots() + "displacements.svg?view=kurtosis&n0=3").find("since tap 3"),
             std::string::npos);
@@ -98,7 +116,7 @@ TEST_F(HttpFigures, KurtosisSinceN0AndOfSingleTaps) {
 }
 
 // Fig. 14: the fastest grains of one realization, one panel per p; the last tap by default.
-TEST_F(HttpFigures, FastestGrainsOnePanelPerFraction) {
+TEST_P(HttpFigures, FastestGrainsOnePanelPerFraction) {
   const std::string fast = svg_ok(port(), plots() + "heterogeneity.svg?view=fast");
   EXPECT_EQ(count(fast, "<svg "), 5u);
   EXPECT_NE(fast.find("moved most in tap 5"), std::string::npos);
@@ -108,8 +126,8 @@ TEST_F(HttpFigures, FastestGrainsOnePanelPerFraction) {
 }
 
 // The msd JSON at another waiting time, computed from the same positions.
-TEST_F(HttpFigures, MsdAtAnotherWaitingTime) {
-  const std::string obs = "/v1/jobs/" + std::to_string(id_) + "/observables/msd";
+TEST_P(HttpFigures, MsdAtAnotherWaitingTime) {
+  const std::string obs = "/v1/jobs/" + std::to_string(id()) + "/observables/msd";
   const Reply msd = http_get(port(), obs + "?t_w=3");
   ASSERT_EQ(msd.status, 200) << msd.body;
   EXPECT_EQ(msd.doc["t_w"], 3);
@@ -119,7 +137,7 @@ TEST_F(HttpFigures, MsdAtAnotherWaitingTime) {
 }
 
 // The page links every figure the scene makes.
-TEST_F(HttpFigures, ThePageLinksEveryFigure) {
+TEST_P(HttpFigures, ThePageLinksEveryFigure) {
   const Reply page = http_get(port(), "/");
   ASSERT_EQ(page.status, 200);
   for (const char* link : {"heterogeneity.svg?view=taps", "heterogeneity.svg?view=fast",
@@ -128,8 +146,8 @@ TEST_F(HttpFigures, ThePageLinksEveryFigure) {
     EXPECT_NE(page.body.find(plots() + link), std::string::npos) << link;
 }
 
-TEST(HttpFigureErrors, WhatTheSceneDidNotAskForIsAClearError) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpFigureErrors, WhatTheSceneDidNotAskForIsAClearError) {
+  LiveService svc(serve_options(1), fresh_location());
   const std::int64_t id = submit(svc.port(), tiny_scene(3, 1));
   ASSERT_EQ(wait_ended(svc.port(), id, 120), "done");
   const std::string plots = "/v1/jobs/" + std::to_string(id) + "/plots/";

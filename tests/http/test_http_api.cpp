@@ -1,5 +1,6 @@
 // Every endpoint of the service and every error it answers, against an in-process Service on an
-// ephemeral loopback port with a temporary SQLite file.
+// ephemeral loopback port, on each backend: a temporary SQLite file and a fresh PostgreSQL
+// database (tests/http/helpers.hpp).
 #include <cmath>
 #include <regex>
 #include <set>
@@ -21,8 +22,16 @@ std::string source_file(const std::string& relative) {
   return (schema.parent_path().parent_path() / relative).string();
 }
 
-TEST(HttpJobs, SubmitAnswers201WithLocationAndQueuedJob) {
-  LiveService svc(serve_options(1));
+// The suites that run on every backend (tests/http/helpers.hpp).
+class HttpJobs : public ServiceTest {};
+class HttpResults : public ServiceTest {};
+class HttpService : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(HttpJobs);
+TAPLAB_ON_EVERY_BACKEND(HttpResults);
+TAPLAB_ON_EVERY_BACKEND(HttpService);
+
+TEST_P(HttpJobs, SubmitAnswers201WithLocationAndQueuedJob) {
+  LiveService svc(serve_options(1), fresh_location());
   const json scene = tiny_scene(1);
   const Reply r = http_post(svc.port(), "/v1/jobs", scene.dump());
   ASSERT_EQ(r.status, 201) << r.body;
@@ -51,8 +60,8 @@ TEST(HttpJobs, SubmitAnswers201WithLocationAndQueuedJob) {
   EXPECT_TRUE(done.doc["timings"]["finished"].is_string());
 }
 
-TEST(HttpJobs, BodyThatIsNotJsonIs400) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, BodyThatIsNotJsonIs400) {
+  LiveService svc(serve_options(1), fresh_location());
   for (const std::string body : {"{\"grains\": ", "not json at all", "", "{} trailing"}) {
     const Reply r = http_post(svc.port(), "/v1/jobs", body);
     EXPECT_EQ(r.status, 400) << "body '" << body << "': " << r.body;
@@ -62,8 +71,8 @@ TEST(HttpJobs, BodyThatIsNotJsonIs400) {
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);  // nothing was created
 }
 
-TEST(HttpJobs, BodyThatIsNotUtf8Is400NamingTheByte) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, BodyThatIsNotUtf8Is400NamingTheByte) {
+  LiveService svc(serve_options(1), fresh_location());
   // A string field holding bytes that are no UTF-8 (it was a 500: the reply echoing them could
   // not be written as JSON), an overlong '/', and a lone surrogate.
   for (const std::string& body : {std::string("{\"grains\": {\"count\": \"\xff\xfe\"}}"),
@@ -80,8 +89,8 @@ TEST(HttpJobs, BodyThatIsNotUtf8Is400NamingTheByte) {
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);
 }
 
-TEST(HttpJobs, InvalidSceneIs422ListingEveryProblemWithItsPointer) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, InvalidSceneIs422ListingEveryProblemWithItsPointer) {
+  LiveService svc(serve_options(1), fresh_location());
   const json bad = {{"grains", {{"count", -5}}},
                     {"contact", {{"restitution", 1.5}}},
                     {"protocol", {{"taps", -1}}},
@@ -113,8 +122,8 @@ TEST(HttpJobs, InvalidSceneIs422ListingEveryProblemWithItsPointer) {
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);
 }
 
-TEST(HttpJobs, BodyOverTheLimitIs413) {
-  LiveService svc(serve_options(1, 1000, /*max_body=*/512));
+TEST_P(HttpJobs, BodyOverTheLimitIs413) {
+  LiveService svc(serve_options(1, 1000, /*max_body=*/512), fresh_location());
   std::string body = tiny_scene(1).dump();
   body.insert(1, std::string(2000, ' '));  // still a valid scene, but too long
   const Reply r = http_post(svc.port(), "/v1/jobs", body);
@@ -125,8 +134,8 @@ TEST(HttpJobs, BodyOverTheLimitIs413) {
   EXPECT_EQ(http_post(svc.port(), "/v1/jobs", tiny_scene(1).dump()).status, 201);
 }
 
-TEST(HttpJobs, AFormEncodedSceneOverTheFormLimitIsToldToComeAsJson) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, AFormEncodedSceneOverTheFormLimitIsToldToComeAsJson) {
+  LiveService svc(serve_options(1), fresh_location());
   std::string body = tiny_scene(1).dump();
   body.insert(1, std::string(10000, ' '));  // a valid scene, over the library's 8 KB for forms
   const Reply r = http_post(svc.port(), "/v1/jobs", body, "application/x-www-form-urlencoded");
@@ -135,8 +144,8 @@ TEST(HttpJobs, AFormEncodedSceneOverTheFormLimitIsToldToComeAsJson) {
   EXPECT_EQ(http_post(svc.port(), "/v1/jobs", body).status, 201);  // the same scene as JSON
 }
 
-TEST(HttpJobs, FullQueueIs503) {
-  LiveService svc(serve_options(/*workers=*/1, /*max_queued=*/1));
+TEST_P(HttpJobs, FullQueueIs503) {
+  LiveService svc(serve_options(/*workers=*/1, /*max_queued=*/1), fresh_location());
   const std::int64_t a = submit(svc.port(), long_scene());
   ASSERT_EQ(wait_job(svc.port(), a, [](const json& j) { return j["status"] == "running"; }, 30),
             "running");
@@ -153,8 +162,8 @@ TEST(HttpJobs, FullQueueIs503) {
   EXPECT_EQ(http_post(svc.port(), "/v1/jobs", tiny_scene(1).dump()).status, 201);
 }
 
-TEST(HttpJobs, ListFiltersByStatusPagesAndCounts) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, ListFiltersByStatusPagesAndCounts) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   const std::int64_t a = submit(port, tiny_scene(1));
   ASSERT_EQ(wait_ended(port, a, 60), "done");
@@ -206,8 +215,8 @@ TEST(HttpJobs, ListFiltersByStatusPagesAndCounts) {
   EXPECT_EQ(http_get(port, "/v1/jobs?status=cancelled").doc.at("total"), 3);
 }
 
-TEST(HttpJobs, UnknownJobsAndRoutesAre404) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, UnknownJobsAndRoutesAre404) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   for (const std::string path : {"/v1/jobs/1", "/v1/jobs/1/phi", "/v1/jobs/1/taps",
                                  "/v1/jobs/1/events", "/v1/jobs/99999999999999999999999",
@@ -223,8 +232,8 @@ TEST(HttpJobs, UnknownJobsAndRoutesAre404) {
   EXPECT_EQ(route.doc.value("error", ""), "not found");
 }
 
-TEST(HttpJobs, AKnownPathUnderAnotherMethodIs405WithItsMethods) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpJobs, AKnownPathUnderAnotherMethodIs405WithItsMethods) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   struct Case {
     const char* method;
@@ -263,8 +272,8 @@ TEST(HttpJobs, AKnownPathUnderAnotherMethodIs405WithItsMethods) {
   EXPECT_NE(unknown.find("unknown method 'BREW'"), std::string::npos) << unknown;
 }
 
-TEST(HttpResults, PhiGivesEachRealizationAndTheMeanAndStandardErrorPerTap) {
-  LiveService svc(serve_options(2));
+TEST_P(HttpResults, PhiGivesEachRealizationAndTheMeanAndStandardErrorPerTap) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   const int taps = 3, reals = 3;
   const std::int64_t id = submit(port, tiny_scene(taps, reals, 11));
@@ -325,8 +334,8 @@ TEST(HttpResults, PhiGivesEachRealizationAndTheMeanAndStandardErrorPerTap) {
   for (const auto& c : one.doc["mean"]["count"]) EXPECT_EQ(c, 1);
 }
 
-TEST(HttpResults, TapsFiltersByRangeAndRealization) {
-  LiveService svc(serve_options(2));
+TEST_P(HttpResults, TapsFiltersByRangeAndRealization) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   const int taps = 3;
   const std::int64_t id = submit(port, tiny_scene(taps, 2, 21));
@@ -366,8 +375,8 @@ TEST(HttpResults, TapsFiltersByRangeAndRealization) {
     EXPECT_EQ(http_get(port, base + "?" + q).status, 400) << q;
 }
 
-TEST(HttpResults, EventsStreamEveryTapOnceThenEnds) {
-  LiveService svc(serve_options(2));
+TEST_P(HttpResults, EventsStreamEveryTapOnceThenEnds) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   const int taps = 3, reals = 2;
   const std::int64_t id = submit(port, tiny_scene(taps, reals, 31));
@@ -413,10 +422,10 @@ TEST(HttpResults, EventsStreamEveryTapOnceThenEnds) {
 
 // Every open stream holds an HTTP thread: past the daemon's limit a stream is refused, so that
 // watchers can never take every thread from the rest of the API; a closed stream frees its place.
-TEST(HttpResults, EventStreamsAreCappedAndTheApiKeepsAnswering) {
+TEST_P(HttpResults, EventStreamsAreCappedAndTheApiKeepsAnswering) {
   ServeOptions o = serve_options(0);  // no workers: the job stays queued, its streams stay open
   o.http_threads = 6;                 // 6 - 4 kept for the API: 2 streams
-  LiveService svc(o);
+  LiveService svc(o, fresh_location());
   const int port = svc.port();
   const std::int64_t id = submit(port, tiny_scene(2, 1, 5));
   auto open_streams = [&] { return parse_metrics(http_get(port, "/metrics").body)["taplab_event_streams"]; };
@@ -445,8 +454,8 @@ TEST(HttpResults, EventStreamsAreCappedAndTheApiKeepsAnswering) {
   EXPECT_EQ(events.back().data.value("status", ""), "cancelled");
 }
 
-TEST(HttpService, HealthReportsWorkersAndQueue) {
-  LiveService svc(serve_options(2));
+TEST_P(HttpService, HealthReportsWorkersAndQueue) {
+  LiveService svc(serve_options(2), fresh_location());
   const Reply r = http_get(svc.port(), "/v1/health");
   ASSERT_EQ(r.status, 200);
   EXPECT_EQ(r.doc.at("status"), "ok");
@@ -466,11 +475,13 @@ TEST(HttpService, HealthReportsWorkersAndQueue) {
 
 // The store's WAL is copied into the database file by the daemon's own thread (its workers'
 // commits no longer do it past 1000 pages); without the thread, nothing counts checkpoints.
-TEST(HttpService, TheDaemonsThreadCheckpointsTheWal) {
+// SQLite only: the WAL is SQLite's (a PostgreSQL store has no such thread).
+TEST(HttpServiceOnSqlite, TheDaemonsThreadCheckpointsTheWal) {
   for (const double period : {0.05, 0.0}) {
     ServeOptions opt = serve_options(1);
     opt.wal_checkpoint_seconds = period;
-    LiveService svc(opt);
+    TempDir dir;
+    LiveService svc(opt, dir.file("taplab.db"));
     const std::int64_t id = submit(svc.port(), tiny_scene(2));
     ASSERT_EQ(wait_ended(svc.port(), id, 60), "done");
     std::map<std::string, double> m;
@@ -491,8 +502,8 @@ TEST(HttpService, TheDaemonsThreadCheckpointsTheWal) {
   }
 }
 
-TEST(HttpService, MetricsInPrometheusText) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpService, MetricsInPrometheusText) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   const int taps = 2;
   const std::int64_t id = submit(port, tiny_scene(taps));
@@ -544,8 +555,8 @@ TEST(HttpService, MetricsInPrometheusText) {
     }
 }
 
-TEST(HttpService, EffectsListsTheRegistryWithParameters) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpService, EffectsListsTheRegistryWithParameters) {
+  LiveService svc(serve_options(1), fresh_location());
   const Reply r = http_get(svc.port(), "/v1/effects");
   ASSERT_EQ(r.status, 200);
   std::map<std::string, json> by_name;
@@ -597,8 +608,8 @@ std::vector<std::string> openapi_paths(const std::string& yaml) {
   return paths;
 }
 
-TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   const Reply yaml = http_get(port, "/v1/openapi.yaml");
   ASSERT_EQ(yaml.status, 200);
@@ -652,8 +663,8 @@ TEST(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
 namespace taplab::server::test {
 namespace {
 
-TEST(HttpService, TheClientFindsTheServerInTaplabServer) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpService, TheClientFindsTheServerInTaplabServer) {
+  LiveService svc(serve_options(1), fresh_location());
   const std::int64_t id = submit(svc.port(), tiny_scene(1));
   ::setenv("TAPLAB_SERVER", ("http://127.0.0.1:" + std::to_string(svc.port())).c_str(), 1);
   Child status({taplab_binary(), "status", std::to_string(id)}, svc.dir().file("status.log"));
@@ -664,13 +675,12 @@ TEST(HttpService, TheClientFindsTheServerInTaplabServer) {
   EXPECT_NE(status.log().find("\"id\": " + std::to_string(id)), std::string::npos) << status.log();
 }
 
-TEST(HttpService, RefusesToListenBeyondLoopbackWithoutInsecureBind) {
+TEST_P(HttpService, RefusesToListenBeyondLoopbackWithoutInsecureBind) {
   for (const std::string a : {"127.0.0.1", "127.0.1.1", "::1", "localhost"}) EXPECT_TRUE(is_loopback(a)) << a;
   for (const std::string a : {"0.0.0.0", "10.0.0.5", "192.168.1.2", "::", "example.org", ""})
     EXPECT_FALSE(is_loopback(a)) << a;
-  TempDir dir;
   ServeOptions o = serve_options(1);
-  o.db = dir.file("t.db");
+  o.db = fresh_location();
   o.bind = "0.0.0.0";
   o.port = 0;
   {

@@ -4,14 +4,17 @@
 #include <cmath>
 
 #include "store/codec.hpp"
-#include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 #include "tests/http/helpers.hpp"
 
 namespace taplab::server::test {
 namespace {
 
-TEST(HttpObservables, StoredWithTheTapsPooledAndExported) {
-  LiveService svc(serve_options(2));
+class HttpObservables : public ServiceTest {};  // on every backend (tests/http/helpers.hpp)
+TAPLAB_ON_EVERY_BACKEND(HttpObservables);
+
+TEST_P(HttpObservables, StoredWithTheTapsPooledAndExported) {
+  LiveService svc(serve_options(2), fresh_location());
   json scene = tiny_scene(4, 2);
   scene["observe"] = {{"voronoi", {{"taps", "all"}}},
                       {"displacements", {{"taps", "all"}}},
@@ -42,7 +45,8 @@ TEST(HttpObservables, StoredWithTheTapsPooledAndExported) {
   ASSERT_EQ(csv.status, 200);
   EXPECT_EQ(csv.body.rfind("grain,x,y,z,voronoi\n", 0), 0u);
   EXPECT_EQ(std::count(csv.body.begin(), csv.body.end(), '\n'), 41);
-  store::SqliteStore st(svc.db());
+  const auto opened = store::open_store(svc.db());
+  store::Store& st = *opened;
   const auto pos = st.positions(id, 1, 2);
   ASSERT_TRUE(pos);
   char first[128];
@@ -68,8 +72,8 @@ TEST(HttpObservables, StoredWithTheTapsPooledAndExported) {
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs/" + std::to_string(id) + "/observables/voronoi").status, 400);
 }
 
-TEST(HttpObservables, FitPlotAndPage) {
-  LiveService svc(serve_options(1));
+TEST_P(HttpObservables, FitPlotAndPage) {
+  LiveService svc(serve_options(1), fresh_location());
   const std::int64_t id = submit(svc.port(), tiny_scene(6, 1));
   ASSERT_EQ(wait_ended(svc.port(), id, 120), "done");
   const std::string job = "/v1/jobs/" + std::to_string(id);

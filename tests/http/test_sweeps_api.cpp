@@ -2,11 +2,17 @@
 // stored pack (initial.from), against an in-process Service.
 #include <set>
 
-#include "store/sqlite/sqlite_store.hpp"
+#include "store/store.hpp"
 #include "tests/http/helpers.hpp"
 
 namespace taplab::server::test {
 namespace {
+
+// The suites that run on every backend (tests/http/helpers.hpp).
+class Sweeps : public ServiceTest {};
+class StoredPack : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(Sweeps);
+TAPLAB_ON_EVERY_BACKEND(StoredPack);
 
 json sweep_body(const json& scene, const json& axes) { return {{"scene", scene}, {"axes", axes}}; }
 
@@ -27,8 +33,8 @@ std::string wait_sweep(int port, std::int64_t id, double seconds) {
   return status;
 }
 
-TEST(Sweeps, ASweepIsTheProductOfItsAxesAndEachChildAnOrdinaryJob) {
-  LiveService svc(serve_options(2));
+TEST_P(Sweeps, ASweepIsTheProductOfItsAxesAndEachChildAnOrdinaryJob) {
+  LiveService svc(serve_options(2), fresh_location());
   const json axes{{"/protocol/fluid_velocity", {3.0, 5.0}}, {"/seed", {1, 2}}};
   const Reply r = http_post(svc.port(), "/v1/sweeps", sweep_body(tiny_scene(2), axes).dump());
   ASSERT_EQ(r.status, 201) << r.body;
@@ -92,8 +98,8 @@ TEST(Sweeps, ASweepIsTheProductOfItsAxesAndEachChildAnOrdinaryJob) {
   EXPECT_EQ(http_delete(svc.port(), "/v1/sweeps/" + std::to_string(id)).status, 409);
 }
 
-TEST(Sweeps, AnInvalidChildIs422NamingTheAxisAndTheChildAndNothingIsCreated) {
-  LiveService svc(serve_options(1));
+TEST_P(Sweeps, AnInvalidChildIs422NamingTheAxisAndTheChildAndNothingIsCreated) {
+  LiveService svc(serve_options(1), fresh_location());
   {
     const Reply r = http_post(svc.port(), "/v1/sweeps",
                               sweep_body(tiny_scene(1), {{"/protocol/fluid_velocity", {5.0, "fast"}}}).dump());
@@ -157,16 +163,16 @@ TEST(Sweeps, AnInvalidChildIs422NamingTheAxisAndTheChildAndNothingIsCreated) {
   EXPECT_EQ(http_get(svc.port(), "/v1/sweeps").doc.at("total"), 0);
 }
 
-TEST(Sweeps, AFullQueueRefusesTheWholeSweep) {
-  LiveService svc(serve_options(0, 3));  // no workers: everything stays queued
+TEST_P(Sweeps, AFullQueueRefusesTheWholeSweep) {
+  LiveService svc(serve_options(0, 3), fresh_location());  // no workers: everything stays queued
   const Reply r = http_post(svc.port(), "/v1/sweeps", sweep_body(tiny_scene(1), {{"/seed", {1, 2, 3, 4}}}).dump());
   EXPECT_EQ(r.status, 503) << r.body;
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs").doc.at("total"), 0);
   EXPECT_EQ(http_post(svc.port(), "/v1/sweeps", sweep_body(tiny_scene(1), {{"/seed", {1, 2, 3}}}).dump()).status, 201);
 }
 
-TEST(Sweeps, DeleteCancelsEveryChildThatHasNotEnded) {
-  LiveService svc(serve_options(1));
+TEST_P(Sweeps, DeleteCancelsEveryChildThatHasNotEnded) {
+  LiveService svc(serve_options(1), fresh_location());
   const Reply r = http_post(svc.port(), "/v1/sweeps", sweep_body(tiny_scene(300), {{"/seed", {1, 2, 3}}}).dump());
   ASSERT_EQ(r.status, 201) << r.body;
   const std::int64_t id = r.doc.at("id");
@@ -180,8 +186,8 @@ TEST(Sweeps, DeleteCancelsEveryChildThatHasNotEnded) {
   EXPECT_EQ(http_get(svc.port(), "/v1/sweeps/99/summary").status, 404);
 }
 
-TEST(Sweeps, TheClientFollowsEveryChildAndPrintsTheSummary) {
-  LiveService svc(serve_options(2));
+TEST_P(Sweeps, TheClientFollowsEveryChildAndPrintsTheSummary) {
+  LiveService svc(serve_options(2), fresh_location());
   const std::string file = svc.dir().file("sweep.json");
   write_text(file, sweep_body(tiny_scene(2), {{"/protocol/fluid_velocity", {3.0, 5.0}}}).dump());
   Child client({taplab_binary(), "sweep", file, "--server", "http://127.0.0.1:" + std::to_string(svc.port()),
@@ -212,8 +218,8 @@ TEST(Sweeps, TheClientFollowsEveryChildAndPrintsTheSummary) {
 
 // ---- initial.from
 
-TEST(StoredPack, AJobStartsFromTheStoredPackOfEachRealizationOfAnother) {
-  LiveService svc(serve_options(2));
+TEST_P(StoredPack, AJobStartsFromTheStoredPackOfEachRealizationOfAnother) {
+  LiveService svc(serve_options(2), fresh_location());
   const std::int64_t a = submit(svc.port(), tiny_scene(2, 2));
   ASSERT_EQ(wait_ended(svc.port(), a, 120), "done");
   json b_scene = tiny_scene(1, 2, /*seed=*/9);
@@ -223,7 +229,8 @@ TEST(StoredPack, AJobStartsFromTheStoredPackOfEachRealizationOfAnother) {
   EXPECT_EQ(b.doc["scene"]["initial"]["from"], json({{"job", a}, {"tap", 2}}));
   const std::int64_t b_id = b.doc.at("id");
   ASSERT_EQ(wait_ended(svc.port(), b_id, 120), "done");
-  store::SqliteStore st(svc.db());
+  const auto opened = store::open_store(svc.db());
+  store::Store& st = *opened;
   for (int r = 0; r < 2; ++r) {
     // Tap 0 is the stored pack, bit for bit, on the stored floor.
     EXPECT_EQ(*st.positions(b_id, r, 0), *st.positions(a, r, 2)) << "realization " << r;
@@ -241,8 +248,8 @@ TEST(StoredPack, AJobStartsFromTheStoredPackOfEachRealizationOfAnother) {
     for (int r = 0; r < 2; ++r) EXPECT_EQ(*st.positions(child, r, 0), *st.positions(a, r, 0));
 }
 
-TEST(StoredPack, WhatTheStoredJobCannotGiveIs422NamingTheField) {
-  LiveService svc(serve_options(1));
+TEST_P(StoredPack, WhatTheStoredJobCannotGiveIs422NamingTheField) {
+  LiveService svc(serve_options(1), fresh_location());
   const std::int64_t a = submit(svc.port(), tiny_scene(1, 2));
   ASSERT_EQ(wait_ended(svc.port(), a, 120), "done");
   auto from = [&](json scene, json initial) {

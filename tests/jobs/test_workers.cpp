@@ -1,6 +1,6 @@
 // The worker pool behind the service: concurrent clients, cancellation of queued and running
 // jobs, results that do not depend on which worker ran a realization, and faults retried from
-// the checkpoint a bounded number of times.
+// the checkpoint a bounded number of times; on every backend (tests/http/helpers.hpp).
 #include <atomic>
 #include <functional>
 #include <mutex>
@@ -12,8 +12,11 @@
 namespace taplab::server::test {
 namespace {
 
-TEST(Workers, ConcurrentClientsSubmitAndReadWhileTwoWorkersRun) {
-  LiveService svc(serve_options(2));
+class Workers : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(Workers);
+
+TEST_P(Workers, ConcurrentClientsSubmitAndReadWhileTwoWorkersRun) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   constexpr int kClients = 4, kJobsPerClient = 2, kTaps = 2;
   std::mutex mu;
@@ -70,15 +73,16 @@ TEST(Workers, ConcurrentClientsSubmitAndReadWhileTwoWorkersRun) {
   }
   // Both workers took part.
   std::set<std::string> workers;
-  store::SqliteStore st(svc.db());
+  const auto opened = store::open_store(svc.db());
+  store::Store& st = *opened;
   for (const auto id : jobs)
     for (const auto& t : st.tasks(id))
       if (t.worker) workers.insert(*t.worker);
   EXPECT_EQ(workers.size(), 2u);
 }
 
-TEST(Workers, CancellingAQueuedJobEndsItBeforeItStarts) {
-  LiveService svc(serve_options(1));
+TEST_P(Workers, CancellingAQueuedJobEndsItBeforeItStarts) {
+  LiveService svc(serve_options(1), fresh_location());
   const int port = svc.port();
   const std::int64_t busy = submit(port, tiny_scene(300));
   ASSERT_EQ(wait_job(port, busy, [](const json& j) { return j["status"] == "running"; }, 30),
@@ -108,7 +112,8 @@ TEST(Workers, CancellingAQueuedJobEndsItBeforeItStarts) {
   const std::int64_t after = submit(port, tiny_scene(1));
   EXPECT_EQ(wait_ended(port, after, 60), "done");  // the worker is idle again and takes new work
   svc.shutdown();
-  store::SqliteStore st(svc.db());
+  const auto opened = store::open_store(svc.db());
+  store::Store& st = *opened;
   EXPECT_TRUE(st.taps(queued).empty());
   EXPECT_FALSE(st.floor(queued, 0));
   for (const auto& t : st.tasks(queued)) {
@@ -119,8 +124,8 @@ TEST(Workers, CancellingAQueuedJobEndsItBeforeItStarts) {
   EXPECT_EQ(st.job(queued)->status, "cancelled");
 }
 
-TEST(Workers, CancellingARunningJobStopsItWithinOneTap) {
-  LiveService svc(serve_options(2));
+TEST_P(Workers, CancellingARunningJobStopsItWithinOneTap) {
+  LiveService svc(serve_options(2), fresh_location());
   const int port = svc.port();
   const int reals = 2;
   const std::int64_t id = submit(port, tiny_scene(300, reals, 41));
@@ -153,17 +158,17 @@ TEST(Workers, CancellingARunningJobStopsItWithinOneTap) {
   // Once the workers are gone, nothing more was written for it.
   svc.shutdown();
   for (int r = 0; r < reals; ++r) EXPECT_EQ(taps_recorded(svc.db(), id, r), after[r]);
-  store::SqliteStore st(svc.db());
+  const auto opened = store::open_store(svc.db());
+  store::Store& st = *opened;
   EXPECT_FALSE(st.checkpoint(id, 0));  // an ended job keeps no checkpoint
 }
 
 // A stop during the preparation: the preparation finishes and is recorded (tap 0 is always
 // checkpointed), then the worker returns its task at once instead of running tap 1 first.
-TEST(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
+TEST_P(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
   json scene = tiny_scene(5);
   scene["grains"]["count"] = 80;  // a preparation of about a second and a half
-  TempDir dir;
-  const std::string db = dir.file("taplab.db");
+  const std::string db = fresh_location();
   std::int64_t id = 0;
   {
     LiveService svc(serve_options(1), db);
@@ -171,14 +176,14 @@ TEST(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
     // Stop as soon as the worker has claimed the task, far inside the preparation.
     ASSERT_TRUE(wait_until(
         [&] {
-          store::SqliteStore st(db);
-          const auto tasks = st.tasks(id);
+          const auto tasks = store::open_store(db)->tasks(id);
           return !tasks.empty() && tasks[0].status == "running" && tasks[0].worker;
         },
         30, std::chrono::milliseconds(2)));
     EXPECT_EQ(taps_recorded(db, id, 0), 0);
     svc.shutdown();
-    store::SqliteStore st(db);
+    const auto opened = store::open_store(db);
+    store::Store& st = *opened;
     const auto recs = st.taps(id);
     ASSERT_EQ(recs.size(), 1u) << "only the prepared pack should be recorded";
     EXPECT_EQ(recs[0].tap, 0);
@@ -190,7 +195,7 @@ TEST(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
     ASSERT_TRUE(tasks[0].lease_until);
     EXPECT_EQ(*tasks[0].lease_until, 0.0);  // released: claimable at once
   }
-  // A new service on the same file takes it up from tap 0's checkpoint and finishes it.
+  // A new service on the same store takes it up from tap 0's checkpoint and finishes it.
   LiveService again(serve_options(1), db);
   EXPECT_EQ(wait_ended(again.port(), id, 60), "done");
   EXPECT_EQ(taps_recorded(db, id, 0), 6);
@@ -200,9 +205,8 @@ TEST(Workers, StopDuringThePreparationReleasesTheTaskAfterTapZero) {
 // gone or a zombie, and one that had this very pid (a container's daemon has the same pid on every
 // start); a live one keeps its tasks. Leases of an hour make any other way of getting them back
 // too slow for the bounded waits below.
-TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
-  TempDir dir;
-  const std::string db = dir.file("taplab.db");
+TEST_P(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
+  const std::string db = fresh_location();
   char host[256] = "host";
   gethostname(host, sizeof host - 1);
   const std::string prefix = std::string(host) + "/";
@@ -223,7 +227,8 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
   const std::string resolved = api::scene_to_json(scene).dump();
   std::int64_t same_pid = 0, dead = 0, live = 0;
   {
-    store::SqliteStore st(db);
+    const auto opened = store::open_store(db);
+    store::Store& st = *opened;
     for (std::int64_t* id : {&same_pid, &dead, &live})
       *id = st.create_job({tiny_scene(1).dump(), resolved, scene.seed, 1, 1, 40, std::nullopt, std::nullopt});
     ASSERT_EQ(st.claim_task(prefix + std::to_string(getpid()) + "/0", 3600)->job, same_pid);
@@ -238,7 +243,8 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
     EXPECT_EQ(r.doc.value("status", ""), "running");
     EXPECT_EQ(r.doc["progress"]["realizations"][0].value("attempts", 0), 1);
   }
-  store::SqliteStore st(db);
+  const auto opened = store::open_store(db);
+  store::Store& st = *opened;
   EXPECT_EQ(st.tasks(live)[0].worker.value_or(""), prefix + "1/0");
   EXPECT_EQ(static_cast<int>(st.taps(same_pid).size()), 2);
   int status = 0;
@@ -246,10 +252,9 @@ TEST(Workers, StartTakesBackTasksOfDeadDaemonsOnThisHostOnly) {
 }
 
 // stop() before run(): run() must return at once instead of listening for ever.
-TEST(Workers, StopBeforeRunLetsRunReturn) {
-  TempDir dir;
+TEST_P(Workers, StopBeforeRunLetsRunReturn) {
   ServeOptions opt = serve_options(1);
-  opt.db = dir.file("taplab.db");
+  opt.db = fresh_location();
   opt.port = 0;
   auto svc = std::make_unique<Service>(opt);
   ASSERT_GT(svc->start(), 0);
@@ -271,7 +276,7 @@ TEST(Workers, StopBeforeRunLetsRunReturn) {
 
 // The same scene on a 1-worker and on a 2-worker service: every record and every position of
 // every tap, bit for bit.
-TEST(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
+TEST_P(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
   const int taps = 6, reals = 2;
   const json scene = tiny_scene(taps, reals, 7);
   auto run = [&](int workers, const std::string& db) {
@@ -280,12 +285,12 @@ TEST(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
     EXPECT_EQ(wait_ended(svc.port(), id, 120), "done");
     return id;
   };
-  TempDir dir;
-  const std::string db1 = dir.file("one.db"), db2 = dir.file("two.db");
+  const std::string db1 = fresh_location(), db2 = fresh_location();
   const std::int64_t id1 = run(1, db1);
   const std::int64_t id2 = run(2, db2);
 
-  store::SqliteStore a(db1), b(db2);
+  const auto opened_a = store::open_store(db1), opened_b = store::open_store(db2);
+  store::Store &a = *opened_a, &b = *opened_b;
   const auto ta = a.taps(id1), tb = b.taps(id2);
   ASSERT_EQ(ta.size(), static_cast<std::size_t>(reals * (taps + 1)));
   ASSERT_EQ(tb.size(), ta.size());
@@ -318,10 +323,9 @@ TEST(Workers, ResultsDoNotDependOnWhichWorkerRanThem) {
 // retries it from the checkpoint: a fault that passes leaves the same bits as a run without one;
 // a fault that comes back at the same tap fails the task after 5 claims that got no further,
 // with the fault as the reason.
-TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
+TEST_P(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
   const int taps = 6;
   const json scene = tiny_scene(taps, 1, 9);
-  TempDir dir;
   auto run = [&](const std::string& db, std::function<void(std::int64_t, int, int)> fault) {
     ServeOptions opt = serve_options(1, 1000, 64u << 20, /*checkpoint_every=*/1);
     opt.before_tap_for_tests = std::move(fault);
@@ -330,16 +334,19 @@ TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
     const std::string status = wait_ended(svc.port(), id, 120);
     return std::make_pair(id, status);
   };
-  const auto [clean, clean_status] = run(dir.file("clean.db"), nullptr);
+  const std::string clean_db = fresh_location(), passing_db = fresh_location(),
+                    stuck_db = fresh_location(), refused_db = fresh_location(), io_db = fresh_location();
+  const auto [clean, clean_status] = run(clean_db, nullptr);
   ASSERT_EQ(clean_status, "done");
 
   std::atomic<int> thrown{0};
-  const auto [passing, passing_status] = run(dir.file("passing.db"), [&](std::int64_t, int, int tap) {
+  const auto [passing, passing_status] = run(passing_db, [&](std::int64_t, int, int tap) {
     if (tap == 4 && thrown.fetch_add(1) < 2) throw std::runtime_error("injected fault at tap 4");
   });
   EXPECT_EQ(passing_status, "done");
   EXPECT_EQ(thrown.load(), 3);  // twice thrown, then the tap ran
-  store::SqliteStore a(dir.file("clean.db")), b(dir.file("passing.db"));
+  const auto opened_a = store::open_store(clean_db), opened_b = store::open_store(passing_db);
+  store::Store &a = *opened_a, &b = *opened_b;
   const auto ta = a.taps(clean), tb = b.taps(passing);
   ASSERT_EQ(tb.size(), static_cast<std::size_t>(taps + 1));  // every tap once
   ASSERT_EQ(ta.size(), tb.size());
@@ -350,11 +357,12 @@ TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
   }
   EXPECT_EQ(b.tasks(passing).at(0).attempts, 3);
 
-  const auto [stuck, stuck_status] = run(dir.file("stuck.db"), [](std::int64_t, int, int tap) {
+  const auto [stuck, stuck_status] = run(stuck_db, [](std::int64_t, int, int tap) {
     if (tap == 4) throw std::runtime_error("injected fault at tap 4");
   });
   EXPECT_EQ(stuck_status, "failed");
-  store::SqliteStore c(dir.file("stuck.db"));
+  const auto opened_c = store::open_store(stuck_db);
+  store::Store& c = *opened_c;
   const auto job = c.job(stuck);
   ASSERT_TRUE(job && job->error);
   EXPECT_NE(job->error->find("claimed 5 times in a row without getting further than before"),
@@ -364,21 +372,23 @@ TEST(Workers, AFaultyTapIsRetriedFromItsCheckpointABoundedNumberOfTimes) {
 
   // The store refusing a call (code 0: the same results would be refused again) fails the task
   // at once; the backend failing (an SQLite code) is retried like any other fault.
-  const auto [refused, refused_status] = run(dir.file("refused.db"), [](std::int64_t, int, int tap) {
+  const auto [refused, refused_status] = run(refused_db, [](std::int64_t, int, int tap) {
     if (tap == 2) throw store::StoreError("append_tap: phi is not finite");
   });
   EXPECT_EQ(refused_status, "failed");
-  store::SqliteStore d(dir.file("refused.db"));
+  const auto opened_d = store::open_store(refused_db);
+  store::Store& d = *opened_d;
   ASSERT_TRUE(d.job(refused)->error);
   EXPECT_NE(d.job(refused)->error->find("the store refused this realization's results: append_tap: phi is not finite"),
             std::string::npos) << *d.job(refused)->error;
   EXPECT_EQ(d.tasks(refused).at(0).attempts, 1);
   std::atomic<int> busy{0};
-  const auto [io, io_status] = run(dir.file("io.db"), [&](std::int64_t, int, int tap) {
+  const auto [io, io_status] = run(io_db, [&](std::int64_t, int, int tap) {
     if (tap == 2 && busy.fetch_add(1) == 0) throw store::StoreError("disk I/O error", 10 /* SQLITE_IOERR */);
   });
   EXPECT_EQ(io_status, "done");
-  store::SqliteStore e(dir.file("io.db"));
+  const auto opened_e = store::open_store(io_db);
+  store::Store& e = *opened_e;
   EXPECT_EQ(e.tasks(io).at(0).attempts, 2);
   EXPECT_EQ(e.taps(io).size(), static_cast<std::size_t>(taps + 1));
 }
