@@ -312,6 +312,12 @@ void Service::routes() {
       reply(rs, 422, sweep_errors_body(e));
     } catch (const std::invalid_argument& e) {
       error_reply(rs, 400, "bad parameter", e.what());
+    } catch (const store::StoreError& e) {
+      // The backend failing (a full disk, an I/O error, a lost database server) is the store's
+      // condition, not the request's: 503, to be retried. A refusal of the store's own (code 0)
+      // is a request this daemon should not have made.
+      if (e.code() != 0) error_reply(rs, 503, "store unavailable", e.what());
+      else error_reply(rs, 500, "internal error", e.what());
     } catch (const std::exception& e) {
       error_reply(rs, 500, "internal error", e.what());
     } catch (...) {
@@ -415,6 +421,9 @@ int serve_command(const ServeOptions& options) {
   sigaddset(&set, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
   signal(SIGPIPE, SIG_IGN);
+  // A file-size limit (RLIMIT_FSIZE) then fails the store's writes with an I/O error, as a full
+  // disk does, instead of killing the daemon.
+  signal(SIGXFSZ, SIG_IGN);
 
   Service service(options);
   try {

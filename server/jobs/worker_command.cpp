@@ -22,6 +22,7 @@ int worker_command(const WorkerCommandOptions& options) {
   sigaddset(&set, SIGINT);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
   signal(SIGPIPE, SIG_IGN);
+  signal(SIGXFSZ, SIG_IGN);  // a file-size limit fails writes (as a full disk does), not the process
 
   WorkerOptions wo;
   wo.db = options.store;
