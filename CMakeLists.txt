@@ -16,6 +16,13 @@ add_compile_options($<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 add_compile_options(-ffp-contract=off)
 
 option(TAPLAB_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(TAPLAB_FUZZ "Build the libFuzzer targets in fuzz/ (clang; scripts/fuzz.sh)" OFF)
+# Sanitizers for every target (scripts/sanitize.sh): "address,undefined" or "thread"; empty: none.
+set(TAPLAB_SANITIZE "" CACHE STRING "Sanitizers for every target: address,undefined | thread | empty")
+if(TAPLAB_SANITIZE)
+  add_compile_options(-fsanitize=${TAPLAB_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${TAPLAB_SANITIZE})
+endif()
 
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED CONFIG)
@@ -156,4 +163,8 @@ endif()
 option(TAPLAB_BUILD_BENCH "Build the benchmark programs in bench/" ON)
 if(TAPLAB_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+
+if(TAPLAB_FUZZ)
+  add_subdirectory(fuzz)
 endif()

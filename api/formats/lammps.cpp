@@ -140,6 +140,10 @@ void read_dump_frame(const std::vector<Line>& lines, std::size_t k, Packing& p, 
       p.lattice = Box{b[0], b[1], b[2], b[3], b[4], b[5]};
     } else if (item.substr(0, 5) == "ATOMS") {
       if (!count) throw InputError(l.number, "ITEM: ATOMS before ITEM: NUMBER OF ATOMS");
+      // A frame has one ATOMS section: a second one (a frame whose TIMESTEP item is damaged runs
+      // into the next) would append grains whose columns differ from the first's.
+      if (!p.positions.empty())
+        throw InputError(l.number, "a second ITEM: ATOMS in one frame (each frame opens with ITEM: TIMESTEP)");
       const auto names = fields(item.substr(5));
       int cx = -1, cy = -1, cz = -1, cr = -1;
       bool scaled = false, diameter = false;

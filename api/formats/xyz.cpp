@@ -41,9 +41,19 @@ bool plain_row(std::string_view text, int line, Packing& p, bool throw_if_not, b
   Vec3 x;
   double* c[] = {&x.x, &x.y, &x.z};
   for (int k = 0; k < 3; ++k) *c[k] = coordinate(f[o + k], line, static_cast<int>(o + k + 1), names[k]);
+  // The type column is per grain once any row names a species: a row without one has the empty
+  // type (it matches no --frozen-type), whether it comes before the first species or after.
+  static const std::string kMixed = "rows without a species have the empty type (other rows name one)";
+  const bool mixed = species ? p.type.size() < p.positions.size() : !p.type.empty();
+  if (mixed && std::find(p.notes.begin(), p.notes.end(), kMixed) == p.notes.end()) p.notes.push_back(kMixed);
+  if (species) {
+    p.type.resize(p.positions.size());
+    p.type.emplace_back(f[0]);
+  } else if (!p.type.empty()) {
+    p.type.emplace_back();
+  }
   p.positions.push_back(x);
   p.line.push_back(line);
-  if (species) p.type.emplace_back(f[0]);
   return true;
 }
 

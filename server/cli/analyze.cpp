@@ -594,9 +594,11 @@ Matching match_grains(const std::vector<Packing>& frames) {
     std::set<long long> seen;
     for (const auto& ids : rows_of)
       for (const auto& [id, k] : ids) seen.insert(id);
-    for (const auto& [id, k] : rows_of.front())
+    for (const auto& row : rows_of.front()) {
+      const long long id = row.first;  // a structured binding cannot be captured before C++20 in clang 14
       if (std::all_of(rows_of.begin(), rows_of.end(), [&](const auto& ids) { return ids.count(id) > 0; }))
         common.push_back(id);
+    }
     n = common.size();
     partial = seen.size() - n;
     if (n == 0) throw InputError(0, "no id is in every frame: no grain to follow");
