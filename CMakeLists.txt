@@ -149,6 +149,8 @@ add_library(taplab_server
 )
 target_include_directories(taplab_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+# The version `taplab --version`, GET /v1/health and taplab_build_info report.
+target_compile_definitions(taplab_server PUBLIC TAPLAB_VERSION="${PROJECT_VERSION}")
 target_link_libraries(taplab_server PUBLIC taplab_engine taplab_api taplab_store taplab_observables
   PkgConfig::HTTPLIB)
 

@@ -15,7 +15,7 @@
 namespace {
 
 const char* kUsage =
-    "usage:\n"
+    "usage: (taplab --version prints the version; taplab COMMAND --help one command's usage)\n"
     "  taplab run SCENE.json [--db FILE] [--dump FINAL.xyz] [--threads N]\n"
     "      run a tap-protocol job in this process; one progress line per tap on stderr,\n"
     "      a JSON summary on stdout; --threads N (default 1): up to N realizations side by\n"
@@ -58,14 +58,42 @@ const char* kUsage =
     "  taplab token add USER [--admin] --file tokens.json\n"
     "      prints a new token once and appends its SHA-256 to the file\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
+    "      queues a job; --follow shows its progress tap by tap, then Phi(n)\n"
     "  taplab sweep SWEEP.json [--server URL] [--follow]\n"
     "      a sweep {\"scene\": {...}, \"axes\": {\"/protocol/fluid_velocity\": [...], ...}}: one\n"
     "      job per point of the axes' product; --follow prints a line per child as it moves,\n"
     "      then the fits and the power laws across V\n"
     "  taplab status [ID] [--server URL]\n"
+    "      every job (the latest 100), or one job in full\n"
     "  taplab cancel ID [--server URL]\n"
-    "      the service's client (default server $TAPLAB_SERVER, else " "http://127.0.0.1:8080" ";\n"
-    "      the token, if the daemon wants one, from $TAPLAB_TOKEN)\n";
+    "      asks the daemon to cancel a job (its owner or an admin, under --auth)\n"
+    "  (the client commands -- submit, sweep, status, cancel, health -- talk to --server, else\n"
+    "  $TAPLAB_SERVER, else " "http://127.0.0.1:8080" "; the token, if the daemon wants one, is\n"
+    "  $TAPLAB_TOKEN)\n";
+
+// The usage's block of one command: its lines from "  taplab COMMAND" to the next command.
+int command_help(const std::string& command) {
+  const std::string usage = kUsage, head = "  taplab " + command;
+  std::size_t at = 0;
+  std::string out;
+  while ((at = usage.find(head, at)) != std::string::npos) {
+    const std::size_t after = at + head.size();
+    if (after < usage.size() && usage[after] != ' ' && usage[after] != '\n') {
+      at = after;  // "taplab run" is not "taplab runner"
+      continue;
+    }
+    std::size_t end = usage.find("\n  taplab ", after);
+    end = end == std::string::npos ? usage.size() : end + 1;
+    out += usage.substr(at, end - at);
+    at = end;
+  }
+  if (out.empty()) {
+    std::cerr << "taplab: no command " << command << "\n" << kUsage;
+    return 2;
+  }
+  std::cout << "usage:\n" << out;
+  return 0;
+}
 
 int usage_error(const std::string& why) {
   std::cerr << "taplab: " << why << "\n" << kUsage;
@@ -243,9 +271,17 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
+    if (args.size() > 1) return command_help(args[1]);
     std::cout << kUsage;
     return 0;
   }
+  if (args[0] == "--version" || args[0] == "version") {
+    std::cout << "taplab " << TAPLAB_VERSION << '\n';
+    return 0;
+  }
+  // `taplab COMMAND --help` (or -h), wherever the flag is among the command's arguments.
+  for (std::size_t k = 1; k < args.size(); ++k)
+    if (args[k] == "--help" || args[k] == "-h") return command_help(args[0]);
   try {
     return dispatch(args[0], {args.begin() + 1, args.end()});
   } catch (const std::invalid_argument& e) {

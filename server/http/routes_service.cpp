@@ -27,6 +27,8 @@ void Service::index_page(const httplib::Request&, httplib::Response& rs) {
 void Service::health(const httplib::Request&, httplib::Response& rs) {
   const auto counts = reader(opt_.db).counts();
   reply(rs, 200, {{"status", stopping_ ? "stopping" : "ok"},
+                  {"version", TAPLAB_VERSION},
+                  {"store", store::is_postgres_location(opt_.db) ? "postgresql" : "sqlite"},
                   {"workers", opt_.workers},
                   {"threads_per_worker", opt_.threads_per_worker},
                   {"cores", cores_},
@@ -38,6 +40,9 @@ void Service::health(const httplib::Request&, httplib::Response& rs) {
 void Service::metrics_text(const httplib::Request&, httplib::Response& rs) {
   const auto counts = reader(opt_.db).counts();
   std::string text = metrics_.render();
+  text += "# HELP taplab_build_info The daemon's version (the value is always 1).\n"
+          "# TYPE taplab_build_info gauge\n"
+          "taplab_build_info{version=\"" TAPLAB_VERSION "\"} 1\n";
   text += "# HELP taplab_queue_depth Tasks (realizations) waiting for a worker.\n"
           "# TYPE taplab_queue_depth gauge\n"
           "taplab_queue_depth " + std::to_string(counts.queued_tasks) + "\n"
