@@ -402,6 +402,7 @@ paths:
   /v1/health:
     get:
       summary: Liveness and queue summary
+      description: Answers 503 (store unavailable) when the store cannot be read, e.g. a PostgreSQL server that is down, so a health check sees it.
       responses:
         "200":
           description: OK
@@ -411,7 +412,9 @@ paths:
                 type: object
                 properties:
                   status: {type: string, enum: [ok, stopping]}
-                  workers: {type: integer}
+                  version: {type: string, description: "the daemon's version, as `taplab --version` prints it"}
+                  store: {type: string, enum: [sqlite, postgresql]}
+                  workers: {type: integer, description: "this daemon's own workers (0: taplab worker processes run the tasks)"}
                   threads_per_worker: {type: integer}
                   cores: {type: integer, description: CPUs the daemon may run on (its affinity mask)}
                   queued_tasks: {type: integer}
