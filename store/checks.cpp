@@ -101,4 +101,38 @@ void require_worker(std::string_view worker, std::string_view doing) {
   if (worker.empty()) throw StoreError(std::string(doing) + ": worker must not be empty");
 }
 
+void require_tap(const engine::TapRecord& rec, std::span<const engine::Vec3> positions,
+                 std::span<const ObservableInput> observables, std::string_view doing) {
+  require_finite(rec, doing);
+  require_finite(positions, doing, "positions");
+  if (rec.realization < 0 || rec.tap < 0)
+    throw StoreError(std::string(doing) + ": realization and tap must be >= 0");
+  for (const ObservableInput& o : observables) {
+    require_observable_key(rec.realization, rec.tap, o.name, doing);
+    require_no_infinity(o.per_grain, doing, o.name);
+  }
+}
+
+void require_sweep(const NewSweep& sweep) {
+  if (sweep.jobs.empty()) throw StoreError("create_sweep: a sweep needs at least one job");
+  if (sweep.jobs.size() != sweep.points.size())
+    throw StoreError("create_sweep: " + std::to_string(sweep.jobs.size()) + " jobs but " +
+                     std::to_string(sweep.points.size()) + " points");
+}
+
+std::string failed_job_error(int realization, const std::optional<std::string>& reason) {
+  return "realization " + std::to_string(realization) + ": " + reason.value_or("failed, no reason given");
+}
+
+std::string cancelled_by_failure(int realization) {
+  return "cancelled: realization " + std::to_string(realization) + " failed";
+}
+
+std::optional<std::pair<std::string, std::optional<std::string>>> end_of_tasks(
+    std::int64_t total, std::int64_t unfinished, std::int64_t done) {
+  if (total == 0 || unfinished > 0) return std::nullopt;
+  if (done == total) return std::pair<std::string, std::optional<std::string>>{"done", std::nullopt};
+  return std::pair<std::string, std::optional<std::string>>{"cancelled", "cancelled on request"};
+}
+
 }  // namespace taplab::store::detail

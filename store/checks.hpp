@@ -3,6 +3,8 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
+#include <utility>
 #include <span>
 #include <string>
 #include <string_view>
@@ -37,6 +39,22 @@ void require_no_infinity(std::span<const double> values, std::string_view doing,
 void require_observable_key(int realization, int tap, std::string_view name,
                             std::string_view doing);
 void require_lease(double lease_seconds, std::string_view doing);
+// What append_tap and append_task_tap check before they write (before their transaction, so a
+// rejected call holds no lock): a finite record and positions, a realization and tap >= 0, and
+// each observable's key and per-grain values.
+void require_tap(const engine::TapRecord& rec, std::span<const engine::Vec3> positions,
+                 std::span<const ObservableInput> observables, std::string_view doing);
+// What create_sweep_if_room checks: at least one child, one point per child.
+void require_sweep(const NewSweep& sweep);
+
+// How a job ends once its tasks say so (derive_job, in every backend). A failed task: the job's
+// error and the error its other unfinished tasks are cancelled with.
+std::string failed_job_error(int realization, const std::optional<std::string>& reason);
+std::string cancelled_by_failure(int realization);
+// No task failed: the job's end (status, error) once every task has ended; nullopt while one is
+// queued or running, or for a job without tasks.
+std::optional<std::pair<std::string, std::optional<std::string>>> end_of_tasks(
+    std::int64_t total, std::int64_t unfinished, std::int64_t done);
 void require_worker(std::string_view worker, std::string_view doing);
 
 }  // namespace taplab::store::detail

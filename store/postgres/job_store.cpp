@@ -85,10 +85,7 @@ std::optional<std::int64_t> PgStore::create_job_if_room(const NewJob& job, std::
 
 std::optional<std::int64_t> PgStore::create_sweep_if_room(const NewSweep& sweep,
                                                           std::int64_t max_queued) {
-  if (sweep.jobs.empty()) throw StoreError("create_sweep: a sweep needs at least one job");
-  if (sweep.jobs.size() != sweep.points.size())
-    throw StoreError("create_sweep: " + std::to_string(sweep.jobs.size()) + " jobs but " +
-                     std::to_string(sweep.points.size()) + " points");
+  detail::require_sweep(sweep);
   return write("create_sweep", [&](Tx& tx) -> std::optional<std::int64_t> {
     tx.exec_params("SELECT pg_advisory_xact_lock($1)", kQueueRoomLock);
     if (count_queued(tx) + static_cast<std::int64_t>(sweep.jobs.size()) > max_queued)
@@ -199,14 +196,7 @@ void PgStore::add_cost(std::int64_t job, std::int64_t steps, std::int64_t partic
 void PgStore::append_tap(std::int64_t job, const engine::TapRecord& rec,
                          std::span<const engine::Vec3> positions,
                          std::span<const ObservableInput> observables) {
-  require_finite(rec, "append_tap");
-  require_finite(positions, "append_tap", "positions");
-  if (rec.realization < 0 || rec.tap < 0)
-    throw StoreError("append_tap: realization and tap must be >= 0");
-  for (const ObservableInput& o : observables) {
-    require_observable_key(rec.realization, rec.tap, o.name, "append_tap");
-    require_no_infinity(o.per_grain, "append_tap", o.name);
-  }
+  detail::require_tap(rec, positions, observables, "append_tap");
   const std::vector<std::byte> data = encode_points(positions);
   write("append_tap", [&](Tx& tx) {
     insert_tap_rows(tx, job, rec, data, "append_tap");

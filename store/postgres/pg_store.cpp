@@ -3,6 +3,7 @@
 // both append paths write. The two interfaces' methods are in job_store.cpp and task_queue.cpp.
 #include "store/postgres/pg_store.hpp"
 
+#include <tuple>
 #include <utility>
 
 #include "store/checks.hpp"
@@ -139,18 +140,16 @@ std::string PgStore::derive_job(Tx& tx, std::int64_t job, double now) {
         "SELECT realization, error FROM tasks WHERE job_id = $1 AND status = 'failed' "
         "ORDER BY realization LIMIT 1",
         job);
-    const std::string r = "realization " + std::to_string(i32(f[0], "realization"));
-    const std::optional<std::string> reason = opt_str(f[1]);
+    const int realization = i32(f[0], "realization");
     // The other unfinished tasks stop: their workers' next write throws LeaseLost.
     tx.exec_params(
         "UPDATE tasks SET status = 'cancelled', finished_at = $2::float8, error = $3, "
         "lease_until = NULL WHERE job_id = $1 AND status IN ('queued', 'running')",
-        job, f8(now), "cancelled: " + r + " failed");
+        job, f8(now), detail::cancelled_by_failure(realization));
     end = "failed";
-    error = r + ": " + reason.value_or("failed, no reason given");
-  } else if (total > 0 && unfinished == 0) {
-    end = done == total ? "done" : "cancelled";
-    if (end == "cancelled") error = "cancelled on request";
+    error = detail::failed_job_error(realization, opt_str(f[1]));
+  } else if (auto ended = detail::end_of_tasks(total, unfinished, done)) {
+    std::tie(end, error) = *ended;
   } else {
     return status;
   }

@@ -195,15 +195,7 @@ void SqliteStore::add_cost(std::int64_t job, std::int64_t steps, std::int64_t pa
 void SqliteStore::append_tap(std::int64_t job, const engine::TapRecord& rec,
                        std::span<const engine::Vec3> positions,
                        std::span<const ObservableInput> observables) {
-  // Everything is checked before the transaction starts: a rejected call holds no lock.
-  require_finite(rec, "append_tap");
-  require_finite(positions, "append_tap", "positions");
-  if (rec.realization < 0 || rec.tap < 0)
-    throw StoreError("append_tap: realization and tap must be >= 0");
-  for (const ObservableInput& o : observables) {
-    require_observable_key(rec.realization, rec.tap, o.name, "append_tap");
-    require_no_infinity(o.per_grain, "append_tap", o.name);
-  }
+  detail::require_tap(rec, positions, observables, "append_tap");
   const std::vector<std::byte> data = encode_points(positions);
 
   Transaction tx(db_);

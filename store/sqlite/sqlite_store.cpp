@@ -6,6 +6,7 @@
 
 #include <sqlite3.h>
 
+#include <tuple>
 #include <utility>
 
 #include "store/checks.hpp"
@@ -146,18 +147,16 @@ std::string SqliteStore::derive_job(std::int64_t job, double now) {
       realization = to_int(q_->select_first_failure.column_int64(0), "realization");
       reason = q_->select_first_failure.column_optional_text(1);
     }
-    const std::string r = "realization " + std::to_string(realization);
     // The other unfinished tasks stop: their workers' next write throws LeaseLost.
     q_->end_job_tasks.bind(1, job)
         .bind(2, std::string_view("cancelled"))
         .bind(3, now)
-        .bind(4, "cancelled: " + r + " failed")
+        .bind(4, detail::cancelled_by_failure(realization))
         .run();
     end = "failed";
-    error = r + ": " + reason.value_or("failed, no reason given");
-  } else if (total > 0 && unfinished == 0) {
-    end = done == total ? "done" : "cancelled";
-    if (end == "cancelled") error = "cancelled on request";
+    error = detail::failed_job_error(realization, reason);
+  } else if (auto ended = detail::end_of_tasks(total, unfinished, done)) {
+    std::tie(end, error) = *ended;
   } else {
     return status;
   }

@@ -7,10 +7,7 @@ namespace taplab::store {
 
 std::optional<std::int64_t> SqliteStore::create_sweep_if_room(const NewSweep& sweep,
                                                               std::int64_t max_queued) {
-  if (sweep.jobs.empty()) throw StoreError("create_sweep: a sweep needs at least one job");
-  if (sweep.jobs.size() != sweep.points.size())
-    throw StoreError("create_sweep: " + std::to_string(sweep.jobs.size()) + " jobs but " +
-                     std::to_string(sweep.points.size()) + " points");
+  detail::require_sweep(sweep);
   Transaction tx(db_);
   if (count_jobs(std::string_view("queued")) + static_cast<std::int64_t>(sweep.jobs.size()) > max_queued)
     return std::nullopt;

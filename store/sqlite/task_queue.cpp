@@ -194,14 +194,7 @@ void SqliteStore::append_task_tap(std::int64_t job, const engine::TapRecord& rec
   constexpr std::string_view kDoing = "append_task_tap";
   require_worker(worker, kDoing);
   require_lease(lease_seconds, kDoing);
-  require_finite(rec, kDoing);
-  require_finite(positions, kDoing, "positions");
-  if (rec.realization < 0 || rec.tap < 0)
-    throw StoreError("append_task_tap: realization and tap must be >= 0");
-  for (const ObservableInput& o : observables) {
-    require_observable_key(rec.realization, rec.tap, o.name, kDoing);
-    require_no_infinity(o.per_grain, kDoing, o.name);
-  }
+  detail::require_tap(rec, positions, observables, kDoing);
   const std::vector<std::byte> data = encode_points(positions);
 
   Transaction tx(db_);
