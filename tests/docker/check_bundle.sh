@@ -95,6 +95,11 @@ echo "check_bundle: $bundled libraries from the bundle; from glibc only: ${syste
 
 # 4. A root with nothing but the bundle and glibc.
 chroot_bin="$(command -v chroot || true)"
+if grep -q 'libasan\|libtsan' <<<"$listing"; then
+  # A sanitized build (scripts/sanitize.sh): its runtime needs /proc, which the chroot has not.
+  echo "check_bundle: a sanitized build: the chroot run is skipped (steps 2 and 3 passed)"
+  exit 0
+fi
 if [ "$(id -u)" -ne 0 ] || [ -z "$chroot_bin" ]; then
   echo "check_bundle: not root: the chroot run is skipped (steps 2 and 3 passed)"
   exit 0
