@@ -76,3 +76,26 @@ add_executable(taplab_preparation bench_preparation.cpp)
 target_compile_features(taplab_preparation PRIVATE cxx_std_20)
 target_compile_options(taplab_preparation PRIVATE -Wall -Wextra)
 target_link_libraries(taplab_preparation PRIVATE taplab_engine)
+
+# taplab_bench_queue: the task queue's cost per claimed task on any store (SQLite file or
+# PostgreSQL URL), without the engine (bench/run_shared_queue.sh).
+add_executable(taplab_bench_queue bench_queue.cpp)
+target_compile_features(taplab_bench_queue PRIVATE cxx_std_20)
+target_compile_options(taplab_bench_queue PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_bench_queue PRIVATE taplab_store)
+target_include_directories(taplab_bench_queue PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/..)
+
+# taplab_bench_events: how late the live progress reports a tap another process's worker wrote
+# (bench/run_shared_queue.sh).
+if(NOT TARGET PkgConfig::HTTPLIB)  # imported in the top-level directory's scope only
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+endif()
+if(NOT TARGET nlohmann_json::nlohmann_json)
+  find_package(nlohmann_json 3.11 REQUIRED CONFIG)
+endif()
+add_executable(taplab_bench_events bench_events.cpp)
+target_compile_features(taplab_bench_events PRIVATE cxx_std_20)
+target_compile_options(taplab_bench_events PRIVATE -Wall -Wextra)
+target_link_libraries(taplab_bench_events PRIVATE taplab_store PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+target_include_directories(taplab_bench_events PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/..)
