@@ -113,6 +113,19 @@ void require_tap(const engine::TapRecord& rec, std::span<const engine::Vec3> pos
   }
 }
 
+void throw_not_held(std::int64_t job, int realization, std::string_view worker,
+                    std::string_view doing, const std::optional<TaskHolder>& task) {
+  std::string what = std::string(doing) + ": ";
+  if (!task) throw StoreError(what + "no task for " + task_name(job, realization));
+  what += task_name(job, realization);
+  if (task->status != "running")
+    throw LeaseLost(what + " is '" + task->status + "': worker '" + std::string(worker) +
+                    "' no longer holds it");
+  throw LeaseLost(what + " is held by " +
+                  (task->worker ? "worker '" + *task->worker + "'" : std::string("a single-process run")) +
+                  ", not by '" + std::string(worker) + "' (its lease was lost)");
+}
+
 void require_sweep(const NewSweep& sweep) {
   if (sweep.jobs.empty()) throw StoreError("create_sweep: a sweep needs at least one job");
   if (sweep.jobs.size() != sweep.points.size())

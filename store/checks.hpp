@@ -44,6 +44,15 @@ void require_lease(double lease_seconds, std::string_view doing);
 // each observable's key and per-grain values.
 void require_tap(const engine::TapRecord& rec, std::span<const engine::Vec3> positions,
                  std::span<const ObservableInput> observables, std::string_view doing);
+// Why a worker's write to a task found no task it holds (renew_lease, append_task_tap, ...): the
+// task's status and holder as the backend read them (nullopt: no such task). StoreError for no
+// task, LeaseLost otherwise.
+struct TaskHolder {
+  std::string status;
+  std::optional<std::string> worker;
+};
+[[noreturn]] void throw_not_held(std::int64_t job, int realization, std::string_view worker,
+                                 std::string_view doing, const std::optional<TaskHolder>& task);
 // What create_sweep_if_room checks: at least one child, one point per child.
 void require_sweep(const NewSweep& sweep);
 

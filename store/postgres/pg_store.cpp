@@ -83,19 +83,11 @@ void PgStore::throw_job_not_updated(Tx& tx, std::int64_t job, std::string_view d
 
 void PgStore::throw_not_held(Tx& tx, std::int64_t job, int realization, std::string_view worker,
                              std::string_view doing) const {
-  std::string what = std::string(doing) + ": ";
   const pqxx::result r = tx.exec_params(
       "SELECT status, worker FROM tasks WHERE job_id = $1 AND realization = $2", job, realization);
-  if (r.empty()) throw StoreError(what + "no task for " + task_name(job, realization));
-  const std::string status = str(r[0][0]);
-  const std::optional<std::string> holder = opt_str(r[0][1]);
-  what += task_name(job, realization);
-  if (status != "running")
-    throw LeaseLost(what + " is '" + status + "': worker '" + std::string(worker) +
-                    "' no longer holds it");
-  throw LeaseLost(what + " is held by " +
-                  (holder ? "worker '" + *holder + "'" : std::string("a single-process run")) +
-                  ", not by '" + std::string(worker) + "' (its lease was lost)");
+  std::optional<detail::TaskHolder> task;
+  if (!r.empty()) task = detail::TaskHolder{str(r[0][0]), opt_str(r[0][1])};
+  detail::throw_not_held(job, realization, worker, doing, task);
 }
 
 // Ends a queued or running job (false if it is neither): the job row, its unfinished tasks (same

@@ -78,24 +78,15 @@ void SqliteStore::require_job_for_update(std::int64_t job, std::string_view doin
 // Called when an UPDATE of a task guarded by its holder changed nothing: says why.
 void SqliteStore::throw_not_held(std::int64_t job, int realization, std::string_view worker,
                            std::string_view doing) {
-  std::string what = std::string(doing) + ": ";
-  std::string status;
-  std::optional<std::string> holder;
+  std::optional<detail::TaskHolder> task;
   {
     StatementReset reset(q_->select_task_holder);
     q_->select_task_holder.bind(1, job).bind(2, realization);
-    if (!q_->select_task_holder.step())
-      throw StoreError(what + "no task for " + task_name(job, realization));
-    status = q_->select_task_holder.column_text(0);
-    holder = q_->select_task_holder.column_optional_text(1);
+    if (q_->select_task_holder.step())
+      task = detail::TaskHolder{q_->select_task_holder.column_text(0),
+                                q_->select_task_holder.column_optional_text(1)};
   }
-  what += task_name(job, realization);
-  if (status != "running")
-    throw LeaseLost(what + " is '" + status + "': worker '" + std::string(worker) +
-                    "' no longer holds it");
-  throw LeaseLost(what + " is held by " +
-                  (holder ? "worker '" + *holder + "'" : std::string("a single-process run")) +
-                  ", not by '" + std::string(worker) + "' (its lease was lost)");
+  detail::throw_not_held(job, realization, worker, doing, task);
 }
 
 // Ends a queued or running job (false if it is neither): the job row, its unfinished tasks
