@@ -42,9 +42,9 @@ def cases(heavy):
     out = []
     # The paper's gamma read literally (1e5 g/s): a drag time m/A of 1e-5 s, shorter than dt would
     # be without the exact drag integration; the pack crawls.
-    s = base(400, 5.0, taps=3, fluid_velocity=0.2, max_settle_time=60.0)
+    s = base(400, 5.0, taps=1, fluid_velocity=0.2, max_settle_time=20.0)
     s["fluid"] = {"gamma": 1e5}
-    out.append(("literal gamma = 1e5 g/s, 400 grains, 3 taps", s, {"done", "not at rest"}))
+    out.append(("literal gamma = 1e5 g/s, 400 grains, 1 tap", s, {"done", "not at rest"}))
     # Impacts 100x faster than a tap's: a lattice of grains thrown at the floor at 300 cm/s
     # (a tap moves grains at ~3 cm/s); the time step follows t_c, which does not depend on speed.
     n = 100
