@@ -34,6 +34,9 @@ std::string f8(double v) {
 std::optional<std::string> text(std::optional<std::int64_t> v) {
   return v ? std::optional<std::string>(std::to_string(*v)) : std::nullopt;
 }
+std::optional<std::string> text(std::optional<int> v) {
+  return v ? std::optional<std::string>(std::to_string(*v)) : std::nullopt;
+}
 std::optional<std::string> text(std::optional<double> v) {
   return v ? std::optional<std::string>(f8(*v)) : std::nullopt;
 }

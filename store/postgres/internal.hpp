@@ -33,6 +33,7 @@ std::string redacted(const std::string& url);
 std::string f8(double v);
 // Text of an optional value; null stays null. Pass on with opt() while the string lives.
 std::optional<std::string> text(std::optional<std::int64_t> v);
+std::optional<std::string> text(std::optional<int> v);
 std::optional<std::string> text(std::optional<double> v);
 std::optional<std::string> text(std::optional<std::string_view> v);
 inline const char* opt(const std::optional<std::string>& s) { return s ? s->c_str() : nullptr; }

@@ -240,8 +240,8 @@ std::vector<ObservableRow> PgStore::observables(std::int64_t job, std::optional<
                                                 std::optional<std::string> name,
                                                 std::optional<int> tap) const {
   return read("observables", [&](Tx& tx) {
-    const auto r_text = text(realization ? std::optional<std::int64_t>(*realization) : std::nullopt);
-    const auto t_text = text(tap ? std::optional<std::int64_t>(*tap) : std::nullopt);
+    const auto r_text = text(realization);
+    const auto t_text = text(tap);
     std::vector<ObservableRow> rows;
     for (const auto& r : tx.exec_params(
              std::string("SELECT realization, tap, name, data FROM observables WHERE job_id = $1 "
@@ -326,7 +326,7 @@ std::vector<engine::TapRecord> PgStore::taps(std::int64_t job, std::optional<int
              "SELECT " + std::string(kTapColumns) +
                  " FROM taps WHERE job_id = $1 AND ($2::integer IS NULL OR realization = "
                  "$2::integer) AND tap BETWEEN $3::bigint AND $4::bigint ORDER BY realization, tap",
-             job, opt(text(realization ? std::optional<std::int64_t>(*realization) : std::nullopt)),
+             job, opt(text(realization)),
              from, to))
       records.push_back(postgres::read_tap(r));
     return records;
@@ -362,8 +362,8 @@ std::vector<TapCost> PgStore::recent_tap_costs(std::string_view worker_prefix,
   if (threads && *threads < 1) throw StoreError("recent_tap_costs: threads must be >= 1");
   return read("recent_tap_costs", [&](Tx& tx) {
     std::vector<TapCost> out;
-    const auto g = text(grains ? std::optional<std::int64_t>(*grains) : std::nullopt);
-    const auto th = text(threads ? std::optional<std::int64_t>(*threads) : std::nullopt);
+    const auto g = text(grains);
+    const auto th = text(threads);
     for (const auto& q : tx.exec_params(
              "SELECT t.job_id, j.grains, t.realization, t.tap, t.pulse_steps, t.settle_steps, "
              "t.settle_time, t.wall_seconds, t.threads FROM taps t "
