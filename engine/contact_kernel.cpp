@@ -11,6 +11,7 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 
@@ -92,6 +93,27 @@ template <bool kFriction, bool kFrozen, bool kAllLanes>
   return mask;
 }
 
+// Bytes 0/1 for the eight bits of an index: one 8-byte store writes eight pairs' touch flags.
+constexpr struct EightFlags {
+  std::uint64_t bytes[256] = {};
+  constexpr EightFlags() {
+    for (int m = 0; m < 256; ++m)
+      for (int b = 0; b < 8; ++b)
+        if (m >> b & 1) bytes[m] |= std::uint64_t{1} << (8 * b);
+  }
+} kEight;
+
+// The touch flags of the block's n pairs from its mask (bit l: lane l touches).
+[[gnu::always_inline]] inline void store_touch(std::uint64_t touch, int n, std::uint8_t* out) {
+  int l = 0;
+  if constexpr (std::endian::native == std::endian::little)
+    for (; l + 8 <= n; l += 8) {
+      const std::uint64_t bytes = kEight.bytes[touch >> l & 255];
+      std::memcpy(out + l, &bytes, sizeof bytes);
+    }
+  for (; l < n; ++l) out[l] = static_cast<std::uint8_t>(touch >> l & 1);
+}
+
 // The block's entries l0 .. n - 1 from the packed results (lane l0's pair, if it touches, at
 // packed lane t0): a touching pair gets its results, any other +0.0, what the law gives a pair
 // apart.
@@ -123,10 +145,11 @@ template <bool kFriction, bool kAdvance>
 // which set runs.
 struct Baseline {
   template <bool kFriction, bool kFrozen>
-  [[gnu::noinline]] static void gather(const GrainArrays& g, const PairArrays& a, int base, int n,
-                                       Lanes& b) {
+  [[gnu::noinline]] static std::uint64_t gather(const GrainArrays& g, const PairArrays& a,
+                                                int base, int n, double d2, Lanes& b) {
     gather_positions(g, a, base, 0, n, b);
     gather_motion<kFriction, kFrozen, true>(g, a, base, nullptr, 0, n, b);
+    return touching(b, 0, n, d2);
   }
   [[gnu::noinline]] static std::uint64_t positions(const GrainArrays& g, const PairArrays& a,
                                                    int base, int n, double d2, Lanes& b) {
@@ -252,9 +275,11 @@ constexpr struct FourLanes {
 
 struct Avx2 {
   template <bool kFriction, bool kFrozen>
-  [[gnu::noinline, gnu::target("avx2")]] static void gather(const GrainArrays& g,
-                                                            const PairArrays& a, int base, int n,
-                                                            Lanes& b) {
+  [[gnu::noinline, gnu::target("avx2")]] static std::uint64_t gather(const GrainArrays& g,
+                                                                     const PairArrays& a,
+                                                                     int base, int n, double d2,
+                                                                     Lanes& b) {
+    std::uint64_t mask = 0;
     int l = 0;
     for (; l + 4 <= n; l += 4) {
       __m256d xij[4], dv[4], dw[4];
@@ -264,6 +289,7 @@ struct Avx2 {
       }
       __m256d dx, dy, dz;
       store_separations(xij, a, base, l, b, dx, dy, dz);
+      mask |= static_cast<std::uint64_t>(touching4(dx, dy, dz, d2)) << l;
       store_transposed(dv[0], dv[1], dv[2], dv[3], b.vx + l, b.vy + l, b.vz + l);
       if constexpr (kFriction)
         store_transposed(dw[0], dw[1], dw[2], dw[3], b.wx + l, b.wy + l, b.wz + l);
@@ -271,6 +297,7 @@ struct Avx2 {
     // The last 1-3 pairs of a partial block, as the scalar gather does them.
     gather_positions(g, a, base, l, n, b);
     gather_motion<kFriction, kFrozen, true>(g, a, base, nullptr, l, n, b);
+    return mask | touching(b, l, n, d2);
   }
 
   [[gnu::noinline, gnu::target("avx2")]] static std::uint64_t positions(const GrainArrays& g,
@@ -453,7 +480,7 @@ template <class Law, Springs kSprings, bool kDampT, bool kFrozen, class Isa>
       touch = Isa::positions(g, a, base, n, d2, b);
       m = std::popcount(touch);
     } else {
-      Isa::template gather<kFriction, kFrozen>(g, a, base, n, b);
+      touch = Isa::template gather<kFriction, kFrozen>(g, a, base, n, d2, b);
     }
     if (!sparse || 8 * m >= kDenseEighths * n) {
       if (sparse) Isa::template motion<kFriction, kFrozen, true>(g, a, base, nullptr, n, b);
@@ -463,6 +490,7 @@ template <class Law, Springs kSprings, bool kDampT, bool kFrozen, class Isa>
                                       a.fy + base, a.fz + base, a.tx + base, a.ty + base,
                                       a.tz + base,
                                       a.overlap ? a.overlap + base : b.overlap_scratch, m));
+      if (a.touch) store_touch(touch, n, a.touch + base);
     } else {
       std::uint64_t rest = touch;
       for (int t = 0; t < m; ++t, rest &= rest - 1) {
@@ -490,6 +518,7 @@ template <class Law, Springs kSprings, bool kDampT, bool kFrozen, class Isa>
                                         c.tz, c.overlap, m));
       }
       Isa::template unpack<kFriction, kAdvance>(touch, n, c, a, base);
+      if (a.touch) store_touch(touch, n, a.touch + base);
     }
     sparse = 8 * m < kDenseEighths * n;
   }

@@ -28,7 +28,9 @@ struct GrainArrays {
 // by (kx[k] period, ky[k] period). In/out: the spring s (friction). Out: f = force on the owner (the
 // force on j is -f), t = torque on the owner (the torque on j is the same vector), overlap =
 // d - |dx| (optional: null writes none); all three 0, and the spring 0, for a pair that does not
-// touch.
+// touch. touch (optional: null writes none): 1 for a pair that touches (r^2 < d^2), 0 for one that
+// does not, whose results are all +0.0, so that a sum over the pairs may skip it and keep its
+// bits.
 struct PairArrays {
   const int* owner = nullptr;
   const int* j = nullptr;
@@ -39,6 +41,7 @@ struct PairArrays {
   double *fx = nullptr, *fy = nullptr, *fz = nullptr;
   double *tx = nullptr, *ty = nullptr, *tz = nullptr;
   double* overlap = nullptr;
+  std::uint8_t* touch = nullptr;
 };
 
 // Evaluates entries [k0, k1) of the list under the contact law at registry index `law`

@@ -127,6 +127,11 @@ class NeighborList {
   bool moved_too_far(std::size_t i, const Vec3& p) const {
     return i >= at_build_.size() || norm2(p - at_build_[i]) > half_skin2_;
   }
+  // The same test for a loop over many grains: the positions at the last build (the first
+  // built_count() grains) and the squared bound.
+  const Vec3* positions_at_build() const { return at_build_.data(); }
+  std::size_t built_count() const { return at_build_.size(); }
+  double half_skin2() const { return half_skin2_; }
 
   PairList mobile;  // mobile-mobile
   PairList frozen;  // mobile-frozen

@@ -659,6 +659,7 @@ void Simulation::pair_pass(PairList& pl, const ContactParams& p, PairForces& out
     a.tx = out.tx.data(); a.ty = out.ty.data(); a.tz = out.tz.data();
   }
   a.fx = out.fx.data(); a.fy = out.fy.data(); a.fz = out.fz.data();
+  a.touch = out.touch.data();
   max_overlap = std::max(max_overlap,
                          contact_pairs(contact_law_index<Law>(), kSprings, kFrozen, p, g, a, k0, k1));
 }
@@ -730,24 +731,40 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) 
   const bool sleeping = kIntegrate && sleep_.speed > 0;
   const double sleep_v2 = sleep_.speed * sleep_.speed, sleep_f2 = sleep_.force * sleep_.force;
   const double wake2 = sleep_.wake * sleep_.wake, r2 = md.radius * md.radius;
+  // The pair results as plain pointers, read once: the sums below then keep them in registers.
+  // A pair that does not touch is skipped: its results are +0.0, and a sum that starts at +0.0 or
+  // at the weight is never -0.0, so adding them would change no bit.
+  struct Results {
+    const double *fx, *fy, *fz, *tx, *ty, *tz;
+    const std::uint8_t* touch;
+    const int* start;
+  };
+  auto results = [&](const PairForces& o, const PairList& pl) {
+    return Results{o.fx.data(), o.fy.data(), o.fz.data(), o.tx.data(), o.ty.data(),
+                   o.tz.data(), o.touch.data(), pl.start.data()};
+  };
+  const Results rm = results(pair_m_, pm), rf = results(pair_f_, pf);
+  const int* in_start = pm.in_start.data();
+  const int* in_k = pm.in_k.data();
   for (int i = g0; i < g1; ++i) {
     Vec3 f = gravity_ ? weight : Vec3{};
     Vec3 t{};
     if (pairs) {
-      const PairForces& om = pair_m_;
-      const PairForces& of = pair_f_;
-      for (int k = pm.start[i]; k < pm.start[i + 1]; ++k) {
-        f += Vec3{om.fx[k], om.fy[k], om.fz[k]};
-        if constexpr (kFriction) t += Vec3{om.tx[k], om.ty[k], om.tz[k]};
+      for (int k = rm.start[i]; k < rm.start[i + 1]; ++k) {
+        if (!rm.touch[k]) continue;
+        f += Vec3{rm.fx[k], rm.fy[k], rm.fz[k]};
+        if constexpr (kFriction) t += Vec3{rm.tx[k], rm.ty[k], rm.tz[k]};
       }
-      for (int k = pf.start[i]; k < pf.start[i + 1]; ++k) {
-        f += Vec3{of.fx[k], of.fy[k], of.fz[k]};
-        if constexpr (kFriction) t += Vec3{of.tx[k], of.ty[k], of.tz[k]};
+      for (int k = rf.start[i]; k < rf.start[i + 1]; ++k) {
+        if (!rf.touch[k]) continue;
+        f += Vec3{rf.fx[k], rf.fy[k], rf.fz[k]};
+        if constexpr (kFriction) t += Vec3{rf.tx[k], rf.ty[k], rf.tz[k]};
       }
-      for (int e = pm.in_start[i]; e < pm.in_start[i + 1]; ++e) {
-        const int k = pm.in_k[e];
-        f -= Vec3{om.fx[k], om.fy[k], om.fz[k]};
-        if constexpr (kFriction) t += Vec3{om.tx[k], om.ty[k], om.tz[k]};
+      for (int e = in_start[i]; e < in_start[i + 1]; ++e) {
+        const int k = in_k[e];
+        if (!rm.touch[k]) continue;
+        f -= Vec3{rm.fx[k], rm.fy[k], rm.fz[k]};
+        if constexpr (kFriction) t += Vec3{rm.tx[k], rm.ty[k], rm.tz[k]};
       }
     }
     if constexpr (kFlat) {
@@ -848,24 +865,44 @@ bool Simulation::integrate_first_half(int g0, int g1, bool& moved) {
   const double half_dt_i = 0.5 * dt / model_.inertia;
   const double vf = fluid_velocity_;
   const bool sleeping = sleep_.speed > 0;
+  // Plain pointers, read once, so that the loop keeps them in registers (the stores to x and v
+  // would otherwise make the compiler reload every array's address for every grain).
+  Vec3* __restrict xs = s_.x.data();
+  Vec3* __restrict vs = s_.v.data();
+  const Vec3* __restrict fs = s_.f.data();
+  Vec3* __restrict ws = kRotation ? s_.w.data() : nullptr;
+  const Vec3* __restrict ts = kRotation ? s_.t.data() : nullptr;
+  const std::uint8_t* __restrict asleep = asleep_.data();
+  const double* __restrict cxv = c_x_v_.data();
+  const double* __restrict cxf = c_x_f_.data();
+  const double* __restrict cxflow = c_x_flow_.data();
+  const double* __restrict cdecay = c_decay_.data();
+  const double* __restrict cvf0 = c_v_f0_.data();
+  const double* __restrict cvflow = c_v_flow_.data();
+  const Vec3* __restrict at_build = nlist_.positions_at_build();
+  const double half_skin2 = nlist_.half_skin2();
+  const auto built = static_cast<int>(nlist_.built_count());  // a list never built has none
+  const Vec3* __restrict at_refresh = x_at_refresh_.data();
+  const auto refreshed = static_cast<int>(x_at_refresh_.size());
   for (int i = g0; i < g1; ++i) {
-    if (sleeping && asleep_[i]) continue;  // at rest, in place
-    Vec3& x = s_.x[i];
-    Vec3& v = s_.v[i];
-    const Vec3 f = s_.f[i];
+    if (sleeping && asleep[i]) continue;  // at rest, in place
+    Vec3 x = xs[i];
+    Vec3 v = vs[i];
+    const Vec3 f = fs[i];
     if constexpr (kDrag) {
-      x += v * c_x_v_[i] + f * c_x_f_[i];
-      x.z += vf * c_x_flow_[i];
-      v = v * c_decay_[i] + f * c_v_f0_[i];
-      v.z += vf * c_v_flow_[i];
+      x += v * cxv[i] + f * cxf[i];
+      x.z += vf * cxflow[i];
+      v = v * cdecay[i] + f * cvf0[i];
+      v.z += vf * cvflow[i];
     } else {
       v += f * half_dt_m;
       x += v * dt;
     }
-    if constexpr (kRotation) s_.w[i] += s_.t[i] * half_dt_i;
-    stale |= listed && nlist_.moved_too_far(static_cast<std::size_t>(i), x);
-    far |= watched && (static_cast<std::size_t>(i) >= x_at_refresh_.size() ||
-                       norm2(x - x_at_refresh_[static_cast<std::size_t>(i)]) > refresh_d2);
+    xs[i] = x;
+    vs[i] = v;
+    if constexpr (kRotation) ws[i] += ts[i] * half_dt_i;
+    stale |= listed && (i >= built || norm2(x - at_build[i]) > half_skin2);
+    far |= watched && (i >= refreshed || norm2(x - at_refresh[i]) > refresh_d2);
   }
   moved |= far;
   return stale;

@@ -259,8 +259,10 @@ class Simulation {
   // kept: only their maximum is).
   struct PairForces {
     std::vector<double> fx, fy, fz, tx, ty, tz;
+    std::vector<std::uint8_t> touch;  // 1: the pair touches; 0: its results are all +0.0
     void resize(std::size_t n, bool torque) {
       for (auto* a : {&fx, &fy, &fz}) a->resize(n);
+      touch.resize(n);
       if (torque) for (auto* a : {&tx, &ty, &tz}) a->resize(n);
     }
   };

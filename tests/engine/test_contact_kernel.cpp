@@ -46,6 +46,7 @@ struct Pairs {
   std::vector<int> owner, j;
   std::vector<std::int32_t> kx, ky;             // periodic images of j, period L
   std::vector<double> sx, sy, sz, fx, fy, fz, tx, ty, tz, overlap;
+  std::vector<std::uint8_t> touch;             // the kernel's touch flags (7: never written)
   std::vector<double> dx, dy, dz;              // the separations as built, for the checks
 
   static constexpr double L = 3.0;
@@ -84,6 +85,7 @@ struct Pairs {
       if (q % 11 == 0) sy.back() = -0.0;
     }
     for (auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &overlap}) a->assign(count, 0.0);
+    touch.assign(count, 7);
   }
 
   double run(engine::Springs springs, bool frozen, const engine::ContactParams& p) {
@@ -98,6 +100,7 @@ struct Pairs {
     a.fx = fx.data(); a.fy = fy.data(); a.fz = fz.data();
     a.tx = tx.data(); a.ty = ty.data(); a.tz = tz.data();
     a.overlap = overlap.data();
+    a.touch = touch.data();
     return engine::contact_pairs(law, springs, frozen, p, g, a, k0, k1);
   }
 
@@ -105,6 +108,7 @@ struct Pairs {
     std::vector<std::uint64_t> out;
     for (const auto* a : {&fx, &fy, &fz, &tx, &ty, &tz, &sx, &sy, &sz, &overlap})
       for (double c : *a) out.push_back(std::bit_cast<std::uint64_t>(c));
+    for (std::uint8_t t : touch) out.push_back(t);
     return out;
   }
 };
@@ -274,6 +278,18 @@ TEST(ContactKernel, APairsResultsDoNotDependOnTheOtherPairsOfItsBlock) {
               largest_alone = std::max(largest_alone, alone.run(springs, frozen, p, q, q + 1));
             Pairs together = make(seed, law);
             EXPECT_EQ(together.run(springs, frozen, p), largest_alone);
+            // The touch flags say r^2 < d^2, and a pair flagged apart has every result +0.0
+            // (what lets the grain pass skip it without changing a bit).
+            const double d2 = p.diameter * p.diameter;
+            for (int q = 0; q < count; ++q) {
+              const double r2 = together.dx[q] * together.dx[q] + together.dy[q] * together.dy[q] +
+                                together.dz[q] * together.dz[q];
+              ASSERT_EQ(together.touch[q], r2 < d2 ? 1 : 0) << "pair " << q;
+              if (together.touch[q] == 0)
+                for (const auto* a : {&together.fx, &together.fy, &together.fz, &together.tx,
+                                      &together.ty, &together.tz, &together.overlap})
+                  ASSERT_EQ(std::bit_cast<std::uint64_t>((*a)[q]), 0u) << "pair " << q;
+            }
             ASSERT_EQ(together.bits(), alone.bits())
                 << engine::kernel_isa_name(isa) << " seed " << seed << " springs "
                 << static_cast<int>(springs) << " law " << engine::ContactLaws::names[law]
