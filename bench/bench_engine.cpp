@@ -98,6 +98,11 @@ const std::vector<BenchScene>& bench_scenes() {
       // periodic box), against ~60 % at rest.
       {"lifted_1600", "bed_1600's bed lifted by the fluid: A = 5000 g/s, V = 1 cm/s upward",
        1600, 10.0, true, 5000.0, 1.0},
+      // The same on bed_6400's bed: four times the pairs, more than a branch predictor can learn
+      // (a grain pass that branched on each pair's touch flag ran 1.4x slower here than on the
+      // 1600-grain beds, whose few thousand pairs it learned).
+      {"lifted_6400", "bed_6400's bed lifted by the fluid: A = 5000 g/s, V = 1 cm/s upward",
+       6400, 20.0, true, 5000.0, 1.0},
   };
   return scenes;
 }

@@ -136,11 +136,12 @@ template <bool kFriction, bool kAdvance>
 }
 
 // What contact_blocks asks of an instruction set, for a block of n pairs at list entry `base`:
-//   gather     every pair's grains into the lanes;
+//   gather     every pair's grains into the lanes; returns which pairs touch (bit l: lane l);
 //   positions  the separations only; returns which pairs touch (bit l: lane l);
 //   motion     the velocities of the pairs at lanes lane[0 .. m) (kAllLanes: lanes 0 .. m - 1)
 //              into lanes 0 .. m - 1;
 //   unpack     the block's entries from the packed results of the touching pairs.
+// Either way, with PairArrays::touch set, the block's touch flags are stored from the mask.
 // Each is pure data movement or the same IEEE operations as the scalar code: no bit depends on
 // which set runs.
 struct Baseline {

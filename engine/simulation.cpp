@@ -1,8 +1,8 @@
 #include "engine/simulation.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <bit>
+#include <chrono>
 #include <cassert>
 #include <cmath>
 #include <numbers>
@@ -746,25 +746,52 @@ void Simulation::grain_pass(int g0, int g1, double& max_overlap, bool& changed) 
   const Results rm = results(pair_m_, pm), rf = results(pair_f_, pf);
   const int* in_start = pm.in_start.data();
   const int* in_k = pm.in_k.data();
+  // Which of a grain's n entries touch, as bits (entry q: bit q), gathered without a branch on
+  // any flag; the sum then visits the set bits in order. A branch per entry instead would be
+  // mispredicted for every pair whose flag the predictor has not learned: on bed_6400 at rest
+  // (25 000 pairs) that made the whole step 1.4x slower, while on the 1600-grain beds the
+  // predictor learned the flags. Measured against the plain sum over every entry (bench/README.md):
+  // as fast on bed_6400 at rest, faster on bed_1600 at rest and on both lifted beds.
+  auto touching_bits = [](int n, auto&& flag) {
+    std::uint64_t bits = 0;
+    for (int q = 0; q < n; ++q) bits |= std::uint64_t{flag(q)} << q;
+    return bits;
+  };
   for (int i = g0; i < g1; ++i) {
     Vec3 f = gravity_ ? weight : Vec3{};
     Vec3 t{};
     if (pairs) {
-      for (int k = rm.start[i]; k < rm.start[i + 1]; ++k) {
-        if (!rm.touch[k]) continue;
-        f += Vec3{rm.fx[k], rm.fy[k], rm.fz[k]};
-        if constexpr (kFriction) t += Vec3{rm.tx[k], rm.ty[k], rm.tz[k]};
-      }
-      for (int k = rf.start[i]; k < rf.start[i + 1]; ++k) {
-        if (!rf.touch[k]) continue;
-        f += Vec3{rf.fx[k], rf.fy[k], rf.fz[k]};
-        if constexpr (kFriction) t += Vec3{rf.tx[k], rf.ty[k], rf.tz[k]};
-      }
-      for (int e = in_start[i]; e < in_start[i + 1]; ++e) {
-        const int k = in_k[e];
-        if (!rm.touch[k]) continue;
+      // Pairs as i (the mobile, then the frozen list) add their results, pairs as j subtract the
+      // force and add the torque, each list in its order.
+      auto owned = [&](const Results& r) {
+        const int k0 = r.start[i], n = r.start[i + 1] - k0;
+        if (n > 64) {  // more entries than a mask holds (no monodisperse pack comes near)
+          for (int k = k0; k < k0 + n; ++k) {
+            if (!r.touch[k]) continue;
+            f += Vec3{r.fx[k], r.fy[k], r.fz[k]};
+            if constexpr (kFriction) t += Vec3{r.tx[k], r.ty[k], r.tz[k]};
+          }
+          return;
+        }
+        for (std::uint64_t b = touching_bits(n, [&](int q) { return r.touch[k0 + q]; }); b; b &= b - 1) {
+          const int k = k0 + std::countr_zero(b);
+          f += Vec3{r.fx[k], r.fy[k], r.fz[k]};
+          if constexpr (kFriction) t += Vec3{r.tx[k], r.ty[k], r.tz[k]};
+        }
+      };
+      owned(rm);
+      owned(rf);
+      const int e0 = in_start[i], n = in_start[i + 1] - e0;
+      auto add_transposed = [&](int k) {
         f -= Vec3{rm.fx[k], rm.fy[k], rm.fz[k]};
         if constexpr (kFriction) t += Vec3{rm.tx[k], rm.ty[k], rm.tz[k]};
+      };
+      if (n > 64) {
+        for (int e = e0; e < e0 + n; ++e)
+          if (rm.touch[in_k[e]]) add_transposed(in_k[e]);
+      } else {
+        for (std::uint64_t b = touching_bits(n, [&](int q) { return rm.touch[in_k[e0 + q]]; }); b; b &= b - 1)
+          add_transposed(in_k[e0 + std::countr_zero(b)]);
       }
     }
     if constexpr (kFlat) {
@@ -1185,23 +1212,33 @@ std::vector<int> Simulation::contact_counts() const {
   return out;
 }
 
-std::vector<Simulation::Unbalanced> Simulation::unbalanced_grains(
-    double bound, std::size_t count_contacts_up_to) const {
-  std::vector<Unbalanced> out;
+std::vector<Simulation::Held> Simulation::grains_at_least(const std::vector<Vec3>& of, double bound,
+                                                          std::size_t count_contacts_up_to) const {
+  std::vector<Held> out;
   const int nm = s_.n_mobile;
   for (int i = 0; i < nm; ++i)
-    if (const double f = std::sqrt(norm2(s_.f[i])); f >= bound) out.push_back({i, f, -1});
+    if (const double m = std::sqrt(norm2(of[i])); m >= bound) out.push_back({i, m, -1});
   if (out.empty()) return out;
   const bool counted = out.size() <= count_contacts_up_to;
   const std::vector<int> contacts = counted ? engine_contact_counts() : std::vector<int>{};
-  for (Unbalanced& u : out) {
+  for (Held& u : out) {
     if (counted) u.contacts = contacts[static_cast<std::size_t>(u.grain)];
     u.grain = order_[static_cast<std::size_t>(u.grain)];  // the caller's number
   }
-  std::sort(out.begin(), out.end(), [](const Unbalanced& a, const Unbalanced& b) {
-    return a.force != b.force ? a.force > b.force : a.grain < b.grain;
+  std::sort(out.begin(), out.end(), [](const Held& a, const Held& b) {
+    return a.value != b.value ? a.value > b.value : a.grain < b.grain;
   });
   return out;
+}
+
+std::vector<Simulation::Held> Simulation::unbalanced_grains(double bound,
+                                                            std::size_t count_contacts_up_to) const {
+  return grains_at_least(s_.f, bound, count_contacts_up_to);
+}
+
+std::vector<Simulation::Held> Simulation::fast_grains(double bound,
+                                                      std::size_t count_contacts_up_to) const {
+  return grains_at_least(s_.v, bound, count_contacts_up_to);
 }
 
 double Simulation::mean_vertical_velocity() const {

@@ -164,18 +164,21 @@ class Simulation {
   double rotational_energy_per_grain() const;
   double max_speed() const;              // [cm/s]
   double max_unbalanced_force() const;   // largest |contact + gravity force| [dyn]
-  // The mobile grains whose |contact + gravity force| is at least `bound` [dyn], largest first:
-  // the caller's number, the force's magnitude [dyn], and how many grains (or the flat floor)
-  // touch the grain. A grain with fewer than three contacts is not held: a rattler rolling into
-  // place, which strong drag can make take seconds.
-  struct Unbalanced {
+  // The mobile grains whose |contact + gravity force| is at least `bound` [dyn] (fast_grains:
+  // whose speed is at least `bound` [cm/s]), largest first: the caller's number, the magnitude
+  // [dyn or cm/s], and how many grains (or the flat floor) touch the grain. A grain with fewer
+  // than three contacts is not held: a rattler rolling into place, which strong drag can make
+  // take seconds.
+  struct Held {
     int grain;
-    double force;
+    double value;
     int contacts;
   };
   // With more than `count_contacts_up_to` such grains, their contacts are not counted (-1): the
   // pass over the pair lists is skipped when the caller has no use for it.
-  std::vector<Unbalanced> unbalanced_grains(
+  std::vector<Held> unbalanced_grains(
+      double bound, std::size_t count_contacts_up_to = static_cast<std::size_t>(-1)) const;
+  std::vector<Held> fast_grains(
       double bound, std::size_t count_contacts_up_to = static_cast<std::size_t>(-1)) const;
   // How many grains (or the flat floor) touch each mobile grain, in the caller's numbering.
   std::vector<int> contact_counts() const;
@@ -201,6 +204,9 @@ class Simulation {
   void check_sane(const std::string& context) const;
 
  private:
+  // The mobile grains whose |of[i]| is at least `bound` (unbalanced_grains, fast_grains).
+  std::vector<Held> grains_at_least(const std::vector<Vec3>& of, double bound,
+                                    std::size_t count_contacts_up_to) const;
   // What the pair pass does with the springs: none without friction; advanced by the step, or
   // only read (re-evaluating a given state). The law is a template parameter of the passes.
   Springs springs(bool advance_springs) const;

@@ -285,10 +285,12 @@ TEST(ContactKernel, APairsResultsDoNotDependOnTheOtherPairsOfItsBlock) {
               const double r2 = together.dx[q] * together.dx[q] + together.dy[q] * together.dy[q] +
                                 together.dz[q] * together.dz[q];
               ASSERT_EQ(together.touch[q], r2 < d2 ? 1 : 0) << "pair " << q;
-              if (together.touch[q] == 0)
+              if (together.touch[q] == 0) {
                 for (const auto* a : {&together.fx, &together.fy, &together.fz, &together.tx,
-                                      &together.ty, &together.tz, &together.overlap})
+                                      &together.ty, &together.tz, &together.overlap}) {
                   ASSERT_EQ(std::bit_cast<std::uint64_t>((*a)[q]), 0u) << "pair " << q;
+                }
+              }
             }
             ASSERT_EQ(together.bits(), alone.bits())
                 << engine::kernel_isa_name(isa) << " seed " << seed << " springs "

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <set>
 #include <stdexcept>
 
 #include "engine/protocol.hpp"
@@ -323,6 +324,45 @@ TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
   }
 }
 
+// With rest_rattler_speed, a rattler may also be above the speed bound, up to that bound: at rest
+// every grain is slower than it, every grain above the speed or the force bound is a rattler, the
+// record counts them together, and from the same bed the first tap rests no later than plain
+// jammed's.
+TEST(Rest, JammedWithARattlerSpeedExcusesOnlySlowRattlers) {
+  engine::Scene sc = test::small_pack(150, 4.0, 0.03, 0.2);
+  sc.protocol.rest_criterion = engine::RestCriterion::strict;
+  sc.protocol.rest_max_rattlers = 0.02;
+  sc.protocol.max_settle_time = 30.0;
+  engine::Realization poured(sc, 0);
+  poured.prepare();
+  const engine::Checkpoint bed = engine::make_checkpoint(poured, 0);
+  engine::Scene jam = sc, loose = sc;
+  jam.protocol.rest_criterion = loose.protocol.rest_criterion = engine::RestCriterion::jammed;
+  loose.protocol.rest_rattler_speed = 3e-3;
+  engine::Realization jammed(jam, bed), excused(loose, bed);
+  const engine::Model& md = excused.simulation().model();
+  const double m_g = md.mass * md.g_unit, unit = std::sqrt(md.g_unit * md.diameter);
+  for (int n = 1; n <= 3; ++n) {
+    const engine::TapRecord a = jammed.tap(n), b = excused.tap(n);
+    const auto& sim = excused.simulation();
+    EXPECT_LT(sim.max_speed(), loose.protocol.rest_rattler_speed * unit);
+    std::set<int> held;
+    for (const auto& u : sim.unbalanced_grains(loose.protocol.rest_force * m_g)) {
+      EXPECT_LT(u.contacts, loose.protocol.rest_rattler_contacts) << u.grain;
+      held.insert(u.grain);
+    }
+    for (const auto& u : sim.fast_grains(loose.protocol.rest_speed * unit)) {
+      EXPECT_LT(u.contacts, loose.protocol.rest_rattler_contacts) << u.grain;
+      held.insert(u.grain);
+    }
+    EXPECT_EQ(static_cast<int>(held.size()), b.rattlers);
+    EXPECT_LE(b.rattlers, static_cast<int>(loose.protocol.rest_max_rattlers * loose.grains.count));
+    if (n == 1) {
+      EXPECT_LE(b.settle_steps, a.settle_steps);
+    }
+  }
+}
+
 // The grains not held: a free grain has no contact and feels its weight; two touching grains in
 // mid-air one contact each; numbered as the caller numbered them.
 TEST(Rest, UnbalancedGrainsCountTheirContacts) {
@@ -338,11 +378,22 @@ TEST(Rest, UnbalancedGrainsCountTheirContacts) {
   for (const auto& u : all) {
     EXPECT_EQ(u.contacts, u.grain == 0 ? 0 : 1) << u.grain;
     if (u.grain == 0) {
-      EXPECT_NEAR(u.force, m_g, 1e-9 * m_g);
+      EXPECT_NEAR(u.value, m_g, 1e-9 * m_g);
     }
   }
-  EXPECT_GE(all[0].force, all[1].force);  // largest first
+  EXPECT_GE(all[0].value, all[1].value);  // largest first
   EXPECT_TRUE(sim.unbalanced_grains(1e3 * m_g).empty());
+  // After 1000 steps of falling (and of the pair pushing apart) every grain moves: by speed,
+  // fastest first, with the contacts contact_counts() gives.
+  sim.run(1000);
+  const auto fast = sim.fast_grains(0.0);
+  ASSERT_EQ(fast.size(), 3u);
+  const std::vector<int> contacts = sim.contact_counts();
+  for (const auto& u : fast) EXPECT_EQ(u.contacts, contacts[static_cast<std::size_t>(u.grain)]) << u.grain;
+  EXPECT_EQ(fast[0].value, sim.max_speed());
+  EXPECT_GE(fast[1].value, fast[2].value);
+  EXPECT_GT(fast[2].value, 0.0);
+  EXPECT_TRUE(sim.fast_grains(1.5 * sim.max_speed()).empty());
 }
 
 TEST(Determinism, RealizationsAreIndependentOfEachOtherAndOfOrder) {
