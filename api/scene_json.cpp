@@ -236,6 +236,7 @@ void visit_scene(V& v, S& s) {
     w.field("rest_force", s.protocol.rest_force, kPositive);
     w.field("rest_rattler_contacts", s.protocol.rest_rattler_contacts, closed(1, 12));
     w.field("rest_max_rattlers", s.protocol.rest_max_rattlers, closed(0, 1));
+    w.field("rest_rattler_speed", s.protocol.rest_rattler_speed, kNonNegative);
     w.field("min_settle_time", s.protocol.min_settle_time, kNonNegative);
     w.field("max_settle_time", s.protocol.max_settle_time, kPositive);
     w.field("rest_check_interval", s.protocol.rest_check_interval, kAtLeastOne);
@@ -1251,6 +1252,19 @@ void check_protocol(const Scene& s, Diagnostics& d) {
       !(p.max_settle_time > p.min_settle_time))
     d.report("/protocol/max_settle_time", "must be > protocol.min_settle_time = " + exact(p.min_settle_time) +
                                               " s, got " + exact(p.max_settle_time));
+  // Rattlers excused from the speed bound: only the jammed criterion has rattlers, and a bound
+  // at or under rest_speed would excuse nothing.
+  if (p.rest_rattler_speed > 0 &&
+      d.usable({"/protocol/rest_rattler_speed", "/protocol/rest_criterion", "/protocol/rest_speed"})) {
+    if (p.rest_criterion != engine::RestCriterion::jammed)
+      d.report("/protocol/rest_rattler_speed",
+               "applies to the rest criterion \"jammed\" only (set it to 0 or leave it out), got " +
+                   exact(p.rest_rattler_speed));
+    else if (!(p.rest_rattler_speed > p.rest_speed))
+      d.report("/protocol/rest_rattler_speed", "must be 0 (off) or > protocol.rest_speed = " +
+                                                   exact(p.rest_speed) + ", got " +
+                                                   exact(p.rest_rattler_speed));
+  }
   // A sleeping grain is held still with its force up to sleep_force + wake_force: under the
   // strict bounds it must be at rest by them, or the tap could never end.
   if (p.sleep_speed > 0 && p.rest_criterion != engine::RestCriterion::energy) {

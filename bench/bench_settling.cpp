@@ -107,15 +107,25 @@ struct Task {
 };
 
 // "strict", "energy", "jammed" (the scene's default rattler contacts) or "jammedK" (grains with
-// fewer than K contacts are rattlers), each optionally with "+sleep" (sleeping grains with
-// sleep_speed 3e-4 and the scene's other sleep knobs) or "+sleepS" (sleep_speed S).
+// fewer than K contacts are rattlers), each optionally followed by "+sleep" (sleeping grains with
+// sleep_speed 3e-4 and the scene's other sleep knobs) or "+sleepS" (sleep_speed S), and for jammed
+// by "+rattlerS" (rest_rattler_speed S, in sqrt(g d)), in any order.
 void apply_criterion(const std::string& spec, eng::ProtocolSpec& p) {
-  std::string name = spec;
-  if (const auto plus = spec.find("+sleep"); plus != std::string::npos) {
-    name = spec.substr(0, plus);
-    const std::string speed = spec.substr(plus + 6);
-    p.sleep_speed = speed.empty() ? 3e-4 : std::stod(speed);
-    if (!(p.sleep_speed > 0)) throw std::invalid_argument("'" + spec + "': the sleep speed must be > 0");
+  std::string name = spec.substr(0, spec.find('+'));
+  for (auto plus = spec.find('+'); plus != std::string::npos;) {
+    const auto next = spec.find('+', plus + 1);
+    const std::string option = spec.substr(plus + 1, next == std::string::npos ? std::string::npos : next - plus - 1);
+    plus = next;
+    if (option.rfind("sleep", 0) == 0) {
+      p.sleep_speed = option.size() == 5 ? 3e-4 : std::stod(option.substr(5));
+      if (!(p.sleep_speed > 0)) throw std::invalid_argument("'" + spec + "': the sleep speed must be > 0");
+    } else if (option.rfind("rattler", 0) == 0 && option.size() > 7) {
+      p.rest_rattler_speed = std::stod(option.substr(7));
+      if (!(p.rest_rattler_speed > p.rest_speed))
+        throw std::invalid_argument("'" + spec + "': the rattler speed must be > rest_speed");
+    } else {
+      throw std::invalid_argument("'" + spec + "': unknown option '+" + option + "' (+sleep, +sleepS, +rattlerS)");
+    }
   }
   if (name == "strict") p.rest_criterion = eng::RestCriterion::strict;
   else if (name == "energy") p.rest_criterion = eng::RestCriterion::energy;

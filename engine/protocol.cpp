@@ -382,17 +382,33 @@ bool Realization::at_rest() {
   if (p.rest_includes_rotation) energy += sim.rotational_energy_per_grain();
   if (!(energy < p.rest_energy)) return false;
   if (p.rest_criterion == RestCriterion::energy) return true;
-  if (!(sim.max_speed() < p.rest_speed * std::sqrt(md.g_unit * md.diameter))) return false;
+  const double speed_unit = std::sqrt(md.g_unit * md.diameter);
+  const double speed_bound = p.rest_speed * speed_unit;
+  // jammed with rest_rattler_speed: rattlers may be faster than rest_speed, up to that bound.
+  const bool rattlers_move =
+      p.rest_criterion == RestCriterion::jammed && p.rest_rattler_speed > 0;
+  const double fastest = sim.max_speed();
+  if (!(fastest < (rattlers_move ? p.rest_rattler_speed * speed_unit : speed_bound))) return false;
+  const bool slow = fastest < speed_bound;
   const double bound = p.rest_force * md.mass * md.g_unit;
-  if (sim.max_unbalanced_force() < bound) return true;
+  if (slow && sim.max_unbalanced_force() < bound) return true;
   if (p.rest_criterion == RestCriterion::strict) return false;
-  // jammed: every grain above the force bound must be a rattler (fewer than
-  // rest_rattler_contacts contacts), and there may be only a few of them. A pack that still
-  // floats above its contacts has many grains without contacts, and does not pass.
+  // jammed: every grain above the force bound (or, with rest_rattler_speed, the speed bound)
+  // must be a rattler (fewer than rest_rattler_contacts contacts), and there may be only a few of
+  // them. A pack that still floats above its contacts has many grains without contacts, and does
+  // not pass.
   const auto allowed =
       static_cast<std::size_t>(std::floor(p.rest_max_rattlers * scene_.grains.count));
-  const auto held = sim.unbalanced_grains(bound, allowed);  // contacts counted only if few
+  auto held = sim.unbalanced_grains(bound, allowed);  // contacts counted only if few
   if (held.size() > allowed) return false;
+  if (!slow) {
+    const auto fast = sim.fast_grains(speed_bound, allowed);
+    if (fast.size() > allowed) return false;
+    for (const auto& u : fast)
+      if (std::none_of(held.begin(), held.end(), [&](const auto& h) { return h.grain == u.grain; }))
+        held.push_back(u);
+    if (held.size() > allowed) return false;
+  }
   for (const auto& u : held)
     if (u.contacts >= p.rest_rattler_contacts) return false;
   rest_excused_ = static_cast<int>(held.size());
@@ -456,7 +472,7 @@ Realization::SettleResult Realization::settle(const std::string& context, double
         why << "; " << held.size() << " grain(s) above the strict force bound ("
             << scene_.protocol.rest_force << " m g)";
         for (std::size_t k = 0; k < held.size() && k < 3; ++k)
-          why << (k == 0 ? ": " : ", ") << "grain " << held[k].grain << " " << held[k].force / m_g
+          why << (k == 0 ? ": " : ", ") << "grain " << held[k].grain << " " << held[k].value / m_g
               << " m g with " << held[k].contacts << " contact(s)";
         if (held.size() > 3) why << ", ...";
         if (!held.empty() && loose == static_cast<int>(held.size()))
@@ -465,6 +481,17 @@ Realization::SettleResult Realization::settle(const std::string& context, double
               << (scene_.protocol.rest_criterion == RestCriterion::strict
                       ? ", or the rest criterion \"jammed\", which excuses rattlers)"
                       : ", or a larger protocol.rest_max_rattlers)");
+      if (scene_.protocol.rest_criterion == RestCriterion::jammed &&
+          !(sim.max_speed() < scene_.protocol.rest_speed *
+                                  std::sqrt(sim.model().g_unit * sim.model().diameter))) {
+        const auto fast = sim.fast_grains(scene_.protocol.rest_speed *
+                                          std::sqrt(sim.model().g_unit * sim.model().diameter));
+        int loose_fast = 0;
+        for (const auto& u : fast) loose_fast += u.contacts >= 0 && u.contacts < scene_.protocol.rest_rattler_contacts;
+        why << "; " << fast.size() << " grain(s) above the speed bound (" << scene_.protocol.rest_speed
+            << " sqrt(g d)), " << loose_fast << " of them rattlers"
+            << (scene_.protocol.rest_rattler_speed > 0 ? "" : " (protocol.rest_rattler_speed can excuse them)");
+      }
       }
       throw SimulationError(why.str());
     }

@@ -84,6 +84,10 @@ struct ProtocolSpec {
   // no more than rest_max_rattlers of the grains are excused (docs/SCENE.md).
   int rest_rattler_contacts = 3;
   double rest_max_rattlers = 0.01;
+  // jammed: a rattler is also excused from the speed bound while it is slower than this, in units
+  // of sqrt(g d) (0: not excused; otherwise > rest_speed). A rattler falling free through the
+  // fluid at rest moves at V* = m g / A, above the default rest_speed for the paper's drag.
+  double rest_rattler_speed = 0.0;
   double min_settle_time = 0.0;   // [s] after the pulse before rest is checked
   double max_settle_time = 10.0;  // [s] a tap not at rest by then fails the job
   int rest_check_interval = 10;   // steps between rest checks

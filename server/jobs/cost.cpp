@@ -82,7 +82,8 @@ bool same_rest(const engine::ProtocolSpec& a, const engine::ProtocolSpec& b) {
   if (a.rest_criterion == engine::RestCriterion::energy) return true;
   if (a.rest_speed != b.rest_speed || a.rest_force != b.rest_force) return false;
   if (a.rest_criterion == engine::RestCriterion::jammed)
-    return a.rest_rattler_contacts == b.rest_rattler_contacts && a.rest_max_rattlers == b.rest_max_rattlers;
+    return a.rest_rattler_contacts == b.rest_rattler_contacts && a.rest_max_rattlers == b.rest_max_rattlers &&
+           a.rest_rattler_speed == b.rest_rattler_speed;
   return true;
 }
 
@@ -95,7 +96,9 @@ std::string rest_text(const engine::ProtocolSpec& p) {
     s += ", speed < " + number(p.rest_speed) + " √(g d), force < " + number(p.rest_force) + " m g";
   if (c == engine::RestCriterion::jammed)
     s += " but for rattlers (fewer than " + std::to_string(p.rest_rattler_contacts) + " contacts, at most " +
-         number(p.rest_max_rattlers) + " of the grains)";
+         number(p.rest_max_rattlers) + " of the grains" +
+         (p.rest_rattler_speed > 0 ? ", rattlers slower than " + number(p.rest_rattler_speed) + " √(g d)" : "") +
+         ")";
   if (p.sleep_speed > 0)
     s += ", with sleeping grains (speed < " + number(p.sleep_speed) + " √(g d), force < " + number(p.sleep_force) +
          " m g for " + number(p.sleep_time) + " s; woken by a change > " + number(p.wake_force) + " m g)";

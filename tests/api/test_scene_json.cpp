@@ -112,6 +112,7 @@ void expect_scenes_equal(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.protocol.rest_force, b.protocol.rest_force);
   EXPECT_EQ(a.protocol.rest_rattler_contacts, b.protocol.rest_rattler_contacts);
   EXPECT_EQ(a.protocol.rest_max_rattlers, b.protocol.rest_max_rattlers);
+  EXPECT_EQ(a.protocol.rest_rattler_speed, b.protocol.rest_rattler_speed);
   EXPECT_EQ(a.protocol.min_settle_time, b.protocol.min_settle_time);
   EXPECT_EQ(a.protocol.max_settle_time, b.protocol.max_settle_time);
   EXPECT_EQ(a.protocol.rest_check_interval, b.protocol.rest_check_interval);
@@ -223,11 +224,12 @@ Scene full_scene() {
   s.protocol.duration = 1.5;
   s.protocol.rest_energy = 2e-6;
   s.protocol.rest_includes_rotation = true;
-  s.protocol.rest_criterion = engine::RestCriterion::strict;
+  s.protocol.rest_criterion = engine::RestCriterion::jammed;  // the one rest_rattler_speed needs
   s.protocol.rest_speed = 3e-3;
   s.protocol.rest_force = 0.05;
   s.protocol.rest_rattler_contacts = 4;
   s.protocol.rest_max_rattlers = 0.05;
+  s.protocol.rest_rattler_speed = 0.004;
   s.protocol.min_settle_time = 0.01;
   s.protocol.max_settle_time = 9.99;
   s.protocol.rest_check_interval = 7;
@@ -545,6 +547,7 @@ TEST(SceneJson, EveryRangeIsChecked) {
       {"/protocol/rest_rattler_contacts", 13},
       {"/protocol/rest_max_rattlers", -0.01},
       {"/protocol/rest_max_rattlers", 1.5},
+      {"/protocol/rest_rattler_speed", -0.001},
       {"/protocol/min_settle_time", -1.0},
       {"/protocol/max_settle_time", 0.0},
       {"/protocol/rest_check_interval", 0},
@@ -670,6 +673,12 @@ TEST(SceneJson, ProtocolConsistency) {
   EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_speed", 3e-4}}}}).empty());
   EXPECT_TRUE(errors_of(json{{"protocol", {{"rest_criterion", "energy"}, {"sleep_speed", 1e-2}}}}).empty());
   EXPECT_TRUE(errors_of(json{{"protocol", {{"sleep_force", 0.5}}}}).empty());
+  // Rattlers excused from the speed bound: jammed only, and above rest_speed.
+  EXPECT_TRUE(errors_of(json{{"protocol", {{"rest_rattler_speed", 3e-3}}}}).empty());
+  EXPECT_EQ(single_error(json{{"protocol", {{"rest_rattler_speed", 1e-3}}}}, "/protocol/rest_rattler_speed"),
+            "must be 0 (off) or > protocol.rest_speed = 0.001, got 0.001");
+  single_error(json{{"protocol", {{"rest_criterion", "strict"}, {"rest_rattler_speed", 3e-3}}}},
+               "/protocol/rest_rattler_speed");
   // A sediment settles through the fluid: it needs the drag; a dry pour does not.
   const json sediment = {{"protocol", {{"preparation", "sediment"}}}};
   EXPECT_TRUE(errors_of(sediment).empty()) << listing(errors_of(sediment));
@@ -1089,7 +1098,7 @@ TEST(SceneSchema, DefaultsAreTheStructDefaults) {
       EXPECT_EQ(given, expected) << pointer;
     ++compared;
   }
-  EXPECT_EQ(compared, 48 + 24);
+  EXPECT_EQ(compared, 49 + 24);
 }
 
 // The effect registry (served at /v1/effects) names scene parameters by pointer, with defaults.
