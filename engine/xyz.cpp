@@ -1,19 +1,50 @@
 #include "engine/xyz.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <ostream>
 
 namespace taplab::engine {
 
+namespace {
+
+std::string shortest(double v) {
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);  // reads back as the same double
+  return std::string(buf, r.ptr);
+}
+
+}  // namespace
+
+FrameCell frame_cell(std::span<const Vec3> mobile, double side, double radius) {
+  FrameCell c{side, 0.0, 0.0};
+  double top = c.z_lo;
+  for (const Vec3& x : mobile) {
+    c.z_lo = std::min(c.z_lo, x.z - radius);
+    top = std::max(top, x.z + radius);
+  }
+  c.z_hi = std::max(top, c.z_lo + 2 * radius);
+  return c;
+}
+
+std::string extxyz_cell(const FrameCell& c) {
+  const std::string l = shortest(c.side);
+  std::string out = "Lattice=\"" + l + " 0 0 0 " + l + " 0 0 0 " + shortest(c.z_hi - c.z_lo) + "\"";
+  if (c.z_lo != 0) out += " Origin=\"0 0 " + shortest(c.z_lo) + "\"";
+  return out + " pbc=\"T T F\"";
+}
+
 void write_extended_xyz(std::ostream& out, const Simulation& sim, const std::string& comment) {
   const State& s = sim.state();
   const Model& md = sim.model();
-  const double height = std::max(sim.pack_top(), md.diameter);
+  const FrameCell cell =
+      frame_cell(std::span<const Vec3>(s.x.data(), static_cast<std::size_t>(s.n_mobile)), md.side,
+                 md.radius);
   const auto old_precision = out.precision(17);
   out << s.n() << '\n';
-  out << "Lattice=\"" << md.side << " 0 0 0 " << md.side << " 0 0 0 " << height << "\" "
+  out << extxyz_cell(cell) << " "
       << "Properties=species:S:1:pos:R:3:velo:R:3:omega:R:3:radius:R:1:frozen:I:1 "
-      << "pbc=\"T T F\" Time=" << s.time;
+      << "Time=" << s.time;
   if (!comment.empty()) out << " Comment=\"" << comment << '"';
   out << '\n';
   for (int i = 0; i < s.n(); ++i) {
