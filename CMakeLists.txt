@@ -82,6 +82,7 @@ add_library(taplab_api
   api/formats/xyz.cpp
   api/formats/csv.cpp
   api/formats/lammps.cpp
+  api/formats/positions.cpp
 )
 target_include_directories(taplab_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(taplab_api PUBLIC taplab_engine nlohmann_json::nlohmann_json)
