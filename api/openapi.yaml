@@ -241,6 +241,36 @@ paths:
         "200": {description: text/csv}
         "400": {$ref: "#/components/responses/Error"}
         "404": {$ref: "#/components/responses/Error"}
+  /v1/jobs/{id}/positions:
+    parameters:
+      - {$ref: "#/components/parameters/JobId"}
+    get:
+      summary: The stored positions of every mobile grain after one tap of one realization, or every stored tap (taps=all) as a trajectory streamed a frame at a time
+      description: |
+        format=xyz (default) is extended XYZ (OVITO, ASE): the count, a header with Lattice="L 0 0 0 L
+        0 0 0 H" (H holds the grains; Origin= when a pack without a floor has grains below z = 0),
+        pbc="T T F", Properties=species:S:1:pos:R:3:radius:R:1 and job=, realization=, tap=, then
+        one row per grain, positions unwrapped. format=lammps is a LAMMPS text dump frame (read_dump,
+        OVITO): ITEM: TIMESTEP the tap, BOX BOUNDS pp pp ff, ATOMS id type x y z ix iy iz radius,
+        x and y wrapped into [0, L) with image flags (x + ix L is the unwrapped x to the rounding
+        of one subtraction), iz = 0. format=csv is grain,x,y,z unwrapped (taps=all adds a first
+        tap column). Every number is the shortest text that reads back as the same double.
+        Grains are in the store's order, grain 0 first (id 1 in a dump).
+      parameters:
+        - {name: tap, in: query, schema: {type: integer, minimum: 0}, description: "the tap (0: the prepared pack); required unless taps=all"}
+        - {name: taps, in: query, schema: {type: string, enum: [all]}, description: every stored tap of the realization, in order, one frame each}
+        - {name: realization, in: query, schema: {type: integer, minimum: 0, default: 0}}
+        - {name: format, in: query, schema: {type: string, enum: [xyz, lammps, csv], default: xyz}}
+      responses:
+        "200":
+          description: text/plain (xyz, lammps) or text/csv, with Content-Disposition naming a file (job-J-rR-tapN.xyz, .dump, .csv; job-J-rR.xyz for taps=all)
+          content:
+            text/plain:
+              schema: {type: string}
+            text/csv:
+              schema: {type: string}
+        "400": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
   /v1/compare:
     get:
       summary: Several finished tap jobs side by side (the paper's Figs. 2-5) - per job its fluid velocity V, pulse duration, the compaction fit and D; the power law tau = a V^-beta

@@ -3,12 +3,14 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <memory>
 #include <optional>
 #include <set>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "api/formats/positions.hpp"
 #include "api/scene_json.hpp"
 #include "server/figures/compare.hpp"
 #include "server/figures/results.hpp"
@@ -124,7 +126,101 @@ std::vector<std::pair<int, json>> pooled_by_tap(store::JobStore& st, std::int64_
   return by_tap;
 }
 
+// What GET /v1/jobs/{id}/positions was asked for: ?format= (xyz, lammps, csv; default xyz),
+// ?realization= (default 0), and ?tap=N or ?taps=all. Each bad value is a 400 naming its parameter.
+struct PositionsQuery {
+  std::string format = "xyz";
+  int realization = 0;
+  std::optional<int> tap;  // nullopt: taps=all
+};
+PositionsQuery positions_query(const httplib::Request& rq, const store::JobRow& job) {
+  PositionsQuery q;
+  if (rq.has_param("format")) q.format = rq.get_param_value("format");
+  if (q.format != "xyz" && q.format != "lammps" && q.format != "csv")
+    throw std::invalid_argument("format must be one of xyz, lammps, csv, got '" + q.format + "'");
+  q.realization = int_param(rq, "realization").value_or(0);
+  if (q.realization < 0 || q.realization >= job.realizations)
+    throw std::invalid_argument("realization must be in [0, " + std::to_string(job.realizations) +
+                                "), got " + std::to_string(q.realization));
+  q.tap = int_param(rq, "tap");
+  if (rq.has_param("taps")) {
+    if (rq.get_param_value("taps") != "all")
+      throw std::invalid_argument("taps must be 'all' (every stored tap), got '" +
+                                  rq.get_param_value("taps") + "'; one tap is tap=N");
+    if (q.tap) throw std::invalid_argument("tap and taps=all are exclusive: give one");
+  } else if (!q.tap) {
+    throw std::invalid_argument("tap is required (or taps=all): tap=N, N in [0, " +
+                                std::to_string(job.taps) + "]");
+  }
+  if (q.tap && (*q.tap < 0 || *q.tap > job.taps))
+    throw std::invalid_argument("tap must be in [0, " + std::to_string(job.taps) + "], got " +
+                                std::to_string(*q.tap));
+  return q;
+}
+
+// One frame in the asked format; a CSV's header is written once, before the first.
+std::string positions_text(const std::string& format, const api::formats::PositionsFrame& f,
+                           bool with_tap) {
+  if (format == "lammps") return api::formats::lammps_dump_frame(f);
+  if (format == "csv") return api::formats::positions_csv_rows(f, with_tap);
+  return api::formats::extxyz_frame(f);
+}
+
 }  // namespace
+
+// GET /v1/jobs/{id}/positions: the unwrapped positions of every mobile grain after one tap of
+// one realization as stored, or every stored tap of it (taps=all) as a trajectory, streamed a
+// frame at a time (each frame read from the store as it is sent).
+void Service::get_positions(const httplib::Request& rq, httplib::Response& rs) {
+  store::Store& st = reader(opt_.db);
+  const store::JobRow job = require_job(rq, st);
+  const PositionsQuery q = positions_query(rq, job);
+  const engine::Scene scene = api::parse_scene(job.scene_resolved);
+  api::formats::PositionsFrame frame{{}, scene.box.side, 0.5 * scene.grains.diameter, job.id,
+                                     q.realization, 0};
+  const std::string type = q.format == "csv" ? "text/csv" : "text/plain";
+  const std::string name = "job-" + std::to_string(job.id) + "-r" + std::to_string(q.realization) +
+                           (q.tap ? "-tap" + std::to_string(*q.tap) : std::string()) +
+                           (q.format == "xyz" ? ".xyz" : q.format == "lammps" ? ".dump" : ".csv");
+  const std::string which = "realization " + std::to_string(q.realization) + " of job " +
+                            std::to_string(job.id);
+  rs.set_header("Content-Disposition", "attachment; filename=\"" + name + "\"");
+  if (q.tap) {
+    const auto positions = st.positions(job.id, q.realization, *q.tap);
+    if (!positions)
+      throw StatusError(404, "no positions",
+                        "tap " + std::to_string(*q.tap) + " of " + which + " is not stored (yet: " +
+                            std::to_string(st.taps(job.id, q.realization).size()) +
+                            " of its taps are, from tap 0)");
+    frame.positions = *positions;
+    frame.tap = *q.tap;
+    std::string text = q.format == "csv" ? api::formats::positions_csv_header(false) : "";
+    rs.set_content(text + positions_text(q.format, frame, false), type);
+    return;
+  }
+  // The taps stored when the request came; their frames are read one by one as they are sent.
+  auto taps = std::make_shared<std::vector<int>>();
+  for (const auto& t : st.taps(job.id, q.realization)) taps->push_back(t.tap);
+  if (taps->empty()) throw StatusError(404, "no positions", which + " has no stored taps yet");
+  auto next = std::make_shared<std::size_t>(0);
+  rs.set_chunked_content_provider(
+      type, [this, q, frame, taps, next](std::size_t, httplib::DataSink& sink) mutable {
+        if (*next == taps->size()) {
+          sink.done();
+          return true;
+        }
+        frame.tap = (*taps)[*next];
+        const auto positions = reader(opt_.db).positions(frame.job, q.realization, frame.tap);
+        // Gone since the list was read (a resumed task drops the taps past its checkpoint): the
+        // stream breaks off rather than end short of a frame as if complete.
+        if (!positions) return false;
+        frame.positions = *positions;
+        std::string text = *next == 0 && q.format == "csv" ? api::formats::positions_csv_header(true) : "";
+        text += positions_text(q.format, frame, true);
+        ++*next;
+        return sink.write(text.data(), text.size());
+      });
+}
 
 // GET /v1/jobs/{id}/phi
 void Service::get_phi(const httplib::Request& rq, httplib::Response& rs) {

@@ -338,6 +338,7 @@ void Service::routes() {
   route("GET", R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+)\.csv)", &Service::observable_csv);
   route("GET", R"(/v1/jobs/(\d+)/observables/([a-z_0-9]+))", &Service::get_observable);
   route("GET", R"(/v1/jobs/(\d+)/plots/([a-z_0-9]+)\.svg)", &Service::observable_svg);
+  route("GET", R"(/v1/jobs/(\d+)/positions)", &Service::get_positions);
   route("GET", "/v1/compare", &Service::get_compare);
   route("GET", "/v1/compare/phi.svg", &Service::compare_phi_plot);
   route("GET", "/v1/compare/tau.svg", &Service::compare_tau_plot);

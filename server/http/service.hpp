@@ -105,6 +105,7 @@ class Service {
   void observable_csv(const httplib::Request& rq, httplib::Response& rs);
   void get_observable(const httplib::Request& rq, httplib::Response& rs);
   void observable_svg(const httplib::Request& rq, httplib::Response& rs);
+  void get_positions(const httplib::Request& rq, httplib::Response& rs);
   void get_compare(const httplib::Request& rq, httplib::Response& rs);
   void compare_phi_plot(const httplib::Request& rq, httplib::Response& rs);
   void compare_tau_plot(const httplib::Request& rq, httplib::Response& rs);

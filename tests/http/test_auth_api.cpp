@@ -146,6 +146,29 @@ TEST_P(Auth, JobsAndSweepsHaveOwnersAndOnlyTheOwnerOrAnAdminCancels) {
   EXPECT_EQ(request(port, "DELETE", "/v1/sweeps/" + sid, "bob-token").status, 202);
 }
 
+// The positions are read as every other per-job result: any user's token reads any job's
+// (only cancelling is the owner's), none is answered 401.
+TEST_P(Auth, PositionsNeedATokenAsTheOtherReadsDo) {
+  AuthedService a(fresh_location());
+  const int port = a.port();
+  const Reply job = request(port, "POST", "/v1/jobs", "alice-token", tiny_scene(1).dump());
+  ASSERT_EQ(job.status, 201) << job.body;
+  const std::string id = job.doc["id"].dump();
+  ASSERT_TRUE(wait_until([&] { return request(port, "GET", "/v1/jobs/" + id, "alice-token").doc.value("status", "") == "done"; },
+                         120, std::chrono::milliseconds(50)));
+  const std::string path = "/v1/jobs/" + id + "/positions?tap=1&format=lammps";
+  const Reply none = http_get(port, path);
+  EXPECT_EQ(none.status, 401);
+  EXPECT_EQ(none.header("WWW-Authenticate"), "Bearer realm=\"taplab\"");
+  EXPECT_EQ(request(port, "GET", path, "mallory").status, 401);
+  const Reply own = request(port, "GET", path, "alice-token");
+  EXPECT_EQ(own.status, 200) << own.body;
+  const Reply other = request(port, "GET", path, "bob-token");
+  EXPECT_EQ(other.status, 200) << other.body;
+  EXPECT_EQ(other.body, own.body);
+  EXPECT_EQ(request(port, "GET", "/v1/jobs/" + id + "/positions?taps=all", "alice-token").status, 200);
+}
+
 TEST_P(Auth, PublicReadOpensTheReadsOnly) {
   AuthedService a(fresh_location(), /*public_read=*/true);
   const int port = a.port();

@@ -626,7 +626,7 @@ TEST_P(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
       "/v1/jobs/{id}/observables/{name}", "/v1/jobs/{id}/observables/{name}.csv",
       "/v1/jobs/{id}/plots/{name}.svg", "/", "/v1/compare", "/v1/compare/phi.svg",
       "/v1/compare/tau.svg", "/v1/sweeps", "/v1/sweeps/{id}", "/v1/sweeps/{id}/summary",
-      "/v1/sweeps/{id}/plots/{name}.svg"};
+      "/v1/sweeps/{id}/plots/{name}.svg", "/v1/jobs/{id}/positions"};
   EXPECT_EQ(documented, expected);
   // Every documented path is routed (a finished job stands in for {id}).
   const std::int64_t id = submit(port, tiny_scene(1));
@@ -643,7 +643,8 @@ TEST_P(HttpService, ServesItsOpenApiDocumentAndTheSceneSchema) {
           << p << ": " << r.status << " " << r.body;
       continue;
     }
-    const std::string path = std::regex_replace(p, std::regex(R"(\{id\})"), std::to_string(id));
+    std::string path = std::regex_replace(p, std::regex(R"(\{id\})"), std::to_string(id));
+    if (p == "/v1/jobs/{id}/positions") path += "?tap=1";  // a tap is required
     EXPECT_EQ(http_get(port, path).status, 200) << path;
   }
 
