@@ -16,11 +16,14 @@ namespace {
 
 const char* kUsage =
     "usage: (taplab --version prints the version; taplab COMMAND --help one command's usage)\n"
-    "  taplab run SCENE.json [--db FILE] [--dump FINAL.xyz] [--threads N]\n"
+    "  taplab run SCENE.json [--db FILE] [--dump FINAL.xyz [--dump-every N]] [--threads N]\n"
     "      run a tap-protocol job in this process; one progress line per tap on stderr,\n"
-    "      a JSON summary on stdout; --threads N (default 1): up to N realizations side by\n"
-    "      side, one per thread, and threads beyond the realizations' number share their\n"
-    "      steps (N = 2 with one realization: two threads step it; the same bits either way)\n"
+    "      a JSON summary on stdout; --dump: realization 0's final state as extended XYZ;\n"
+    "      --dump-every N: that file a trajectory instead, a frame after tap 0, every N-th\n"
+    "      tap and the last (each frame as --dump writes one, as it comes); --threads N\n"
+    "      (default 1): up to N realizations side by side, one per thread, and threads\n"
+    "      beyond the realizations' number share their steps (N = 2 with one realization:\n"
+    "      two threads step it; the same bits either way)\n"
     "  taplab validate SCENE.json\n"
     "      check a scene; prints every problem with its JSON pointer, exit 2 if any\n"
     "  taplab analyze PACKING --observe voronoi,gr,forces [--box XMIN XMAX YMIN YMAX ZMIN ZMAX]\n"
@@ -150,11 +153,15 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
     return validate_command(a.positional[0]);
   }
   if (cmd == "run") {
-    const Args a = parse(rest, {"--db", "--dump", "--threads"}, {});
+    const Args a = parse(rest, {"--db", "--dump", "--dump-every", "--threads"}, {});
     if (a.positional.size() != 1) return usage_error("run takes one scene file");
     RunOptions opt;
     if (a.options.count("--db")) opt.db = a.options.at("--db");
     if (a.options.count("--dump")) opt.dump = a.options.at("--dump");
+    if (a.options.count("--dump-every")) {
+      if (!opt.dump) return usage_error("--dump-every N needs --dump FILE (the trajectory's file)");
+      opt.dump_every = static_cast<int>(whole_number("--dump-every", a.options.at("--dump-every"), 1, 1000000000));
+    }
     if (a.options.count("--threads"))
       opt.threads = static_cast<int>(whole_number("--threads", a.options.at("--threads"), 1, 1024));
     return run_command(a.positional[0], opt);

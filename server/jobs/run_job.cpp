@@ -173,6 +173,16 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
                                        std::chrono::duration<double>(
                                            std::chrono::system_clock::now().time_since_epoch())
                                            .count());
+  // --dump-every: realization 0's frames are written as its taps come (under mu, below); a file
+  // that cannot be written stops the run before it starts.
+  std::ofstream trajectory;
+  if (opt.dump && opt.dump_every > 0) {
+    trajectory.open(*opt.dump);
+    if (!trajectory) {
+      std::cerr << "cannot write " << *opt.dump << '\n';
+      return 1;
+    }
+  }
   const std::int64_t job = db.create_job({text, api::scene_to_json(scene).dump(), scene.seed,
                                           scene.realizations, taps, scene.grains.count,
                                           prediction.dump(), std::nullopt});
@@ -206,6 +216,10 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   };
   const auto t_start = Clock::now();
   std::unique_ptr<engine::Realization> first;  // kept for --dump
+  auto dump_comment = [&](int tap) {
+    return "taplab job " + std::to_string(job) + " realization 0" +
+           (tap >= 0 ? " tap " + std::to_string(tap) : std::string());
+  };
 
   auto worker = [&](int k) {
     for (;;) {
@@ -237,6 +251,11 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
           ++kind.done;
           kind.wall += rec.wall_seconds;
           print_tap(job, r, taps, t, time_left());
+          if (r == 0 && trajectory.is_open() && (rec.tap % opt.dump_every == 0 || runner.done())) {
+            engine::write_extended_xyz(trajectory, real->simulation(), dump_comment(rec.tap));
+            trajectory.flush();
+            if (!trajectory) throw std::runtime_error("cannot write " + *opt.dump);
+          }
           if (tap_protocol && rec.tap == 0 && r == 0) {
             const double a = real->simulation().mean_drag_coefficient();
             if (a > 0)
@@ -276,10 +295,9 @@ int run_command(const std::string& scene_path, const RunOptions& opt) {
   }
   db.finish_job(job, "done", std::nullopt);
 
-  if (opt.dump && first) {
+  if (opt.dump && first && !trajectory.is_open()) {
     std::ofstream out(*opt.dump);
-    engine::write_extended_xyz(out, first->simulation(),
-                               "taplab job " + std::to_string(job) + " realization 0");
+    engine::write_extended_xyz(out, first->simulation(), dump_comment(-1));
     if (!out) std::cerr << "cannot write " << *opt.dump << '\n';
   }
 

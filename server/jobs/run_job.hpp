@@ -8,7 +8,10 @@ namespace taplab::server {
 
 struct RunOptions {
   std::string db = "taplab.db";
-  std::optional<std::string> dump;  // final state as extended XYZ
+  std::optional<std::string> dump;  // realization 0's final state as extended XYZ
+  // With dump: a trajectory instead, a frame after tap 0, after every dump_every-th tap and
+  // after the last (0: the final frame only).
+  int dump_every = 0;
   int threads = 1;                  // realizations run side by side
 };
 
