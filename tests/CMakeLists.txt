@@ -57,3 +57,10 @@ foreach(suite test_http test_jobs)
   endif()
 endforeach()
 add_subdirectory(docker)
+# The Python client (clients/python, standard library only) against a real daemon with --auth.
+find_program(TAPLAB_PYTHON3 python3)
+if(TAPLAB_PYTHON3)
+  add_test(NAME python_client
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/python/test_client.sh $<TARGET_FILE:taplab>)
+  set_tests_properties(python_client PROPERTIES TIMEOUT 60)
+endif()
