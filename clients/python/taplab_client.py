@@ -201,6 +201,8 @@ class Client:
                 for event, data, event_id in self.events(job_id, timeout=remaining(),
                                                          last_event_id=last_id):
                     last_id = event_id or last_id
+                    if deadline is not None and time.monotonic() >= deadline:
+                        break  # a stream that never goes quiet: the checks below end the wait
                     if event == "tap":
                         announce(data)
                     elif event == "status" and data.get("status") in ENDED:

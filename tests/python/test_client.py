@@ -94,12 +94,12 @@ def main(base_url):
     check(raises(lambda: lab.cancel(job["id"]), 409) is not None, "cancelling a job that ended: 409")
 
     # A job far longer than the wait: TimeoutError, then cancel, then wait sees it cancelled.
-    long = lab.submit(dict(TINY, protocol=dict(TINY["protocol"], taps=300)), realizations=1)
+    long = lab.submit(dict(TINY, protocol=dict(TINY["protocol"], taps=1000)), realizations=1)
     try:
         lab.wait(long["id"], timeout=1.0)
-        check(False, "wait(timeout=1) on a 300-tap job raises TimeoutError")
+        check(False, "wait(timeout=1) on a 1000-tap job raises TimeoutError")
     except TimeoutError:
-        check(True, "wait(timeout=1) on a 300-tap job raises TimeoutError")
+        check(True, "wait(timeout=1) on a 1000-tap job raises TimeoutError")
     check(lab.cancel(long["id"])["id"] == long["id"], "cancel: 202 with the job")
     check(lab.wait(long["id"], timeout=30)["status"] == "cancelled", "wait: a cancelled job ends cancelled")
 
