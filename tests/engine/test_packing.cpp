@@ -5,6 +5,7 @@
 #include <numbers>
 #include <set>
 #include <stdexcept>
+#include <utility>
 
 #include "engine/protocol.hpp"
 #include "engine/simulation.hpp"
@@ -287,18 +288,24 @@ TEST(Rest, JammedDoesNotTakeAFloatingPackForRest) {
   EXPECT_LE(jammed_rec.rattlers, static_cast<int>(sc.protocol.rest_max_rattlers * sc.grains.count));
 }
 
-// Jammed: at rest every grain is slower than the speed bound and every grain above the force
-// bound has fewer than rest_rattler_contacts contacts, at most rest_max_rattlers of them, and the
-// record counts them; it never takes longer than strict from the same pack. The record also says
-// when the bulk stopped sinking, within the settling.
-TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
+// 150 grains poured and settled under strict rest (2 % of them may be rattlers), and the
+// checkpoint of that bed, which the rest criteria below each tap from.
+static std::pair<engine::Scene, engine::Checkpoint> strict_bed() {
   engine::Scene sc = test::small_pack(150, 4.0, 0.03, 0.2);
   sc.protocol.rest_criterion = engine::RestCriterion::strict;
   sc.protocol.rest_max_rattlers = 0.02;
   sc.protocol.max_settle_time = 30.0;
   engine::Realization poured(sc, 0);
   poured.prepare();
-  const engine::Checkpoint bed = engine::make_checkpoint(poured, 0);
+  return {sc, engine::make_checkpoint(poured, 0)};
+}
+
+// Jammed: at rest every grain is slower than the speed bound and every grain above the force
+// bound has fewer than rest_rattler_contacts contacts, at most rest_max_rattlers of them, and the
+// record counts them; it never takes longer than strict from the same pack. The record also says
+// when the bulk stopped sinking, within the settling.
+TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
+  const auto [sc, bed] = strict_bed();
   engine::Scene jam = sc;
   jam.protocol.rest_criterion = engine::RestCriterion::jammed;
   engine::Realization strict(sc, bed), jammed(jam, bed);
@@ -329,13 +336,7 @@ TEST(Rest, JammedExcusesOnlyFewRattlersAndRecordsThem) {
 // record counts them together, and from the same bed the first tap rests no later than plain
 // jammed's.
 TEST(Rest, JammedWithARattlerSpeedExcusesOnlySlowRattlers) {
-  engine::Scene sc = test::small_pack(150, 4.0, 0.03, 0.2);
-  sc.protocol.rest_criterion = engine::RestCriterion::strict;
-  sc.protocol.rest_max_rattlers = 0.02;
-  sc.protocol.max_settle_time = 30.0;
-  engine::Realization poured(sc, 0);
-  poured.prepare();
-  const engine::Checkpoint bed = engine::make_checkpoint(poured, 0);
+  const auto [sc, bed] = strict_bed();
   engine::Scene jam = sc, loose = sc;
   jam.protocol.rest_criterion = loose.protocol.rest_criterion = engine::RestCriterion::jammed;
   loose.protocol.rest_rattler_speed = 3e-3;
