@@ -9,6 +9,10 @@
 #include <sstream>
 #include <thread>
 #include <chrono>
+#include <cmath>
+#include <vector>
+
+#include <unistd.h>
 
 #include <httplib.h>
 #include <nlohmann/json.hpp>
@@ -27,11 +31,36 @@ std::unique_ptr<httplib::Client> connect(const std::string& server) {
   return cli;
 }
 
-// Prints the service's error body (or the transport error) and returns the exit code.
-int report_failure(const httplib::Result& res, const std::string& server) {
+// What a transport failure means for someone at a terminal (httplib's names are terse).
+const char* transport_meaning(httplib::Error err) {
+  switch (err) {
+    case httplib::Error::Connection:
+      return "could not connect: nothing is listening there, or the host cannot be reached";
+    case httplib::Error::ConnectionTimeout: return "no answer to the connection within 5 s";
+    case httplib::Error::BindIPAddress: return "could not bind the local address";
+    case httplib::Error::Read: return "the connection broke while reading the answer";
+    case httplib::Error::Write: return "the connection broke while sending the request";
+    case httplib::Error::SSLConnection:
+    case httplib::Error::SSLServerVerification: return "the TLS handshake failed";
+    default: return "";
+  }
+}
+
+// Prints the service's error body (or the transport error, the URL tried and what to do about
+// it) and returns the exit code.
+int report_failure(const httplib::Result& res, const std::string& server, const std::string& path) {
   if (!res) {
-    std::cerr << "taplab: cannot reach " << server << ": " << httplib::to_string(res.error())
+    const httplib::Error err = res.error();
+    const std::string meaning = transport_meaning(err);
+    std::cerr << "taplab: cannot reach the taplab service at " << server << path << ": "
+              << httplib::to_string(err) << " error" << (meaning.empty() ? "" : " (" + meaning + ")")
               << '\n';
+    if (err == httplib::Error::Connection || err == httplib::Error::ConnectionTimeout)
+      std::cerr << "  hint: start one with `taplab serve`, or point the client at a running one with "
+                   "--server URL or TAPLAB_SERVER (tried "
+                << server << ")\n";
+    else if (err == httplib::Error::Read || err == httplib::Error::Write)
+      std::cerr << "  hint: the daemon may have stopped or restarted; see its log, then retry\n";
     return 1;
   }
   try {
@@ -72,7 +101,7 @@ int submit_command(const std::string& scene_path, const std::string& server, boo
   if (!body) return 2;
   auto cli = connect(server);
   auto res = cli->Post("/v1/jobs", *body, "application/json");
-  if (!res || res->status != 201) return report_failure(res, server);
+  if (!res || res->status != 201) return report_failure(res, server, "/v1/jobs");
   const json job = json::parse(res->body);
   const std::int64_t id = job.at("id");
   std::cerr << "submitted job " << id << " (" << job.value("grains", 0) << " grains, "
@@ -148,7 +177,7 @@ int sweep_command(const std::string& path, const std::string& server, bool follo
   auto cli = connect(server);
   auto res = cli->Post("/v1/sweeps", *body, "application/json");
   if (!res || res->status != 201) {
-    const int code = report_failure(res, server);
+    const int code = report_failure(res, server, "/v1/sweeps");
     if (res) try {
         for (const auto& e : json::parse(res->body).value("errors", json::array()))
           if (e["child"].is_number())
@@ -181,7 +210,7 @@ int sweep_command(const std::string& path, const std::string& server, bool follo
   std::string status = sweep.value("status", "");
   for (;;) {
     auto now = cli->Get(("/v1/sweeps/" + std::to_string(id)).c_str());
-    if (!now || now->status != 200) return report_failure(now, server);
+    if (!now || now->status != 200) return report_failure(now, server, "/v1/sweeps/" + std::to_string(id));
     sweep = json::parse(now->body);
     status = sweep.value("status", "");
     for (const auto& j : sweep["jobs"]) {
@@ -203,39 +232,148 @@ int sweep_command(const std::string& path, const std::string& server, bool follo
   }
   std::cerr << "sweep " << id << " " << status << '\n';
   auto summary = cli->Get(("/v1/sweeps/" + std::to_string(id) + "/summary").c_str());
-  if (!summary || summary->status != 200) return report_failure(summary, server);
+  if (!summary || summary->status != 200)
+    return report_failure(summary, server, "/v1/sweeps/" + std::to_string(id) + "/summary");
   print_summary(json::parse(summary->body));
   return status == "done" ? 0 : 1;
 }
 
+namespace {
+
+// A duration as a person reads it: "45 s", "3 min 20 s", "2 h 05 min".
+std::string duration_text(double seconds) {
+  if (!(seconds >= 0.0)) return "-";
+  const long s = std::lround(seconds);
+  char buf[48];
+  if (seconds < 1.0) return "<1 s";
+  if (s < 60) std::snprintf(buf, sizeof buf, "%ld s", s);
+  else if (s < 3600) std::snprintf(buf, sizeof buf, "%ld min %02ld s", s / 60, s % 60);
+  else std::snprintf(buf, sizeof buf, "%ld h %02ld min", s / 3600, (s % 3600) / 60);
+  return buf;
+}
+
+// Where a queued job stands: 1 + the queued jobs older than it (workers claim tasks oldest job
+// first), out of every queued job. Nullopt when the list cannot be read.
+struct QueuePlace {
+  int position = 0;
+  int queued = 0;
+};
+
+std::optional<QueuePlace> queue_place(httplib::Client& cli, std::int64_t id) {
+  QueuePlace place{1, 0};
+  for (int offset = 0;;) {
+    auto res = cli.Get(("/v1/jobs?status=queued&limit=1000&offset=" + std::to_string(offset)).c_str());
+    if (!res || res->status != 200) return std::nullopt;
+    const json page = json::parse(res->body, nullptr, false);
+    if (page.is_discarded() || !page["jobs"].is_array()) return std::nullopt;
+    for (const auto& j : page["jobs"]) {
+      ++place.queued;
+      if (j.value("id", std::int64_t{0}) < id) ++place.position;
+    }
+    offset += static_cast<int>(page["jobs"].size());
+    if (page["jobs"].empty() || offset >= page.value("total", 0)) return place;
+  }
+}
+
+// The time a job has left. Until a few records have come in while we watch, it is the
+// prediction made at submission (cost.predicted.elapsed_seconds) scaled by the records still to
+// come; from then on, the records still to come at the mean wall time per record seen so far.
+class Eta {
+ public:
+  explicit Eta(const json& job) {
+    const json& predicted = job["cost"]["predicted"];
+    if (predicted.is_object() && predicted["elapsed_seconds"].is_number())
+      predicted_seconds_ = predicted["elapsed_seconds"].get<double>();
+  }
+
+  void record_seen(int done, bool live) {
+    if (live && !first_live_) {
+      first_live_ = std::chrono::steady_clock::now();
+      done_at_first_live_ = done;
+    }
+  }
+
+  // "ETA 3 min 20 s (predicted)", or "" when nothing says.
+  std::string text(int done, int total) const {
+    if (total <= 0 || done >= total) return "";
+    const int measured_records = first_live_ ? done - done_at_first_live_ : 0;
+    if (measured_records >= kMeasuredAfter) {
+      const double per_record =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - *first_live_).count() /
+          measured_records;
+      return "ETA " + duration_text(per_record * (total - done)) + " (measured)";
+    }
+    if (!predicted_seconds_) return "";
+    return "ETA " + duration_text(*predicted_seconds_ * (1.0 - static_cast<double>(done) / total)) +
+           " (predicted)";
+  }
+
+ private:
+  static constexpr int kMeasuredAfter = 3;  // records seen arrive before the rate is trusted
+  std::optional<double> predicted_seconds_;
+  std::optional<std::chrono::steady_clock::time_point> first_live_;
+  int done_at_first_live_ = 0;
+};
+
+}  // namespace
+
 int follow_command(std::int64_t id, const std::string& server) {
   auto cli = connect(server);
   cli->set_read_timeout(24 * 3600);
-  const auto job_res = cli->Get(("/v1/jobs/" + std::to_string(id)).c_str());
-  if (!job_res || job_res->status != 200) return report_failure(job_res, server);
-  const json job = json::parse(job_res->body);
+  const std::string path = "/v1/jobs/" + std::to_string(id);
+  auto job_res = cli->Get(path.c_str());
+  if (!job_res || job_res->status != 200) return report_failure(job_res, server, path);
+  json job = json::parse(job_res->body);
+  const bool tty = isatty(2);
+  // In the queue: its place, a line each time it changes, until a worker claims it.
+  std::string last_place;
+  while (job.value("status", "") == "queued") {
+    const auto place = queue_place(*cli, id);
+    const std::string line =
+        "job " + std::to_string(id) + " queued" +
+        (place ? ": position " + std::to_string(place->position) + " of " + std::to_string(place->queued) +
+                     " in the queue (" + std::to_string(place->position - 1) + " ahead)"
+               : std::string());
+    if (line != last_place) {
+      std::cerr << (tty && !last_place.empty() ? "\r" : "") << line << (tty ? "   " : "\n") << std::flush;
+      last_place = line;
+    }
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+    job_res = cli->Get(path.c_str());
+    if (!job_res || job_res->status != 200) return report_failure(job_res, server, path);
+    job = json::parse(job_res->body);
+  }
+  if (tty && !last_place.empty()) std::cerr << '\n';
   const int total = job["progress"].value("records_total", 1);
-  std::map<int, int> last_tap;
+  const int backlog = job["progress"].value("records_done", 0);  // the stream replays these first
+  Eta eta(job);
   int seen = 0;
   std::string status = job.value("status", "");
   std::string error;
   std::string buffer;
-  const bool tty = isatty(2);
   auto on_event = [&](const std::string& event, const json& data) {
     if (event == "tap") {
       ++seen;
+      eta.record_seen(seen, seen > backlog);
       char line[200];
       std::snprintf(line, sizeof line, "%s %3.0f%%  r%d tap %d  phi = %.5f  settle %.3f s",
                     bar(static_cast<double>(seen) / total).c_str(), 100.0 * seen / total,
                     data.value("realization", 0), data.value("tap", 0), data.value("phi", 0.0),
                     data.value("settle_time", 0.0));
-      std::cerr << (tty ? "\r" : "") << line << (tty ? "   " : "\n") << std::flush;
+      const std::string left = eta.text(seen, total);
+      std::cerr << (tty ? "\r" : "") << line << (left.empty() ? "" : "  " + left) << (tty ? "   " : "\n")
+                << std::flush;
     } else if (event == "status") {
-      status = data.value("status", status);
+      const std::string now = data.value("status", status);
+      if (now == "running" && seen == 0) {
+        const std::string left = eta.text(0, total);
+        std::cerr << "job " << id << " running" << (left.empty() ? "" : ": " + left) << '\n';
+      }
+      status = now;
       if (data.contains("error")) error = data["error"].get<std::string>();
     }
   };
-  auto res = cli->Get(("/v1/jobs/" + std::to_string(id) + "/events").c_str(),
+  auto res = cli->Get((path + "/events").c_str(),
                       [&](const char* data, std::size_t n) {
                         buffer.append(data, n);
                         std::size_t end;
@@ -255,10 +393,10 @@ int follow_command(std::int64_t id, const std::string& server) {
                         return true;
                       });
   if (tty) std::cerr << '\n';
-  if (!res) return report_failure(res, server);
+  if (!res) return report_failure(res, server, path + "/events");
   std::cerr << "job " << id << " " << status << (error.empty() ? "" : ": " + error) << '\n';
-  const auto phi = cli->Get(("/v1/jobs/" + std::to_string(id) + "/phi").c_str());
-  if (!phi || phi->status != 200) return report_failure(phi, server);
+  const auto phi = cli->Get((path + "/phi").c_str());
+  if (!phi || phi->status != 200) return report_failure(phi, server, path + "/phi");
   const json p = json::parse(phi->body);
   const auto& mean = p["mean"];
   std::printf("# job %lld: bulk volume fraction after each tap (tap 0 = prepared pack)\n",
@@ -273,33 +411,100 @@ int follow_command(std::int64_t id, const std::string& server) {
   return status == "done" ? 0 : 1;
 }
 
-int status_command(std::optional<std::int64_t> job, const std::string& server) {
+namespace {
+
+// One row of `taplab status`: id, state, taps done/total (all realizations, tap 0 not counted),
+// owner, created (UTC, to the second) and the time left.
+std::vector<std::string> status_row(const json& j) {
+  int done = 0, planned = 0;
+  for (const auto& r : j["progress"].value("realizations", json::array())) {
+    done += r.value("taps_done", 0);
+    planned += r.value("taps_total", 0);
+  }
+  std::string created = j["timings"].value("created", std::string("-"));
+  if (created.size() >= 19) created = created.substr(0, 10) + " " + created.substr(11, 8);
+  std::string eta = "-";
+  const std::string state = j.value("status", "");
+  if (state == "running") {
+    const json& server_eta = j["timings"]["eta_seconds"];
+    const json& predicted = j["cost"]["predicted"];
+    if (server_eta.is_number()) eta = duration_text(server_eta.get<double>());
+    else if (predicted.is_object() && predicted["elapsed_seconds"].is_number())
+      eta = "~" + duration_text(predicted["elapsed_seconds"].get<double>() *
+                                (1.0 - j["progress"].value("fraction", 0.0)));
+  } else if (state == "queued") {
+    const json& predicted = j["cost"]["predicted"];
+    if (predicted.is_object() && predicted["elapsed_seconds"].is_number())
+      eta = "~" + duration_text(predicted["elapsed_seconds"].get<double>()) + " once started";
+  }
+  return {std::to_string(j.value("id", std::int64_t{0})), state,
+          std::to_string(done) + "/" + std::to_string(planned),
+          j["owner"].is_string() ? j["owner"].get<std::string>() : "-", created, eta};
+}
+
+// Columns as wide as their widest cell, two spaces apart; the id right-aligned.
+void print_table(const std::vector<std::vector<std::string>>& rows) {
+  std::vector<std::size_t> width;
+  for (const auto& row : rows)
+    for (std::size_t c = 0; c < row.size(); ++c) {
+      if (width.size() <= c) width.push_back(0);
+      width[c] = std::max(width[c], row[c].size());
+    }
+  for (const auto& row : rows) {
+    std::string line;
+    for (std::size_t c = 0; c < row.size(); ++c) {
+      const std::string pad(width[c] - row[c].size(), ' ');
+      if (c > 0) line += "  ";
+      line += c == 0 ? pad + row[c] : c + 1 == row.size() ? row[c] : row[c] + pad;
+    }
+    std::cout << line << '\n';
+  }
+}
+
+const std::vector<std::string> kStatusHeader{"ID", "STATE", "TAPS", "OWNER", "CREATED", "ETA"};
+
+}  // namespace
+
+int status_command(std::optional<std::int64_t> job, const std::string& server, bool as_json) {
   auto cli = connect(server);
   if (job) {
-    auto res = cli->Get(("/v1/jobs/" + std::to_string(*job)).c_str());
-    if (!res || res->status != 200) return report_failure(res, server);
+    const std::string path = "/v1/jobs/" + std::to_string(*job);
+    auto res = cli->Get(path.c_str());
+    if (!res || res->status != 200) return report_failure(res, server, path);
     json j = json::parse(res->body);
-    j.erase("scene");
-    std::cout << j.dump(2) << '\n';
+    if (as_json) {
+      j.erase("scene");
+      std::cout << j.dump(2) << '\n';
+      return 0;
+    }
+    print_table({kStatusHeader, status_row(j)});
+    for (const auto& r : j["progress"].value("realizations", json::array()))
+      std::cout << "  realization " << r.value("realization", 0) << ": " << r.value("status", "") << ", "
+                << r.value("taps_done", 0) << "/" << r.value("taps_total", 0) << " taps, "
+                << r.value("attempts", 0) << " attempt(s)\n";
+    if (j["error"].is_string()) std::cout << "  error: " << j["error"].get<std::string>() << '\n';
     return 0;
   }
-  auto res = cli->Get("/v1/jobs?limit=100");
-  if (!res || res->status != 200) return report_failure(res, server);
+  const std::string path = "/v1/jobs?limit=100";
+  auto res = cli->Get(path.c_str());
+  if (!res || res->status != 200) return report_failure(res, server, path);
   const json list = json::parse(res->body);
-  std::printf("%6s  %-9s  %8s  %6s  %5s  %s\n", "job", "status", "progress", "grains", "taps",
-              "created");
-  for (const auto& j : list["jobs"])
-    std::printf("%6lld  %-9s  %7.1f%%  %6d  %5d  %s\n", j["id"].get<long long>(),
-                j["status"].get<std::string>().c_str(),
-                100.0 * j["progress"]["fraction"].get<double>(), j["grains"].get<int>(),
-                j["taps"].get<int>(), j["timings"]["created"].get<std::string>().c_str());
+  if (as_json) {
+    std::cout << list.dump(2) << '\n';
+    return 0;
+  }
+  std::vector<std::vector<std::string>> rows{kStatusHeader};
+  for (const auto& j : list["jobs"]) rows.push_back(status_row(j));
+  print_table(rows);
+  if (list.value("total", 0) > static_cast<int>(list["jobs"].size()))
+    std::cout << "(the latest " << list["jobs"].size() << " of " << list["total"] << " jobs)\n";
   return 0;
 }
 
 int cancel_command(std::int64_t job, const std::string& server) {
   auto cli = connect(server);
   auto res = cli->Delete(("/v1/jobs/" + std::to_string(job)).c_str());
-  if (!res || res->status != 202) return report_failure(res, server);
+  if (!res || res->status != 202) return report_failure(res, server, "/v1/jobs/" + std::to_string(job));
   std::cerr << "job " << job << ": cancellation requested\n";
   return 0;
 }
@@ -308,7 +513,7 @@ int health_command(const std::string& server) {
   auto cli = connect(server);
   cli->set_read_timeout(10);
   auto res = cli->Get("/v1/health");
-  if (!res || res->status != 200) return report_failure(res, server);
+  if (!res || res->status != 200) return report_failure(res, server, "/v1/health");
   std::cout << res->body << (res->body.empty() || res->body.back() != '\n' ? "\n" : "");
   return 0;
 }

@@ -1,4 +1,4 @@
-// `taplab submit | sweep | status | cancel`: the command-line client of the service.
+// `taplab submit | watch | sweep | status | cancel | health`: the command-line client of the service.
 #pragma once
 
 #include <cstdint>
@@ -10,7 +10,9 @@ namespace taplab::server {
 inline constexpr const char* kDefaultServer = "http://127.0.0.1:8080";
 
 int submit_command(const std::string& scene_path, const std::string& server, bool follow);
-int status_command(std::optional<std::int64_t> job, const std::string& server);
+// Every job (the latest 100), or one, as an aligned table (ID STATE TAPS OWNER CREATED ETA);
+// as_json: the service's JSON instead (the list as GET /v1/jobs gives it, a job without its scene).
+int status_command(std::optional<std::int64_t> job, const std::string& server, bool as_json);
 int cancel_command(std::int64_t job, const std::string& server);
 // GET /v1/health: prints the body and exits 0 on 200, else says why and exits 1.
 int health_command(const std::string& server);
@@ -19,7 +21,8 @@ int health_command(const std::string& server);
 // ended, then the summary (fits per point, the power laws across V). Exit 0 when every child is
 // done.
 int sweep_command(const std::string& path, const std::string& server, bool follow);
-// Follows a job's event stream to its end with a progress bar, then prints its Phi(n).
+// Follows a job to its end, then prints its Phi(n): while it is queued, its place in the queue
+// (a line each time it changes); while it runs, a progress bar per tap record with the time left.
 int follow_command(std::int64_t job, const std::string& server);
 
 }  // namespace taplab::server

@@ -61,18 +61,25 @@ const char* kUsage =
     "  taplab token add USER [--admin] --file tokens.json\n"
     "      prints a new token once and appends its SHA-256 to the file\n"
     "  taplab submit SCENE.json [--server URL] [--follow]\n"
-    "      queues a job; --follow shows its progress tap by tap, then Phi(n)\n"
+    "      queues a job; --follow follows it as watch does\n"
+    "  taplab watch ID [--server URL]\n"
+    "      follows a job to its end, then prints Phi(n): while queued, its position in the\n"
+    "      queue (1 + the queued jobs older than it); while running, a progress line per tap\n"
+    "      with an ETA, first cost.predicted scaled by the records left (predicted), then the\n"
+    "      mean wall time per record seen so far once 3 have come in (measured)\n"
     "  taplab sweep SWEEP.json [--server URL] [--follow]\n"
     "      a sweep {\"scene\": {...}, \"axes\": {\"/protocol/fluid_velocity\": [...], ...}}: one\n"
     "      job per point of the axes' product; --follow prints a line per child as it moves,\n"
     "      then the fits and the power laws across V\n"
-    "  taplab status [ID] [--server URL]\n"
-    "      every job (the latest 100), or one job in full\n"
+    "  taplab status [ID] [--server URL] [--json]\n"
+    "      every job (the latest 100), or one job and its realizations, as a table: ID STATE\n"
+    "      TAPS (done/total, all realizations) OWNER CREATED (UTC) ETA (the daemon's, or ~ the\n"
+    "      prediction); --json: the service's JSON instead (one job without its scene)\n"
     "  taplab cancel ID [--server URL]\n"
     "      asks the daemon to cancel a job (its owner or an admin, under --auth)\n"
-    "  (the client commands -- submit, sweep, status, cancel, health -- talk to --server, else\n"
-    "  $TAPLAB_SERVER, else " "http://127.0.0.1:8080" "; the token, if the daemon wants one, is\n"
-    "  $TAPLAB_TOKEN)\n";
+    "  (the client commands -- submit, watch, sweep, status, cancel, health -- talk to --server,\n"
+    "  else $TAPLAB_SERVER, else " "http://127.0.0.1:8080" "; the token, if the daemon wants one,\n"
+    "  is $TAPLAB_TOKEN; when no daemon answers they say the URL they tried and exit 1)\n";
 
 // The usage's block of one command: its lines from "  taplab COMMAND" to the next command.
 int command_help(const std::string& command) {
@@ -237,10 +244,12 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
       opt.lease_seconds = static_cast<double>(whole_number("--lease", a.options.at("--lease"), 2, 86400));
     return worker_command(opt);
   }
-  if (cmd == "submit" || cmd == "sweep" || cmd == "status" || cmd == "cancel" || cmd == "health") {
+  if (cmd == "submit" || cmd == "watch" || cmd == "sweep" || cmd == "status" || cmd == "cancel" ||
+      cmd == "health") {
     const bool follows = cmd == "submit" || cmd == "sweep";
-    const Args a = parse(rest, {"--server"}, follows ? std::vector<std::string>{"--follow"}
-                                                     : std::vector<std::string>{});
+    const Args a = parse(rest, {"--server"}, follows            ? std::vector<std::string>{"--follow"}
+                                             : cmd == "status" ? std::vector<std::string>{"--json"}
+                                                               : std::vector<std::string>{});
     const char* from_env = std::getenv("TAPLAB_SERVER");
     const std::string server = a.options.count("--server")       ? a.options.at("--server")
                                : from_env && *from_env != '\0' ? std::string(from_env)
@@ -261,7 +270,11 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& rest) {
       if (a.positional.size() > 1) return usage_error("status takes at most one job id");
       std::optional<std::int64_t> id;
       if (!a.positional.empty()) id = whole_number("job id", a.positional[0], 1, INT64_MAX);
-      return status_command(id, server);
+      return status_command(id, server, !a.switches.empty());
+    }
+    if (cmd == "watch") {
+      if (a.positional.size() != 1) return usage_error("watch takes one job id");
+      return follow_command(whole_number("job id", a.positional[0], 1, INT64_MAX), server);
     }
     if (a.positional.size() != 1) return usage_error("cancel takes one job id");
     return cancel_command(whole_number("job id", a.positional[0], 1, INT64_MAX), server);
