@@ -351,6 +351,14 @@ int follow_command(std::int64_t id, const std::string& server) {
   std::string status = job.value("status", "");
   std::string error;
   std::string buffer;
+  bool announced = false;  // the "running" line, once, whether the job ran before we looked or not
+  auto announce_running = [&](int done) {
+    if (announced) return;
+    announced = true;
+    const std::string left = eta.text(done, total);
+    std::cerr << "job " << id << " running" << (left.empty() ? "" : ": " + left) << '\n';
+  };
+  if (status == "running") announce_running(backlog);
   auto on_event = [&](const std::string& event, const json& data) {
     if (event == "tap") {
       ++seen;
@@ -364,12 +372,8 @@ int follow_command(std::int64_t id, const std::string& server) {
       std::cerr << (tty ? "\r" : "") << line << (left.empty() ? "" : "  " + left) << (tty ? "   " : "\n")
                 << std::flush;
     } else if (event == "status") {
-      const std::string now = data.value("status", status);
-      if (now == "running" && seen == 0) {
-        const std::string left = eta.text(0, total);
-        std::cerr << "job " << id << " running" << (left.empty() ? "" : ": " + left) << '\n';
-      }
-      status = now;
+      status = data.value("status", status);
+      if (status == "running" && seen == 0) announce_running(0);
       if (data.contains("error")) error = data["error"].get<std::string>();
     }
   };

@@ -668,7 +668,7 @@ TEST_P(HttpService, TheClientFindsTheServerInTaplabServer) {
   LiveService svc(serve_options(1), fresh_location());
   const std::int64_t id = submit(svc.port(), tiny_scene(1));
   ::setenv("TAPLAB_SERVER", ("http://127.0.0.1:" + std::to_string(svc.port())).c_str(), 1);
-  Child status({taplab_binary(), "status", std::to_string(id)}, svc.dir().file("status.log"));
+  Child status({taplab_binary(), "status", std::to_string(id), "--json"}, svc.dir().file("status.log"));
   const auto code = status.wait_exit(30);
   ::unsetenv("TAPLAB_SERVER");
   ASSERT_TRUE(code.has_value());
