@@ -426,9 +426,12 @@ paths:
         "422": {$ref: "#/components/responses/Error"}
   /:
     get:
-      summary: A read-only HTML page listing the jobs with their status and progress, each job's Phi(n) plot with links to its other figures, and the comparison of the finished jobs
+      summary: A read-only HTML page listing the jobs, 50 a page and newest first, with their status and progress, each job's Phi(n) plot with links to its other figures, and the comparison of the finished jobs
+      parameters:
+        - {name: page, in: query, schema: {type: integer, minimum: 1, default: 1}, description: "the page of 50 jobs, 1 the newest"}
       responses:
         "200": {description: text/html}
+        "400": {description: page is not a whole number of at least 1}
   /v1/health:
     get:
       summary: Liveness and queue summary

@@ -270,8 +270,8 @@ std::string compare_phi_svg(const std::vector<ComparedJob>& jobs) {
     for (const auto& c : jobs) ids.push_back(c.job.id);
     return list_text(ids);
   }();
-  plot.x = {"tap n", "", true, std::nullopt};
-  plot.y = {"Φ", "", false, std::nullopt};
+  plot.x = {"tap n", "1", true, std::nullopt, /*zero_slot=*/true};
+  plot.y = {"Φ", "1", false, std::nullopt};
   std::vector<std::string> unfitted;
   for (std::size_t k = 0; k < jobs.size(); ++k) {
     const ComparedJob& c = jobs[k];
@@ -409,7 +409,7 @@ std::string compare_tau_svg(const std::vector<ComparedJob>& jobs, const std::str
       p.notes.push_back("τ of Φ(n) = Φ∞ − (Φ∞ − Φ₀) exp[−(n/τ)^c] ± its fit error");
     } else if (which == "phi_inf") {
       p.title = "volume fraction at stationarity";
-      p.y = {"Φ∞", "", false, std::nullopt};
+      p.y = {"Φ∞", "1", false, std::nullopt};
       p.notes.push_back("Φ∞ of the compaction fit ± its fit error");
     } else {
       p.title = "inverse diffusion coefficient";

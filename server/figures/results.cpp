@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <sstream>
@@ -138,13 +139,35 @@ std::vector<json> from_stored_positions(store::JobStore& st, std::int64_t id, co
   return results;
 }
 
+namespace {
+
+// "value ± error", both to the error's second significant digit (0.6312 ± 0.0011, 123 ± 15);
+// the value alone to four digits when there is no error (not converged, or a fixed parameter).
+std::string with_error(double value, double error) {
+  char buf[96];
+  if (!(std::isfinite(error) && error > 0)) {
+    std::snprintf(buf, sizeof buf, "%.4g", value);
+    return buf;
+  }
+  const int decimals = std::clamp(1 - static_cast<int>(std::floor(std::log10(error))), 0, 12);
+  std::snprintf(buf, sizeof buf, "%.*f ± %.*f", decimals, value, decimals, error);
+  return buf;
+}
+
+}  // namespace
+
 std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f) {
   svg::Plot plot;
   plot.title = "job " + std::to_string(job.id) + ": bulk volume fraction after each tap";
-  plot.x = {"tap n", "", true, std::nullopt};
-  plot.y = {"Φ", "", false, std::nullopt};
+  // Tap n on a log axis, tap 0 (the prepared pack) in a slot left of the axis's break.
+  plot.x = {"tap n", "1", true, std::nullopt, /*zero_slot=*/true};
+  plot.y = {"Φ", "1", false, std::nullopt};
+  plot.empty_text = "no taps yet (job " + job.status + ")";
   svg::Series data;
-  data.label = "Φ(n), mean of " + std::to_string(job.realizations) + " realization(s)";
+  int pooled = 0;  // the most realizations behind one mean
+  for (int c : m.count) pooled = std::max(pooled, c);
+  data.label = "Φ(n), mean of " + std::to_string(pooled) + " of " +
+               std::to_string(job.realizations) + " realization(s) ± standard error";
   data.style = svg::Series::points;
   bool errors = false;
   for (std::size_t k = 0; k < m.tap.size(); ++k) {
@@ -155,13 +178,18 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
   }
   if (!errors) data.y_err.clear();
   plot.series.push_back(std::move(data));
+  if (!m.tap.empty() && m.tap.front() == 0)
+    plot.notes.push_back("tap 0: the prepared pack, drawn left of the break in the log tap axis");
   if (f && f->fit.converged && !m.tap.empty()) {
     const auto& r = f->fit;
     svg::Series curve;
-    char label[160];
-    std::snprintf(label, sizeof label, "fit: Φ∞ = %.4f, Φ₀ = %.4f, τ = %.3g, c = %.3g", r.phi_inf,
-                  r.phi_0, r.tau, r.c);
-    curve.label = label;
+    char head[160];
+    std::snprintf(head, sizeof head, "fit: taps %d–%d, χ²/dof = %.3g (%d dof)", f->from,
+                  std::min(f->to, m.tap.back()), r.chi2_per_dof, r.dof);
+    curve.label = std::string(head) + "\nΦ∞ = " + with_error(r.phi_inf, r.sigma_phi_inf) +
+                  ", Φ₀ = " + with_error(r.phi_0, r.sigma_phi_0) + "\nτ = " +
+                  with_error(r.tau, r.sigma_tau) + " taps, c = " +
+                  (r.c_fixed ? with_error(r.c, NAN) + " (fixed)" : with_error(r.c, r.sigma_c));
     const double lo = std::max(1.0, static_cast<double>(f->from));
     const double hi = std::max(lo * 1.01, static_cast<double>(std::min(f->to, m.tap.back())));
     for (int k = 0; k <= 200; ++k) {
@@ -170,6 +198,11 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
       curve.y.push_back(observables::stretched_exponential(n, r.phi_inf, r.phi_0, r.tau, r.c));
     }
     plot.series.push_back(std::move(curve));
+    plot.notes.push_back(
+        "fit Φ(n) = Φ∞ − (Φ∞ − Φ₀) exp(−(n/τ)^c), ± one standard error; " +
+        std::string(f->weighted ? "weighted by the standard errors of the means"
+                                : "unweighted (one realization): χ²/dof is the residual variance "
+                                  "and the errors are scaled by it"));
   }
   return svg::render(plot);
 }
@@ -225,6 +258,40 @@ svg::Series reference_line(const std::vector<svg::Series>& drawn, double y, cons
   return line;
 }
 
+// What the curves pool, as a line under the plot: the realizations and the bulk grains (Voronoi
+// cells, for voronoi) behind each tap's curve, as a range when the taps differ, and for forces
+// the contacts.
+std::string pooled_note(const std::string& name, const std::vector<std::pair<int, json>>& by_tap) {
+  auto range = [](double lo, double hi) {
+    char buf[64];
+    if (lo == hi) std::snprintf(buf, sizeof buf, "%.0f", lo);
+    else std::snprintf(buf, sizeof buf, "%.0f–%.0f", lo, hi);
+    return std::string(buf);
+  };
+  double r_lo = INFINITY, r_hi = -INFINITY, g_lo = INFINITY, g_hi = -INFINITY, c_lo = INFINITY,
+         c_hi = -INFINITY;
+  for (const auto& [tap, r] : by_tap) {
+    (void)tap;
+    const double reals = number_or_nan(r.value("realizations", json()));
+    if (std::isfinite(reals)) r_lo = std::min(r_lo, reals), r_hi = std::max(r_hi, reals);
+    if (r.contains("bulk") && r["bulk"].is_object() && r["bulk"].contains("grains")) {
+      const double g = number_or_nan(r["bulk"]["grains"]);
+      if (std::isfinite(g)) g_lo = std::min(g_lo, g), g_hi = std::max(g_hi, g);
+    }
+    if (r.contains("contacts")) {
+      const double c = number_or_nan(r["contacts"]);
+      if (std::isfinite(c)) c_lo = std::min(c_lo, c), c_hi = std::max(c_hi, c);
+    }
+  }
+  if (!(r_lo <= r_hi)) return "";
+  std::string out = (by_tap.size() > 1 ? "each curve pools " : "pooled over ") + range(r_lo, r_hi) +
+                    " realization(s)";
+  if (g_lo <= g_hi)
+    out += ", " + range(g_lo, g_hi) + (name == "voronoi" ? " Voronoi cells (bulk grains)" : " bulk grains");
+  if (c_lo <= c_hi) out += ", " + range(c_lo, c_hi) + " contacts";
+  return out;
+}
+
 }  // namespace
 
 std::string observable_plot_svg(std::int64_t job, const std::string& name, const std::string& view,
@@ -239,12 +306,12 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
     if (view.empty()) {
       plot.title = who + "Voronoi volume distribution";
       plot.x = {"v", "d³", false, std::nullopt};
-      plot.y = {"P(v)", "", false, std::nullopt};
+      plot.y = {"P(v)", "d⁻³", false, std::nullopt};
       per_tap("p_v");
     } else {
       plot.title = who + "collapse of the Voronoi volume distributions";
-      plot.x = {"(v − ⟨v⟩)/σ_v", "", false, std::nullopt};
-      plot.y = {"σ_v P(v)", "", false, std::nullopt};
+      plot.x = {"(v − ⟨v⟩)/σ_v", "1", false, std::nullopt};
+      plot.y = {"σ_v P(v)", "1", false, std::nullopt};
       for (const auto& [tap, r] : by_tap) {
         svg::Series c;
         c.label = "tap " + std::to_string(tap);
@@ -257,7 +324,7 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
   } else if (name == "gr" && view.empty()) {
     plot.title = who + "radial distribution of bulk grains";
     plot.x = {"r", "d", false, std::nullopt};
-    plot.y = {"g(r)", "", false, std::nullopt};
+    plot.y = {"g(r)", "1", false, std::nullopt};
     for (const auto& [tap, r] : by_tap) {
       svg::Series c;
       c.label = "tap " + std::to_string(tap);
@@ -267,8 +334,8 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
     }
   } else if (name == "forces" && view.empty()) {
     plot.title = who + "normal contact forces in the slab";
-    plot.x = {"f/⟨f⟩", "", false, std::nullopt};
-    plot.y = {"P(f/⟨f⟩)", "", true, std::nullopt};
+    plot.x = {"f/⟨f⟩", "1", false, std::nullopt};
+    plot.y = {"P(f/⟨f⟩)", "1", true, std::nullopt};
     per_tap("p_f");
   } else if (name == "displacements" && (view.empty() || view == "h" || view == "cos")) {
     plot.y = {"", "", view != "cos", std::nullopt};
@@ -276,16 +343,19 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
       plot.title = who + "vertical displacements in one tap";
       plot.x = {"Δz", "d", false, std::nullopt};
       plot.y.label = "P(Δz)";
+      plot.y.unit = "d⁻¹";
       per_tap("p_dz");
     } else if (view == "h") {
       plot.title = who + "horizontal displacements in one tap";
       plot.x = {"Δh", "d", false, std::nullopt};
       plot.y.label = "P(Δh)";
+      plot.y.unit = "d⁻¹";
       per_tap("p_dh");
     } else {
       plot.title = who + "angle between consecutive displacements";
-      plot.x = {"cos α", "", false, std::nullopt};
+      plot.x = {"cos α", "1", false, std::nullopt};
       plot.y.label = "P(cos α)";
+      plot.y.unit = "1";
       per_tap("p_cos_alpha");
     }
   } else if (name == "msd" && view.empty()) {
@@ -308,8 +378,8 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
   } else if (name == "displacements" && view == "alpha2") {
     // Single-tap excess kurtosis against the tap (the paper quotes its mean over the taps).
     plot.title = who + "excess kurtosis of the displacements in one tap";
-    plot.x = {"tap n", "", true, std::nullopt};
-    plot.y = {"α₂", "", false, std::nullopt};
+    plot.x = {"tap n", "1", true, std::nullopt};
+    plot.y = {"α₂", "1", false, std::nullopt};
     for (const auto& [component, label] :
          {std::pair<std::string, std::string>{"h", "α₂ʰ (Δx, Δy)"}, {"z", "α₂ᶻ (Δz)"}}) {
       svg::Series c;
@@ -326,7 +396,7 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
     plot.notes.push_back("pooled over the realizations at each tap; error bars: standard error "
                          "of the realizations' α₂ (none with one realization)");
   } else if (name == "heterogeneity" && (view.empty() || view == "taps")) {
-    plot.y = {"ξ_p", "", false, std::nullopt};
+    plot.y = {"ξ_p", "1", false, std::nullopt};
     if (view.empty()) {
       plot.title = who + "clustering of the fastest grains";
       plot.x = {"p", "%", true, std::nullopt};
@@ -345,7 +415,7 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
     } else {
       // The paper's figure: xi_p against the number of taps, one curve per fraction p.
       plot.title = who + "clustering of the fastest grains over the taps";
-      plot.x = {"tap n", "", true, std::nullopt};
+      plot.x = {"tap n", "1", true, std::nullopt};
       std::map<double, svg::Series> by_p;
       for (const auto& [tap, r] : by_tap) {
         const auto& fractions = r.at("fractions");
@@ -418,6 +488,8 @@ std::string observable_plot_svg(std::int64_t job, const std::string& name, const
   } else {
     throw std::invalid_argument("no plot for " + name + (view.empty() ? "" : " view " + view));
   }
+  if (const std::string pooled = pooled_note(name, by_tap); !pooled.empty())
+    plot.notes.insert(plot.notes.begin(), pooled);
   return svg::render(plot);
 }
 
@@ -437,7 +509,7 @@ std::string trajectories_plot_svg(std::int64_t job, const std::string& view, con
               "d", false, std::nullopt};
   } else if (view == "z") {
     plot.title = who + "height of the chosen grains, realization " + std::to_string(realization);
-    plot.x = {"tap n", "", false, std::nullopt};
+    plot.x = {"tap n", "1", false, std::nullopt};
     plot.y = {"z", "cm", false, std::nullopt};
   } else {
     throw std::invalid_argument("no plot for trajectories view " + view);
@@ -563,7 +635,7 @@ std::string kurtosis_plot_svg(std::int64_t job, const json& msd) {
   plot.title = "job " + std::to_string(job) + ": excess kurtosis of the displacement since tap " +
                std::to_string(t_w);
   plot.x = {"n − n₀", "taps", true, std::nullopt};
-  plot.y = {"α₂", "", false, std::nullopt};
+  plot.y = {"α₂", "1", false, std::nullopt};
   for (const auto& [component, label] :
        {std::pair<std::string, std::string>{"h", "α₂ʰ (x, y)"}, {"z", "α₂ᶻ (z)"}}) {
     svg::Series c;
@@ -635,17 +707,35 @@ std::vector<std::pair<std::string, std::string>> plot_links(const store::JobRow&
 }  // namespace
 
 std::string index_html(const std::vector<store::JobRow>& jobs,
-                       const std::vector<std::vector<store::TaskRow>>& tasks) {
+                       const std::vector<std::vector<store::TaskRow>>& tasks, const JobsPage& page) {
+  const std::int64_t total = std::max<std::int64_t>(page.total, static_cast<std::int64_t>(jobs.size()));
+  const std::int64_t per_page = std::max(1, page.per_page);
+  const std::int64_t pages = std::max<std::int64_t>(1, (total + per_page - 1) / per_page);
+  const std::int64_t first = (page.number - 1) * per_page;  // jobs on newer pages
+  std::ostringstream nav;
+  nav << "<nav class=\"pages\">";
+  if (page.number > 1)
+    nav << "<a rel=\"prev\" href=\"/?page=" << page.number - 1 << "\">← newer jobs</a> ";
+  nav << "page " << page.number << " of " << pages;
+  if (!jobs.empty())
+    nav << " (jobs " << first + 1 << "–" << first + static_cast<std::int64_t>(jobs.size()) << " of "
+        << total << ", newest first)";
+  if (page.number < pages)
+    nav << " <a rel=\"next\" href=\"/?page=" << page.number + 1 << "\">older jobs →</a>";
+  nav << "</nav>\n";
   std::ostringstream out;
   out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
       << "<meta http-equiv=\"refresh\" content=\"10\">"
       << "<title>taplab jobs</title><style>"
-      << "body{font-family:sans-serif;margin:2em;color:#222}"
-      << "table{border-collapse:collapse}td,th{padding:.3em .8em;border-bottom:1px solid #ddd;"
-      << "text-align:left}.done{color:#0a7}.failed{color:#c33}.running{color:#06c}"
-      << ".cancelled{color:#888}figure{display:inline-block;margin:1em}</style></head><body>\n"
-      << "<h1>taplab</h1><p>Jobs in this store, newest first (the page refreshes every 10 s). "
-      << "API: <a href=\"/v1/openapi.yaml\">/v1/openapi.yaml</a>.</p>\n<table><tr><th>job</th>"
+      << "body{font-family:sans-serif;font-size:18px;line-height:1.4;margin:2em;color:#222}"
+      << "table{border-collapse:collapse;font-size:1.05em}td,th{padding:.35em .9em;"
+      << "border-bottom:1px solid #ddd;text-align:left}th{font-size:1.05em}"
+      << ".done{color:#0a7}.failed{color:#c33}.running{color:#06c}.cancelled{color:#888}"
+      << "nav.pages{margin:1em 0;font-size:1.1em}nav.pages a{padding:0 .5em}"
+      << "figure{display:inline-block;margin:1em}figcaption{font-size:1em}</style></head><body>\n"
+      << "<h1>taplab</h1><p>Jobs in this store, newest first, " << per_page << " a page (the page "
+      << "refreshes every 10 s). API: <a href=\"/v1/openapi.yaml\">/v1/openapi.yaml</a>.</p>\n"
+      << nav.str() << "<table><tr><th>job</th>"
       << "<th>status</th><th>progress</th><th>grains</th><th>realizations</th><th>taps</th>"
       << "<th>error</th></tr>\n";
   for (std::size_t k = 0; k < jobs.size(); ++k) {
@@ -660,7 +750,7 @@ std::string index_html(const std::vector<store::JobRow>& jobs,
         << "</td><td>" << j.grains << "</td><td>" << j.realizations << "</td><td>" << j.taps
         << "</td><td>" << html_escape(j.error.value_or("")) << "</td></tr>\n";
   }
-  out << "</table>\n";
+  out << "</table>\n" << nav.str();
   std::vector<std::int64_t> finished;  // done tap jobs, oldest first, for the comparison
   for (auto it = jobs.rbegin(); it != jobs.rend(); ++it)
     if (it->status == "done" && scene_protocol(*it) == "tap") finished.push_back(it->id);

@@ -100,8 +100,18 @@ std::vector<nlohmann::json> from_stored_positions(store::JobStore& st, std::int6
                                                   std::optional<int> realization,
                                                   std::optional<int> waiting_taps = std::nullopt);
 
-// GET /: the jobs with their status and progress, and each job's Phi(n) plot.
+// Which page of the job list GET / shows: page `number` (from 1) of `per_page` jobs, newest
+// first, out of `total` jobs in the store.
+struct JobsPage {
+  int number = 1;
+  int per_page = 50;
+  std::int64_t total = 0;
+};
+
+// GET /: one page of the jobs with their status and progress, and each job's Phi(n) plot, with
+// links to the newer and older pages (?page=N).
 std::string index_html(const std::vector<store::JobRow>& jobs,
-                       const std::vector<std::vector<store::TaskRow>>& tasks);
+                       const std::vector<std::vector<store::TaskRow>>& tasks,
+                       const JobsPage& page = {});
 
 }  // namespace taplab::server

@@ -21,7 +21,10 @@ constexpr std::array<const char*, 7> kPalette = {"#0072B2", "#D55E00", "#009E73"
 constexpr std::array<const char*, 3> kDashes = {"", "7 3", "2 2"};
 constexpr const char* kMinus = "\xE2\x88\x92";  // U+2212
 constexpr const char* kTimes = "\xC3\x97";      // U+00D7
-constexpr double kFontSize = 12, kLegendFontSize = 11, kTitleFontSize = 14, kNoteFontSize = 10;
+// Tick labels at the document's size; axis titles larger, read from a slide or a printed page.
+constexpr double kFontSize = 13, kAxisFontSize = 15, kLegendFontSize = 12, kTitleFontSize = 15,
+                 kNoteFontSize = 11;
+constexpr double kZeroSlot = 44;  // [px] left of a log x axis's break, where x = 0 is drawn
 constexpr double kTolerance = 1e-9;  // in steps (linear) or decades (log) when matching ticks
 
 // --- numbers ---------------------------------------------------------------------------------
@@ -84,6 +87,16 @@ std::string axis_title(const Axis& a) {
   return a.unit.empty() ? a.label : a.label + " [" + a.unit + "]";
 }
 
+// A legend entry's lines: its label split at '\n'.
+std::vector<std::string> label_lines(const std::string& label) {
+  std::vector<std::string> lines;
+  std::size_t at = 0;
+  for (std::size_t nl; (nl = label.find('\n', at)) != std::string::npos; at = nl + 1)
+    lines.push_back(label.substr(at, nl - at));
+  lines.push_back(label.substr(at));
+  return lines;
+}
+
 // --- scales ------------------------------------------------------------------------------------
 
 bool drawable(double v, bool log) { return std::isfinite(v) && (!log || v > 0); }
@@ -91,8 +104,11 @@ bool drawable(double v, bool log) { return std::isfinite(v) && (!log || v > 0); 
 struct Scale {
   double lo, hi, p_lo, p_hi;  // data range and its pixels
   bool log;
+  double zero_px = NAN;  // a log axis with a zero slot: where 0 is drawn, left of the break
   double t(double v) const { return log ? std::log10(v) : v; }
+  bool shows(double v) const { return drawable(v, log) || (v == 0 && std::isfinite(zero_px)); }
   double operator()(double v) const {
+    if (v == 0 && std::isfinite(zero_px)) return zero_px;
     return p_lo + (t(v) - t(lo)) / (t(hi) - t(lo)) * (p_hi - p_lo);
   }
 };
@@ -200,10 +216,12 @@ std::string plot_id(const Plot& p) {
   };
   text(p.title);
   for (const auto& n : p.notes) text(n);
+  if (!p.empty_text.empty()) text(p.empty_text);
   for (const Axis* a : {&p.x, &p.y}) {
     text(a->label);
     text(a->unit);
     h = fnv1a(h, &a->log, 1);
+    if (a->zero_slot) text("zero slot");
     if (a->range) nums({a->range->first, a->range->second});
   }
   h = fnv1a(h, &p.width, sizeof p.width);
@@ -244,7 +262,7 @@ std::vector<double> centre_pixels(const Series& s, const Scale& sx) {
     if (edges) {
       if (drawable(s.x[i], sx.log) && drawable(s.x[i + 1], sx.log))
         c[i] = 0.5 * (sx(s.x[i]) + sx(s.x[i + 1]));
-    } else if (drawable(s.x[i], sx.log)) {
+    } else if (sx.shows(s.x[i])) {
       c[i] = sx(s.x[i]);
     }
   }
@@ -513,6 +531,7 @@ struct Extents {
 };
 Extents data_extents(const Plot& plot) {
   Extents e;
+  const bool zero_slot = plot.x.log && plot.x.zero_slot;
   Extent &ex = e.ex, &ey = e.ey;
   std::size_t &hidden_x = e.hidden_x, &hidden_y = e.hidden_y;
   for (const auto& s : plot.series) {
@@ -525,9 +544,10 @@ Extents data_extents(const Plot& plot) {
     for (std::size_t i = 0; i < s.y.size(); ++i) {
       const double x = edges ? 0.5 * (s.x[i] + s.x[i + 1]) : s.x[i], y = s.y[i];
       if (!std::isfinite(x) || !std::isfinite(y)) continue;
-      if (plot.x.log && x <= 0 && !edges) ++hidden_x;
+      const bool at_zero = zero_slot && !edges && x == 0;  // drawn in the slot, not on the axis
+      if (plot.x.log && x <= 0 && !edges && !at_zero) ++hidden_x;
       if (plot.y.log && y <= 0) ++hidden_y;
-      if (!drawable(x, plot.x.log) || !drawable(y, plot.y.log)) continue;
+      if (!(at_zero || drawable(x, plot.x.log)) || !drawable(y, plot.y.log)) continue;
       if (!edges) ex.add(x, plot.x.log);
       ey.add(y, plot.y.log);
       if (!s.y_err.empty() && std::isfinite(s.y_err[i]) && s.y_err[i] > 0) {
@@ -570,6 +590,7 @@ struct Frame {
   Ticks tx, ty;
   std::vector<std::string> lx, ly;  // the major ticks' labels
   Scale sx, sy;
+  bool empty = false;  // nothing to draw: plot.empty_text instead of ticks
 };
 
 // The series, clipped to the plot area: error bars, then lines, then markers (drawn whole on the
@@ -612,6 +633,9 @@ std::string series_svg(const Plot& plot, const Frame& f, const std::string& id,
              "\" stroke-width=\"1\"/>\n";
     }
     if (s.style == Series::line) {
+      if (std::isfinite(sx.zero_px))  // a line does not run across the axis break
+        for (std::size_t i = 0; i < pts.size(); ++i)
+          if (s.x[i] == 0) pts[i].x = NAN;
       const std::string d = line_path(pts, occupied);
       if (!d.empty()) o += "<path d=\"" + d + "\" " + stroke_attrs(look, 1.8, s.dashed) + "/>\n";
     } else if (s.style == Series::steps) {
@@ -638,15 +662,13 @@ std::string series_svg(const Plot& plot, const Frame& f, const std::string& id,
   return o;
 }
 
-// Frame, ticks and their labels, the axis titles, the plot title and the notes.
-std::string axes_svg(const Plot& plot, const Frame& f, const std::vector<std::string>& notes) {
-  const double left = f.left, top = f.top, pw = f.pw, ph = f.ph, H = plot.height;
+// The ticks, their labels and the break of a zero slot.
+std::string ticks_svg(const Frame& f) {
+  const double left = f.left, top = f.top, ph = f.ph;
   const Scale &sx = f.sx, &sy = f.sy;
   const Ticks &tx = f.tx, &ty = f.ty;
   const std::vector<std::string> &lx = f.lx, &ly = f.ly;
   std::string o;
-  o += "<rect x=\"" + px(left) + "\" y=\"" + px(top) + "\" width=\"" + px(pw) + "\" height=\"" +
-       px(ph) + "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
   std::string ticks;
   for (double v : tx.major)
     ticks += " M" + px(sx(v)) + ' ' + px(top + ph) + " L" + px(sx(v)) + ' ' + px(top + ph + 6);
@@ -660,25 +682,55 @@ std::string axes_svg(const Plot& plot, const Frame& f, const std::vector<std::st
     o += "<path d=\"" + ticks.substr(1) + "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
   o += "<g class=\"tick-labels\">\n";
   for (std::size_t i = 0; i < tx.major.size(); ++i)
-    o += text_element(sx(tx.major[i]), top + ph + 6 + 13, "middle", lx[i]);
+    o += text_element(sx(tx.major[i]), top + ph + 6 + 14, "middle", lx[i]);
   for (std::size_t i = 0; i < ty.major.size(); ++i)
     o += text_element(left - 8, sy(ty.major[i]) + 4, "end", ly[i]);
+  if (std::isfinite(sx.zero_px)) o += text_element(sx.zero_px, top + ph + 6 + 14, "middle", "0");
   o += "</g>\n";
-
-  // Axis titles, the plot title, the notes.
-  if (!plot.x.label.empty() || !plot.x.unit.empty())
-    o += text_element(left + pw / 2, top + ph + 6 + 17 + 15, "middle", axis_title(plot.x));
-  if (!plot.y.label.empty() || !plot.y.unit.empty()) {
-    const double x = 16, y = top + ph / 2;
-    o += text_element(x, y, "middle", axis_title(plot.y),
-                      "transform=\"rotate(-90 " + px(x) + ' ' + px(y) + ")\"");
+  if (std::isfinite(sx.zero_px)) {
+    // The break: the frame cut between the slot of x = 0 and the log axis, marked // top and
+    // bottom, and a dashed line through the plot area so the slot reads as apart from the axis.
+    const double b = left + kZeroSlot - 10;
+    o += "<g class=\"axis-break\">\n<path d=\"M" + px(sx.zero_px) + ' ' + px(top + ph) + " L" +
+         px(sx.zero_px) + ' ' + px(top + ph + 6) + "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
+    for (const double y : {top, top + ph})
+      o += "<rect x=\"" + px(b - 3) + "\" y=\"" + px(y - 1.5) + "\" width=\"6\" height=\"3\" fill=\"#ffffff\"/>\n"
+           "<path d=\"M" + px(b - 6) + ' ' + px(y + 5) + " L" + px(b - 1) + ' ' + px(y - 5) + " M" +
+           px(b + 1) + ' ' + px(y + 5) + " L" + px(b + 6) + ' ' + px(y - 5) +
+           "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
+    o += "<path d=\"M" + px(b) + ' ' + px(top) + " L" + px(b) + ' ' + px(top + ph) +
+         "\" fill=\"none\" stroke=\"#999999\" stroke-width=\"0.8\" stroke-dasharray=\"3 3\"/>\n</g>\n";
   }
+  return o;
+}
+
+// Frame, ticks and their labels, the axis titles, the plot title and the notes.
+std::string axes_svg(const Plot& plot, const Frame& f, const std::vector<std::string>& notes) {
+  const double left = f.left, top = f.top, pw = f.pw, ph = f.ph, H = plot.height;
+  std::string o;
+  o += "<rect x=\"" + px(left) + "\" y=\"" + px(top) + "\" width=\"" + px(pw) + "\" height=\"" +
+       px(ph) + "\" fill=\"none\" stroke=\"#000000\" stroke-width=\"1\"/>\n";
+  if (!f.empty) o += ticks_svg(f);  // no ticks for axes without data
+  // Axis titles, the plot title, the notes.
+  const std::string axis_font = "font-size=\"" + fixed(kAxisFontSize, 0) + "\"";
+  if (!plot.x.label.empty() || !plot.x.unit.empty())
+    o += text_element(left + pw / 2, top + ph + 6 + 17 + 18, "middle", axis_title(plot.x),
+                      "class=\"axis-title\" " + axis_font);
+  if (!plot.y.label.empty() || !plot.y.unit.empty()) {
+    const double x = 18, y = top + ph / 2;
+    o += text_element(x, y, "middle", axis_title(plot.y),
+                      "class=\"axis-title\" " + axis_font + " transform=\"rotate(-90 " + px(x) +
+                          ' ' + px(y) + ")\"");
+  }
+  if (f.empty)
+    o += text_element(left + pw / 2, top + ph / 2, "middle", plot.empty_text,
+                      "class=\"empty\" font-size=\"" + fixed(kTitleFontSize + 3, 0) + "\" fill=\"#555555\"");
   if (!plot.title.empty())
     o += text_element(left + pw / 2, 22, "middle", plot.title,
                       "font-size=\"" + fixed(kTitleFontSize, 0) + "\" font-weight=\"bold\"");
   for (std::size_t i = 0; i < notes.size(); ++i)
-    o += text_element(left, H - 8 - 14.0 * (notes.size() - 1 - i), "start", notes[i],
-                      "font-size=\"10\" fill=\"#555555\"");
+    o += text_element(left, H - 8 - 15.0 * (notes.size() - 1 - i), "start", notes[i],
+                      "font-size=\"" + fixed(kNoteFontSize, 0) + "\" fill=\"#555555\"");
 
   return o;
 }
@@ -688,15 +740,17 @@ std::string legend_svg(const Plot& plot, const Frame& f, const std::vector<Pt>& 
   if (plot.series.empty()) return {};
   const double left = f.left, top = f.top, pw = f.pw, ph = f.ph;
   std::string o;
-  std::vector<std::string> labels;
+  std::vector<std::vector<std::string>> labels;  // the lines of each entry
   double text_w = 0;
+  std::size_t rows = 0;
   for (std::size_t i = 0; i < plot.series.size(); ++i) {
-    labels.push_back(plot.series[i].label.empty() ? "series " + std::to_string(i + 1)
-                                                  : plot.series[i].label);
-    text_w = std::max(text_w, text_width(labels.back(), kLegendFontSize));
+    labels.push_back(label_lines(plot.series[i].label.empty() ? "series " + std::to_string(i + 1)
+                                                              : plot.series[i].label));
+    for (const auto& l : labels.back()) text_w = std::max(text_w, text_width(l, kLegendFontSize));
+    rows += labels.back().size();
   }
-  const double row = 16, pad = 6, sample = 24;
-  const double bw = pad + sample + 6 + text_w + pad, bh = pad + row * labels.size() + pad - 2;
+  const double row = 17, pad = 6, sample = 24;
+  const double bw = pad + sample + 6 + text_w + pad, bh = pad + row * rows + pad - 2;
   const double inset = 8;
   const std::array<Pt, 4> corners = {Pt{left + pw - inset - bw, top + inset},
                                      Pt{left + inset, top + inset},
@@ -716,10 +770,11 @@ std::string legend_svg(const Plot& plot, const Frame& f, const std::vector<Pt>& 
   o += "<g class=\"legend\" font-size=\"" + fixed(kLegendFontSize, 0) + "\">\n";
   o += "<rect x=\"" + px(at.x) + "\" y=\"" + px(at.y) + "\" width=\"" + px(bw) + "\" height=\"" +
        px(bh) + "\" fill=\"#ffffff\" fill-opacity=\"0.85\" stroke=\"#999999\" stroke-width=\"0.8\"/>\n";
+  std::size_t row_at = 0;
   for (std::size_t i = 0; i < labels.size(); ++i) {
     const Series& s = plot.series[i];
     const std::size_t look = style_index(s, i);
-    const double yc = at.y + pad + row * i + row / 2 - 1;
+    const double yc = at.y + pad + row * row_at + row / 2 - 1;
     const double x0 = at.x + pad, x1 = x0 + sample;
     if (s.style == Series::points) {
       o += "<g fill=\"" + std::string(kPalette[look % kPalette.size()]) + "\">" +
@@ -732,7 +787,9 @@ std::string legend_svg(const Plot& plot, const Frame& f, const std::vector<Pt>& 
       o += "<path d=\"M" + px(x0) + ' ' + px(yc) + " L" + px(x1) + ' ' + px(yc) + "\" " +
            stroke_attrs(look, s.style == Series::steps ? 1.5 : 1.8, s.dashed) + "/>\n";
     }
-    o += text_element(x1 + 6, yc + 4, "start", labels[i]);
+    for (std::size_t l = 0; l < labels[i].size(); ++l)
+      o += text_element(x1 + 6, yc + 4 + row * l, "start", labels[i][l]);
+    row_at += labels[i].size();
   }
   o += "</g>\n";
   return o;
@@ -760,8 +817,8 @@ std::string render(const Plot& plot) {
   // Layout: vertical margins first (they fix the y ticks), then the y labels fix the left margin.
   const double W = plot.width, H = plot.height;
   const double top = plot.title.empty() ? 14 : 36;
-  const double bottom = 6 + 17 + (plot.x.label.empty() && plot.x.unit.empty() ? 0 : 20) +
-                        14.0 * notes.size() + 8;
+  const double bottom = 6 + 17 + (plot.x.label.empty() && plot.x.unit.empty() ? 0 : 24) +
+                        15.0 * notes.size() + 8;
   const double ph = H - top - bottom;
   if (ph < 40) throw std::invalid_argument("svg: the plot is too short for its notes");
   Ticks ty = axis_ticks(plot.y, e.ey, std::clamp(static_cast<int>(ph / 55), 3, 9), "y");
@@ -769,15 +826,19 @@ std::string render(const Plot& plot) {
   double ly_width = 0;
   for (const auto& l : ly) ly_width = std::max(ly_width, text_width(l, kFontSize));
   const double left =
-      (plot.y.label.empty() && plot.y.unit.empty() ? 8 : 26) + ly_width + 6 + 6;
+      (plot.y.label.empty() && plot.y.unit.empty() ? 8 : 30) + ly_width + 6 + 6;
   const double right = 22;
   const double pw = W - left - right;
   if (pw < 40) throw std::invalid_argument("svg: the plot is too narrow for its labels");
-  Ticks tx = axis_ticks(plot.x, e.ex, std::clamp(static_cast<int>(pw / 90), 3, 9), "x");
+  // A zero slot takes the left of the plot area; the log axis starts after its break.
+  const double slot = plot.x.log && plot.x.zero_slot ? kZeroSlot : 0;
+  Ticks tx = axis_ticks(plot.x, e.ex, std::clamp(static_cast<int>((pw - slot) / 90), 3, 9), "x");
   std::vector<std::string> lx = tick_labels(tx, plot.x.log);
-  const Scale sx{tx.lo, tx.hi, left, left + pw, plot.x.log};
+  const Scale sx{tx.lo, tx.hi, left + slot, left + pw, plot.x.log, slot > 0 ? left + 16 : NAN};
   const Scale sy{ty.lo, ty.hi, top + ph, top, plot.y.log};
-  const Frame f{left, top, pw, ph, std::move(tx), std::move(ty), std::move(lx), std::move(ly), sx, sy};
+  const bool empty = e.ey.empty() && !plot.empty_text.empty();
+  const Frame f{left, top, pw, ph, std::move(tx), std::move(ty), std::move(lx), std::move(ly),
+                sx, sy, empty};
   const std::string id = plot_id(plot);
 
   std::string o;
@@ -796,10 +857,10 @@ std::string render(const Plot& plot) {
 
   // Grid at the major ticks.
   o += "<g stroke=\"#e3e3e3\" stroke-width=\"1\">\n";
-  for (double v : f.tx.major)
+  for (double v : empty ? std::vector<double>{} : f.tx.major)
     if (const double x = sx(v); x > left + 0.5 && x < left + pw - 0.5)
       o += "<path d=\"M" + px(x) + ' ' + px(top) + " L" + px(x) + ' ' + px(top + ph) + "\"/>\n";
-  for (double v : f.ty.major)
+  for (double v : empty ? std::vector<double>{} : f.ty.major)
     if (const double y = sy(v); y > top + 0.5 && y < top + ph - 0.5)
       o += "<path d=\"M" + px(left) + ' ' + px(y) + " L" + px(left + pw) + ' ' + px(y) + "\"/>\n";
   o += "</g>\n";
@@ -807,7 +868,7 @@ std::string render(const Plot& plot) {
   std::vector<Pt> occupied;  // pixels the data covers, for the legend's placement
   o += series_svg(plot, f, id, occupied);
   o += axes_svg(plot, f, notes);
-  o += legend_svg(plot, f, occupied);
+  if (!empty) o += legend_svg(plot, f, occupied);
   o += "</svg>\n";
   return o;
 }

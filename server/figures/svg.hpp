@@ -15,7 +15,7 @@
 namespace taplab::server::svg {
 
 struct Series {
-  std::string label;          // the legend entry ("" shows as "series N")
+  std::string label;          // the legend entry ("" shows as "series N"); '\n' starts a new line
   std::vector<double> x, y;   // one x per y; for `steps` x may also be the y.size() + 1 bin edges
   std::vector<double> y_err;  // empty, or one half-length of the error bar per point
   // line: a polyline, broken at every point that cannot be drawn (non-finite, or <= 0 on a log
@@ -28,11 +28,15 @@ struct Series {
 
 struct Axis {
   std::string label;  // e.g. "v"
-  std::string unit;   // e.g. "cm³": the axis reads "v [cm³]"; "" for none
+  std::string unit;   // e.g. "cm³": the axis reads "v [cm³]"; "1" a dimensionless quantity or a
+                      // count (ISO 80000-1), read "Φ [1]"; "" for none
   bool log = false;   // base-10 axis: values <= 0 are left out, with a note under the plot
   // Absent: the finite data (with error bars), widened to the enclosing ticks: 1-2-5 steps on a
   // linear axis, whole decades on a log axis. Given: exactly this range, ticks inside it.
   std::optional<std::pair<double, double>> range;
+  // x axis on a log scale only: a slot left of a marked break in the axis where x = 0 is drawn
+  // (tap 0, the prepared pack, on a log tap axis), its tick labelled "0". Ignored elsewhere.
+  bool zero_slot = false;
 };
 
 struct Plot {
@@ -43,6 +47,9 @@ struct Plot {
   // after the renderer's own notes on points a log axis cannot show.
   std::vector<std::string> notes;
   int width = 640, height = 420;  // [px], at least 200 x 150
+  // Shown in the middle of the plot area, without ticks, when no point can be drawn (e.g.
+  // "no taps yet"); "" draws the empty axes as they are.
+  std::string empty_text;
 };
 
 // The SVG document. Throws std::invalid_argument for a series whose sizes do not match, a size

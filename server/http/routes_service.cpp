@@ -1,5 +1,7 @@
 // The routes about the service itself: the HTML page, health, Prometheus metrics, the effects
 // the engine offers, and the API's own description (OpenAPI, the scene's JSON Schema).
+#include <limits>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -14,13 +16,19 @@ namespace taplab::server {
 using namespace http;
 using nlohmann::json;
 
-// GET /: the HTML page of the latest jobs.
-void Service::index_page(const httplib::Request&, httplib::Response& rs) {
+// GET /: the HTML page of the jobs, 50 a page, newest first; ?page=N (from 1) the older ones.
+void Service::index_page(const httplib::Request& rq, httplib::Response& rs) {
   store::Store& st = reader(opt_.db);
-  const auto jobs = st.jobs(std::nullopt, 50, 0);
+  JobsPage page;
+  page.number = int_param(rq, "page").value_or(1);
+  if (page.number < 1) throw std::invalid_argument("page must be 1 or more");
+  page.total = st.count_jobs(std::nullopt);
+  const std::int64_t offset = static_cast<std::int64_t>(page.number - 1) * page.per_page;
+  if (offset > std::numeric_limits<int>::max()) throw std::invalid_argument("page is too large");
+  const auto jobs = st.jobs(std::nullopt, page.per_page, static_cast<int>(offset));
   std::vector<std::vector<store::TaskRow>> tasks;
   for (const auto& j : jobs) tasks.push_back(st.tasks(j.id));
-  rs.set_content(index_html(jobs, tasks), "text/html; charset=utf-8");
+  rs.set_content(index_html(jobs, tasks, page), "text/html; charset=utf-8");
 }
 
 // GET /v1/health

@@ -159,14 +159,14 @@ TEST(Compare, FiguresOverlayTheJobsAndPanelTauAndPhiInf) {
   for (const char* label : {"V = 0.2 cm/s, τ₀ = 0.03 s (job 1)", "V = 0.8 cm/s, τ₀ = 0.03 s (job 3)", "fit, job 2:"})
     EXPECT_NE(phi.find(label), std::string::npos) << label;
   EXPECT_EQ(count(phi, "stroke-dasharray=\"6 4\""), 3u + 3u);  // each fit and its legend entry
-  EXPECT_NE(phi.find(">tap n</text>"), std::string::npos);
+  EXPECT_NE(phi.find(">tap n [1]</text>"), std::string::npos);
 
   const std::string both = server::compare_tau_svg(jobs, "");
   const auto check = taplab::test::check_xml(both);
   ASSERT_EQ(check.error, std::nullopt) << *check.error;
   EXPECT_EQ(count(both, "<svg "), 3u);  // the document and its two panels
   EXPECT_NE(both.find(">τ [taps]</text>"), std::string::npos);
-  EXPECT_NE(both.find(">Φ∞</text>"), std::string::npos);
+  EXPECT_NE(both.find(">Φ∞ [1]</text>"), std::string::npos);
   EXPECT_NE(both.find("β = 1 ± "), std::string::npos);
   const std::string tau = server::compare_tau_svg(jobs, "tau");
   EXPECT_EQ(count(tau, "<svg "), 1u);

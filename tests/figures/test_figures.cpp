@@ -97,7 +97,7 @@ TEST(Figures, HeterogeneityAgainstPHasOneCurvePerTapAndTheRandomExpectation) {
   const std::string svg = server::observable_plot_svg(7, "heterogeneity", "", by_tap);
   well_formed(svg);
   EXPECT_NE(svg.find(">p [%]</text>"), std::string::npos);
-  EXPECT_NE(svg.find(">ξ_p</text>"), std::string::npos);
+  EXPECT_NE(svg.find(">ξ_p [1]</text>"), std::string::npos);
   // p = 1 % ... 10 % on a log axis: its decades are labelled.
   EXPECT_NE(svg.find(">1</text>"), std::string::npos);
   EXPECT_NE(svg.find(">10</text>"), std::string::npos);
@@ -122,7 +122,7 @@ TEST(Figures, HeterogeneityAgainstTapsHasOneCurvePerFraction) {
   for (int n : {1, 2, 5, 10, 20, 50}) by_tap.emplace_back(n, heterogeneity(n, {1.5, 1.0, 0.7, 0.5}, 0.05));
   const std::string svg = server::observable_plot_svg(7, "heterogeneity", "taps", by_tap);
   well_formed(svg);
-  EXPECT_NE(svg.find(">tap n</text>"), std::string::npos);
+  EXPECT_NE(svg.find(">tap n [1]</text>"), std::string::npos);
   const std::string key = legend(svg);
   for (const char* p : {"p = 1 %", "p = 2 %", "p = 5 %", "p = 10 %"}) EXPECT_NE(key.find(p), std::string::npos) << p;
   // The paper lists the fractions from top (p = 1 %, the largest xi) to bottom: largest p first here.
@@ -173,7 +173,7 @@ TEST(Figures, TrajectoriesAreDrawnRelativeToTheirStartInDiameters) {
   const std::string z = server::trajectories_plot_svg(9, "z", result, 0.5);
   well_formed(z);
   EXPECT_NE(z.find(">z [cm]</text>"), std::string::npos);
-  EXPECT_NE(z.find(">tap n</text>"), std::string::npos);
+  EXPECT_NE(z.find(">tap n [1]</text>"), std::string::npos);
   const std::string xy = server::trajectories_plot_svg(9, "xy", result, 0.5);
   EXPECT_NE(xy.find(">y − y(0) [d]</text>"), std::string::npos);
   EXPECT_THROW(server::trajectories_plot_svg(9, "sideways", result, 0.5), std::invalid_argument);
@@ -316,4 +316,22 @@ TEST(Figures, FastestGrainsOnePanelPerFraction) {
   EXPECT_EQ(svg.find(">10</text>"), std::string::npos);
   EXPECT_THROW(server::fast_grains_plot_svg(4, 9, 1, bulk, {0.1}, 5.0, {0.1}), std::invalid_argument);
   EXPECT_THROW(server::fast_grains_plot_svg(4, 9, 1, {bulk[0]}, {0.1}, 5.0, {0.1}), std::invalid_argument);
+}
+
+// Distributions carry the unit of their density, and say how much each curve pools.
+TEST(Figures, DistributionsHaveUnitsAndSayWhatTheyPool) {
+  auto pooled = [](int tap, int grains) {
+    const json h = {{"edges", {0.5, 0.6, 0.7, 0.8}}, {"density", {1.0, 5.0, 2.0}}};
+    return json{{"observable", "voronoi"}, {"tap", {tap}}, {"p_v", h}, {"p_dz", h},
+                {"realizations", 3}, {"bulk", {{"grains", grains}}}};
+  };
+  const std::vector<std::pair<int, json>> by_tap = {{1, pooled(1, 900)}, {10, pooled(10, 912)}};
+  const std::string v = server::observable_plot_svg(2, "voronoi", "", by_tap);
+  EXPECT_NE(v.find(">P(v) [d⁻³]</text>"), std::string::npos);
+  EXPECT_NE(v.find(">v [d³]</text>"), std::string::npos);
+  EXPECT_NE(v.find("each curve pools 3 realization(s), 900–912 Voronoi cells (bulk grains)"),
+            std::string::npos);
+  const std::string dz = server::observable_plot_svg(2, "displacements", "", by_tap);
+  EXPECT_NE(dz.find(">P(Δz) [d⁻¹]</text>"), std::string::npos);
+  EXPECT_NE(dz.find("900–912 bulk grains"), std::string::npos);
 }

@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <string>
 
 #include "engine/random.hpp"
 #include "observables/compaction_fit.hpp"
@@ -87,4 +89,115 @@ TEST(Results, PlotAndPageAreWellFormedAndEscaped) {
   EXPECT_NE(html.find("&lt;not at rest&gt; &amp; &quot;stuck&quot;"), std::string::npos);
   EXPECT_EQ(html.find("<not at rest>"), std::string::npos);
   EXPECT_NE(html.find("/v1/jobs/3/plots/phi.svg"), std::string::npos);
+}
+
+namespace {
+
+std::size_t occurrences(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+// The text of the first element <g class="`name`" ...> up to its closing tag (no nested groups).
+std::string group_text(const std::string& svg, const std::string& name) {
+  const auto at = svg.find("<g class=\"" + name + "\"");
+  return at == std::string::npos ? "" : svg.substr(at, svg.find("</g>", at) - at);
+}
+
+// The legend: the document's last group, with a group per marker sample inside.
+std::string legend_text(const std::string& svg) {
+  const auto at = svg.find("<g class=\"legend\"");
+  return at == std::string::npos ? "" : svg.substr(at);
+}
+
+}  // namespace
+
+// The legend gives each fitted parameter with its standard error and the fit's chi2/dof; the
+// numbers are those of the fit, rounded to the error's second significant digit.
+TEST(Results, PhiLegendGivesTheFitsErrorsAndChi2PerDof) {
+  store::JobRow job;
+  job.id = 4;
+  job.realizations = 8;
+  job.status = "done";
+  const auto m = server::phi_mean(synthetic(8, 200, 0.002));
+  const auto f = server::fit_phi(m, 0, 200, std::nullopt);
+  ASSERT_TRUE(f.fit.converged) << f.fit.message;
+  const std::string svg = server::phi_plot_svg(job, m, f);
+  const std::string legend = legend_text(svg);
+  EXPECT_NE(legend.find("χ²/dof = "), std::string::npos) << legend;
+  EXPECT_NE(legend.find("(" + std::to_string(f.fit.dof) + " dof)"), std::string::npos);
+  EXPECT_EQ(occurrences(legend, " ± "), 4u + 1u) << legend;  // four parameters, the data's bars
+  char phi_inf[64];
+  const int decimals = 1 - static_cast<int>(std::floor(std::log10(f.fit.sigma_phi_inf)));
+  std::snprintf(phi_inf, sizeof phi_inf, "Φ∞ = %.*f ± %.*f", decimals, f.fit.phi_inf, decimals,
+                f.fit.sigma_phi_inf);
+  EXPECT_NE(legend.find(phi_inf), std::string::npos) << phi_inf << "\n" << legend;
+  EXPECT_NE(legend.find("mean of 8 of 8 realization(s)"), std::string::npos);
+  // A fixed exponent has no error and says so.
+  const std::string fixed = server::phi_plot_svg(job, m, server::fit_phi(m, 0, 200, 1.0));
+  EXPECT_NE(legend_text(fixed).find("c = 1 (fixed)"), std::string::npos);
+}
+
+// Tap 0 (the prepared pack) is drawn, left of a marked break in the log tap axis, with every
+// other tap; nothing is left out; both axes carry a unit.
+TEST(Results, PhiDrawsTapZeroLeftOfTheAxisBreak) {
+  store::JobRow job;
+  job.id = 5;
+  job.realizations = 2;
+  job.status = "done";
+  const auto m = server::phi_mean(synthetic(2, 20, 0.002));
+  const std::string svg = server::phi_plot_svg(job, m, std::nullopt);
+  EXPECT_FALSE(test::check_xml(svg).error);
+  EXPECT_EQ(svg.find("not shown"), std::string::npos);
+  const std::string markers = group_text(svg, "markers");
+  EXPECT_EQ(occurrences(markers, "<circle"), m.tap.size());  // taps 0..20, tap 0 among them
+  ASSERT_NE(svg.find("<g class=\"axis-break\">"), std::string::npos);
+  EXPECT_NE(group_text(svg, "tick-labels").find(">0</text>"), std::string::npos);
+  EXPECT_NE(svg.find("tap 0: the prepared pack"), std::string::npos);
+  EXPECT_NE(svg.find(">tap n [1]</text>"), std::string::npos);
+  EXPECT_NE(svg.find(">Φ [1]</text>"), std::string::npos);
+  // Tap 0's marker is left of the break, every other one right of it.
+  const auto cx = [&](std::size_t from) {
+    const auto at = markers.find("cx=\"", from);
+    return std::pair{std::stod(markers.substr(at + 4)), at};
+  };
+  const std::string cut = group_text(svg, "axis-break");
+  const auto dashed = cut.rfind("<path d=\"M");
+  const double break_x = std::stod(cut.substr(dashed + 10));
+  auto [x0, at] = cx(0);
+  EXPECT_LT(x0, break_x);
+  for (std::size_t k = 1; k < m.tap.size(); ++k) {
+    auto [x, next] = cx(at + 1);
+    EXPECT_GT(x, break_x) << "tap " << m.tap[k];
+    at = next;
+  }
+}
+
+// A job without taps (queued, or cancelled before its first tap) says so instead of drawing an
+// empty 0-1 box.
+TEST(Results, PhiOfAJobWithoutTapsSaysNoTapsYet) {
+  store::JobRow job;
+  job.id = 6;
+  job.realizations = 2;
+  job.status = "cancelled";
+  const std::string svg = server::phi_plot_svg(job, server::phi_mean({}), std::nullopt);
+  EXPECT_FALSE(test::check_xml(svg).error);
+  EXPECT_NE(svg.find(">no taps yet (job cancelled)</text>"), std::string::npos);
+  EXPECT_EQ(svg.find("class=\"tick-labels\""), std::string::npos);
+  EXPECT_EQ(svg.find(">1.0</text>"), std::string::npos);
+}
+
+// The page of jobs links the newer and the older pages, and says where it is.
+TEST(Results, IndexPageLinksTheNeighbouringPages) {
+  store::JobRow job;
+  job.id = 70;
+  job.status = "queued";
+  const std::string middle = server::index_html({job}, {{}}, {2, 50, 120});
+  EXPECT_NE(middle.find("page 2 of 3 (jobs 51–51 of 120"), std::string::npos);
+  EXPECT_NE(middle.find("<a rel=\"prev\" href=\"/?page=1\">"), std::string::npos);
+  EXPECT_NE(middle.find("<a rel=\"next\" href=\"/?page=3\">"), std::string::npos);
+  const std::string only = server::index_html({job}, {{}});
+  EXPECT_NE(only.find("page 1 of 1"), std::string::npos);
+  EXPECT_EQ(only.find("?page="), std::string::npos);
 }

@@ -156,6 +156,52 @@ TEST(SvgExamples, CompactionOnALogTapAxisWithItsFit) {
   keep("phi_n", p);
 }
 
+// Tap 0, the prepared pack, in the slot left of the log axis's break, and a legend entry of
+// several lines (the fit with its errors): drawn, marked and labelled.
+TEST(SvgExamples, CompactionWithThePreparedPackLeftOfTheAxisBreak) {
+  std::vector<double> n = {0}, phi = {0.570};
+  for (double k : tap_numbers(300)) {
+    n.push_back(k);
+    phi.push_back(observables::stretched_exponential(k, 0.617, 0.57, 18.0, 1.0));
+  }
+  Plot p;
+  p.title = "Compaction from the prepared pack";
+  p.x = {"tap n", "1", true, std::nullopt, /*zero_slot=*/true};
+  p.y = {"Φ", "1", false, std::nullopt};
+  p.series = {{"Φ(n)", n, phi, {}, Series::points},
+              {"fit: χ²/dof = 1.1 (40 dof)\nΦ∞ = 0.6170 ± 0.0004\nτ = 18.0 ± 0.6 taps", {1, 300},
+               {0.58, 0.617}, {}, Series::line}};
+  keep("phi_n_tap0", p);
+  const std::string svg = render(p);
+  EXPECT_EQ(svg.find("not shown"), std::string::npos);
+  EXPECT_NE(svg.find("<g class=\"axis-break\">"), std::string::npos);
+  EXPECT_NE(group_of(svg, "<g class=\"tick-labels\"").find(">0</text>"), std::string::npos);
+  const std::string markers = group_of(svg, "<g class=\"markers\" data-index=\"0\"");
+  EXPECT_EQ(count(markers, "<circle"), n.size());
+  const std::string legend = svg.substr(svg.find("<g class=\"legend\""));  // holds marker groups
+  for (const char* line : {">fit: χ²/dof = 1.1 (40 dof)</text>", ">Φ∞ = 0.6170 ± 0.0004</text>",
+                           ">τ = 18.0 ± 0.6 taps</text>"})
+    EXPECT_NE(legend.find(line), std::string::npos) << line;
+  EXPECT_NE(svg.find(">tap n [1]</text>"), std::string::npos);
+  // The axis titles are larger than the tick labels.
+  EXPECT_NE(svg.find("class=\"axis-title\" font-size=\"15\""), std::string::npos);
+}
+
+// Nothing to draw: the message, not an empty 0-1 box with ticks.
+TEST(SvgExamples, AnEmptyPlotSaysWhy) {
+  Plot p;
+  p.title = "nothing yet";
+  p.x = {"tap n", "1", true, std::nullopt, true};
+  p.y = {"Φ", "1", false, std::nullopt};
+  p.series = {{"Φ(n)", {}, {}, {}, Series::points}};
+  p.empty_text = "no taps yet";
+  const std::string svg = render(p);
+  EXPECT_EQ(taplab::test::check_xml(svg).error, std::nullopt);
+  EXPECT_NE(svg.find(">no taps yet</text>"), std::string::npos);
+  EXPECT_EQ(svg.find("tick-labels"), std::string::npos);
+  EXPECT_EQ(svg.find("class=\"legend\""), std::string::npos);
+}
+
 TEST(SvgExamples, VoronoiVolumesOfSeveralTapsAndTheirCollapse) {
   engine::Random rng(2);
   const double v_min = 0.694, k = 12;

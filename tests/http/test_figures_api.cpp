@@ -137,6 +137,28 @@ TEST_P(HttpFigures, MsdAtAnotherWaitingTime) {
 }
 
 // The page links every figure the scene makes.
+// Phi(n) of the finished job: every tap drawn, tap 0 left of the log axis's break; when the fit
+// converged, its legend gives the parameters with their errors and chi2/dof.
+TEST_P(HttpFigures, PhiDrawsTapZeroAndTheFitWithItsErrors) {
+  const std::string job = "/v1/jobs/" + std::to_string(id());
+  const std::string phi = svg_ok(port(), plots() + "phi.svg?c=1");
+  EXPECT_NE(phi.find("<g class=\"axis-break\">"), std::string::npos);
+  EXPECT_EQ(phi.find("not shown"), std::string::npos);
+  EXPECT_NE(phi.find("tap 0: the prepared pack"), std::string::npos);
+  const std::size_t g = phi.find("<g class=\"markers\" data-index=\"0\"");
+  ASSERT_NE(g, std::string::npos);
+  EXPECT_EQ(count(phi.substr(g, phi.find("</g>", g) - g), "<circle"), 6u);  // taps 0..5
+  EXPECT_NE(phi.find("mean of 2 of 2 realization(s)"), std::string::npos);
+  const Reply fit = http_get(port(), job + "/fit?c=1");
+  ASSERT_EQ(fit.status, 200);
+  if (fit.doc["converged"].get<bool>()) {
+    EXPECT_NE(phi.find("χ²/dof = "), std::string::npos);
+    EXPECT_NE(phi.find("c = 1 (fixed)"), std::string::npos);
+    EXPECT_NE(phi.find("Φ∞ = "), std::string::npos);
+    EXPECT_NE(phi.find(" ± "), std::string::npos);
+  }
+}
+
 TEST_P(HttpFigures, ThePageLinksEveryFigure) {
   const Reply page = http_get(port(), "/");
   ASSERT_EQ(page.status, 200);
@@ -165,6 +187,58 @@ TEST_P(HttpFigureErrors, WhatTheSceneDidNotAskForIsAClearError) {
   EXPECT_EQ(http_get(svc.port(), msd).status, 404);
   EXPECT_EQ(http_get(svc.port(), msd + "?t_w=0").status, 200);
   EXPECT_EQ(http_get(svc.port(), "/v1/jobs/" + std::to_string(id) + "/observables/trajectories").status, 404);
+}
+
+}  // namespace
+}  // namespace taplab::server::test
+
+namespace taplab::server::test {
+namespace {
+
+// Jobs that never ran (no workers: they stay queued), for the figures and pages of jobs without
+// taps.
+class HttpJobPages : public ServiceTest {};
+TAPLAB_ON_EVERY_BACKEND(HttpJobPages);
+
+// A queued job's Phi(n) says so, instead of an empty 0-1 box.
+TEST_P(HttpJobPages, PhiOfAJobWithoutTapsSaysNoTapsYet) {
+  LiveService svc(serve_options(0), fresh_location());
+  const std::int64_t id = submit(svc.port(), tiny_scene(3));
+  const std::string svg = svg_ok(svc.port(), "/v1/jobs/" + std::to_string(id) + "/plots/phi.svg");
+  EXPECT_NE(svg.find(">no taps yet (job queued)</text>"), std::string::npos) << svg;
+  EXPECT_EQ(svg.find("class=\"tick-labels\""), std::string::npos);
+  EXPECT_EQ(svg.find("class=\"markers\""), std::string::npos);
+}
+
+// 52 jobs: the page lists the newest 50 and links the older ones; page 2 lists jobs 1 and 2 and
+// links back; a page before the first is a 400.
+TEST_P(HttpJobPages, ThePageOfJobsPagesThroughThemNewestFirst) {
+  LiveService svc(serve_options(0), fresh_location());
+  std::vector<std::int64_t> ids;
+  for (int k = 0; k < 52; ++k) ids.push_back(submit(svc.port(), tiny_scene(2)));
+  auto listed = [](const std::string& page, std::int64_t id) {
+    return page.find("<a href=\"/v1/jobs/" + std::to_string(id) + "\">") != std::string::npos;
+  };
+  const Reply first = http_get(svc.port(), "/");
+  ASSERT_EQ(first.status, 200);
+  EXPECT_TRUE(listed(first.body, ids.back()));
+  EXPECT_TRUE(listed(first.body, ids[2]));
+  EXPECT_FALSE(listed(first.body, ids[1]));
+  EXPECT_NE(first.body.find("page 1 of 2"), std::string::npos);
+  EXPECT_NE(first.body.find("href=\"/?page=2\""), std::string::npos);
+  EXPECT_EQ(first.body.find("rel=\"prev\""), std::string::npos);
+
+  const Reply second = http_get(svc.port(), "/?page=2");
+  ASSERT_EQ(second.status, 200);
+  EXPECT_TRUE(listed(second.body, ids[0]));
+  EXPECT_TRUE(listed(second.body, ids[1]));
+  EXPECT_FALSE(listed(second.body, ids[2]));
+  EXPECT_NE(second.body.find("page 2 of 2 (jobs 51–52 of 52"), std::string::npos);
+  EXPECT_NE(second.body.find("href=\"/?page=1\""), std::string::npos);
+  EXPECT_EQ(second.body.find("rel=\"next\""), std::string::npos);
+
+  EXPECT_EQ(http_get(svc.port(), "/?page=0").status, 400);
+  EXPECT_EQ(http_get(svc.port(), "/?page=two").status, 400);
 }
 
 }  // namespace
