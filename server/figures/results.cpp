@@ -166,8 +166,8 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
   svg::Series data;
   int pooled = 0;  // the most realizations behind one mean
   for (int c : m.count) pooled = std::max(pooled, c);
-  data.label = "Φ(n), mean of " + std::to_string(pooled) + " of " +
-               std::to_string(job.realizations) + " realization(s) ± standard error";
+  data.label = "Φ(n) ± s.e., mean of " + std::to_string(pooled) + " of " +
+               std::to_string(job.realizations) + " realization(s)";
   data.style = svg::Series::points;
   bool errors = false;
   for (std::size_t k = 0; k < m.tap.size(); ++k) {
