@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <set>
@@ -276,7 +277,9 @@ std::string compare_phi_svg(const std::vector<ComparedJob>& jobs) {
   for (std::size_t k = 0; k < jobs.size(); ++k) {
     const ComparedJob& c = jobs[k];
     svg::Series data;
-    data.label = job_label(c);
+    int pooled = 0;  // the most realizations behind one mean
+    for (int n : c.phi.count) pooled = std::max(pooled, n);
+    data.label = job_label(c) + ", " + std::to_string(pooled) + " realization(s)";
     data.style = svg::Series::points;
     data.colour = static_cast<int>(k);
     bool errors = false;
@@ -295,8 +298,11 @@ std::string compare_phi_svg(const std::vector<ComparedJob>& jobs) {
       continue;
     }
     svg::Series curve;
-    curve.label = "fit, job " + std::to_string(c.job.id) + ": Φ∞ = " + number(r.phi_inf) + ", τ = " +
-                  number(r.tau) + ", c = " + number(r.c);
+    char chi2[64];
+    std::snprintf(chi2, sizeof chi2, ", χ²/dof = %.3g", r.chi2_per_dof);
+    curve.label = "fit, job " + std::to_string(c.job.id) + ": Φ∞ = " + with_error(r.phi_inf, r.sigma_phi_inf) +
+                  "\nτ = " + with_error(r.tau, r.sigma_tau) + " taps, c = " +
+                  (r.c_fixed ? with_error(r.c, NAN) + " (fixed)" : with_error(r.c, r.sigma_c)) + chi2;
     curve.colour = static_cast<int>(k);
     curve.dashed = true;
     const double lo = std::max(1.0, static_cast<double>(c.fit.from));

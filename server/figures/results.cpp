@@ -139,10 +139,6 @@ std::vector<json> from_stored_positions(store::JobStore& st, std::int64_t id, co
   return results;
 }
 
-namespace {
-
-// "value ± error", both to the error's second significant digit (0.6312 ± 0.0011, 123 ± 15);
-// the value alone to four digits when there is no error (not converged, or a fixed parameter).
 std::string with_error(double value, double error) {
   char buf[96];
   if (!(std::isfinite(error) && error > 0)) {
@@ -153,8 +149,6 @@ std::string with_error(double value, double error) {
   std::snprintf(buf, sizeof buf, "%.*f ± %.*f", decimals, value, decimals, error);
   return buf;
 }
-
-}  // namespace
 
 std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f) {
   svg::Plot plot;

@@ -41,6 +41,11 @@ struct PhiFit {
 PhiFit fit_phi(const PhiMean& m, int from, int to, std::optional<double> fixed_c);
 nlohmann::json fit_json(std::int64_t job, const PhiFit& f);
 
+// "value ± error", both to the error's second significant digit (0.6312 ± 0.0011, 123 ± 15);
+// the value alone to four significant digits when there is no error (a fit that did not
+// converge, a fixed parameter).
+std::string with_error(double value, double error);
+
 // Phi(n) with error bars and, when it converged, the fit drawn; tap n on a log axis (tap 0, the
 // prepared pack, cannot sit on it and is noted).
 std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f);

@@ -160,6 +160,10 @@ TEST(Compare, FiguresOverlayTheJobsAndPanelTauAndPhiInf) {
     EXPECT_NE(phi.find(label), std::string::npos) << label;
   EXPECT_EQ(count(phi, "stroke-dasharray=\"6 4\""), 3u + 3u);  // each fit and its legend entry
   EXPECT_NE(phi.find(">tap n [1]</text>"), std::string::npos);
+  // Each fit's legend entry gives its errors and chi2/dof; each job's, its realizations.
+  EXPECT_EQ(count(phi, "χ²/dof = "), 3u);
+  EXPECT_GE(count(phi, " ± "), 3u * 2u);  // Φ∞ and τ of each fit (c too when it has an error)
+  EXPECT_NE(phi.find("(job 1), 2 realization(s)"), std::string::npos);
 
   const std::string both = server::compare_tau_svg(jobs, "");
   const auto check = taplab::test::check_xml(both);
