@@ -158,10 +158,13 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
   plot.y = {"Φ", "1", false, std::nullopt};
   plot.empty_text = "no taps yet (job " + job.status + ")";
   svg::Series data;
-  int pooled = 0;  // the most realizations behind one mean
-  for (int c : m.count) pooled = std::max(pooled, c);
-  data.label = "Φ(n) ± s.e., mean of " + std::to_string(pooled) + " of " +
-               std::to_string(job.realizations) + " realization(s)";
+  // The realizations behind the means: fewer at the last taps while a job runs.
+  int fewest = m.count.empty() ? 0 : m.count.front(), most = fewest;
+  for (int c : m.count) fewest = std::min(fewest, c), most = std::max(most, c);
+  data.label = "Φ(n) ± s.e., mean of " +
+               (fewest == most ? std::to_string(most)
+                               : std::to_string(fewest) + "–" + std::to_string(most)) +
+               " of " + std::to_string(job.realizations) + " realization(s)";
   data.style = svg::Series::points;
   bool errors = false;
   for (std::size_t k = 0; k < m.tap.size(); ++k) {
@@ -195,8 +198,9 @@ std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::
     plot.notes.push_back(
         "fit Φ(n) = Φ∞ − (Φ∞ − Φ₀) exp(−(n/τ)^c), ± one standard error; " +
         std::string(f->weighted ? "weighted by the standard errors of the means"
-                                : "unweighted (one realization): χ²/dof is the residual variance "
-                                  "and the errors are scaled by it"));
+                                : "unweighted (a tap in range has no standard error, e.g. one "
+                                  "realization): χ²/dof is then the residual variance, and the "
+                                  "errors are scaled by it"));
   }
   return svg::render(plot);
 }

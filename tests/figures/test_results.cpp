@@ -201,3 +201,15 @@ TEST(Results, IndexPageLinksTheNeighbouringPages) {
   EXPECT_NE(only.find("page 1 of 1"), std::string::npos);
   EXPECT_EQ(only.find("?page="), std::string::npos);
 }
+
+// While a job runs its last taps pool fewer realizations; the legend gives the range.
+TEST(Results, PhiLegendSaysHowManyRealizationsEachMeanPools) {
+  store::JobRow job;
+  job.id = 7;
+  job.realizations = 3;
+  job.status = "running";
+  auto taps = synthetic(2, 6, 0.002);
+  taps.push_back(record(2, 0, 0.57));
+  const std::string svg = server::phi_plot_svg(job, server::phi_mean(taps), std::nullopt);
+  EXPECT_NE(svg.find("mean of 2–3 of 3 realization(s)"), std::string::npos);
+}
