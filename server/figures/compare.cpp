@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <set>
@@ -270,13 +271,15 @@ std::string compare_phi_svg(const std::vector<ComparedJob>& jobs) {
     for (const auto& c : jobs) ids.push_back(c.job.id);
     return list_text(ids);
   }();
-  plot.x = {"tap n", "", true, std::nullopt};
-  plot.y = {"Φ", "", false, std::nullopt};
+  plot.x = {"tap n", "1", true, std::nullopt, /*zero_slot=*/true};
+  plot.y = {"Φ", "1", false, std::nullopt};
   std::vector<std::string> unfitted;
   for (std::size_t k = 0; k < jobs.size(); ++k) {
     const ComparedJob& c = jobs[k];
     svg::Series data;
-    data.label = job_label(c);
+    int pooled = 0;  // the most realizations behind one mean
+    for (int n : c.phi.count) pooled = std::max(pooled, n);
+    data.label = job_label(c) + ", " + std::to_string(pooled) + " realization(s)";
     data.style = svg::Series::points;
     data.colour = static_cast<int>(k);
     bool errors = false;
@@ -295,8 +298,11 @@ std::string compare_phi_svg(const std::vector<ComparedJob>& jobs) {
       continue;
     }
     svg::Series curve;
-    curve.label = "fit, job " + std::to_string(c.job.id) + ": Φ∞ = " + number(r.phi_inf) + ", τ = " +
-                  number(r.tau) + ", c = " + number(r.c);
+    char chi2[64];
+    std::snprintf(chi2, sizeof chi2, ", χ²/dof = %.3g", r.chi2_per_dof);
+    curve.label = "fit, job " + std::to_string(c.job.id) + ": Φ∞ = " + with_error(r.phi_inf, r.sigma_phi_inf) +
+                  "\nτ = " + with_error(r.tau, r.sigma_tau) + " taps, c = " +
+                  (r.c_fixed ? with_error(r.c, NAN) + " (fixed)" : with_error(r.c, r.sigma_c)) + chi2;
     curve.colour = static_cast<int>(k);
     curve.dashed = true;
     const double lo = std::max(1.0, static_cast<double>(c.fit.from));
@@ -409,7 +415,7 @@ std::string compare_tau_svg(const std::vector<ComparedJob>& jobs, const std::str
       p.notes.push_back("τ of Φ(n) = Φ∞ − (Φ∞ − Φ₀) exp[−(n/τ)^c] ± its fit error");
     } else if (which == "phi_inf") {
       p.title = "volume fraction at stationarity";
-      p.y = {"Φ∞", "", false, std::nullopt};
+      p.y = {"Φ∞", "1", false, std::nullopt};
       p.notes.push_back("Φ∞ of the compaction fit ± its fit error");
     } else {
       p.title = "inverse diffusion coefficient";

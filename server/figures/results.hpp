@@ -41,6 +41,11 @@ struct PhiFit {
 PhiFit fit_phi(const PhiMean& m, int from, int to, std::optional<double> fixed_c);
 nlohmann::json fit_json(std::int64_t job, const PhiFit& f);
 
+// "value ± error", both to the error's second significant digit (0.6312 ± 0.0011, 123 ± 15);
+// the value alone to four significant digits when there is no error (a fit that did not
+// converge, a fixed parameter).
+std::string with_error(double value, double error);
+
 // Phi(n) with error bars and, when it converged, the fit drawn; tap n on a log axis (tap 0, the
 // prepared pack, cannot sit on it and is noted).
 std::string phi_plot_svg(const store::JobRow& job, const PhiMean& m, const std::optional<PhiFit>& f);
@@ -100,8 +105,18 @@ std::vector<nlohmann::json> from_stored_positions(store::JobStore& st, std::int6
                                                   std::optional<int> realization,
                                                   std::optional<int> waiting_taps = std::nullopt);
 
-// GET /: the jobs with their status and progress, and each job's Phi(n) plot.
+// Which page of the job list GET / shows: page `number` (from 1) of `per_page` jobs, newest
+// first, out of `total` jobs in the store.
+struct JobsPage {
+  int number = 1;
+  int per_page = 50;
+  std::int64_t total = 0;
+};
+
+// GET /: one page of the jobs with their status and progress, and each job's Phi(n) plot, with
+// links to the newer and older pages (?page=N).
 std::string index_html(const std::vector<store::JobRow>& jobs,
-                       const std::vector<std::vector<store::TaskRow>>& tasks);
+                       const std::vector<std::vector<store::TaskRow>>& tasks,
+                       const JobsPage& page = {});
 
 }  // namespace taplab::server
