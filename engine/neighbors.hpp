@@ -122,13 +122,9 @@ class NeighborList {
   void build(std::span<const Vec3> pos, int n_mobile, double L, double cutoff, double skin,
              bool history);
 
-  // True once mobile grain i, now at p, has moved more than half the skin since the last build
-  // (the integrator asks as it moves each grain); a list never built is stale.
-  bool moved_too_far(std::size_t i, const Vec3& p) const {
-    return i >= at_build_.size() || norm2(p - at_build_[i]) > half_skin2_;
-  }
-  // The same test for a loop over many grains: the positions at the last build (the first
-  // built_count() grains) and the squared bound.
+  // The list is stale once a mobile grain has moved more than half the skin since the last
+  // build (|x - positions_at_build()[i]|^2 > half_skin2(), which the integrator tests as it moves
+  // each grain), or when the grain is past built_count() (a list never built is stale).
   const Vec3* positions_at_build() const { return at_build_.data(); }
   std::size_t built_count() const { return at_build_.size(); }
   double half_skin2() const { return half_skin2_; }

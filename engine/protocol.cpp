@@ -481,13 +481,14 @@ Realization::SettleResult Realization::settle(const std::string& context, double
               << (scene_.protocol.rest_criterion == RestCriterion::strict
                       ? ", or the rest criterion \"jammed\", which excuses rattlers)"
                       : ", or a larger protocol.rest_max_rattlers)");
-      if (scene_.protocol.rest_criterion == RestCriterion::jammed &&
-          !(sim.max_speed() < scene_.protocol.rest_speed *
-                                  std::sqrt(sim.model().g_unit * sim.model().diameter))) {
-        const auto fast = sim.fast_grains(scene_.protocol.rest_speed *
-                                          std::sqrt(sim.model().g_unit * sim.model().diameter));
+      // Jammed: which grains are still too fast, and how many of them rattlers.
+      const auto fast =
+          scene_.protocol.rest_criterion == RestCriterion::jammed
+              ? sim.fast_grains(scene_.protocol.rest_speed * std::sqrt(sim.model().g_unit * sim.model().diameter))
+              : std::vector<Simulation::Held>{};
+      if (!fast.empty()) {
         int loose_fast = 0;
-        for (const auto& u : fast) loose_fast += u.contacts >= 0 && u.contacts < scene_.protocol.rest_rattler_contacts;
+        for (const auto& u : fast) loose_fast += u.contacts < scene_.protocol.rest_rattler_contacts;
         why << "; " << fast.size() << " grain(s) above the speed bound (" << scene_.protocol.rest_speed
             << " sqrt(g d)), " << loose_fast << " of them rattlers"
             << (scene_.protocol.rest_rattler_speed > 0 ? "" : " (protocol.rest_rattler_speed can excuse them)");
