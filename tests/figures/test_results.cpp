@@ -105,6 +105,15 @@ std::string group_text(const std::string& svg, const std::string& name) {
   return at == std::string::npos ? "" : svg.substr(at, svg.find("</g>", at) - at);
 }
 
+// A job's row as the figures read it: its id, realizations and status.
+store::JobRow job_row(std::int64_t id, int realizations, const std::string& status) {
+  store::JobRow job;
+  job.id = id;
+  job.realizations = realizations;
+  job.status = status;
+  return job;
+}
+
 // The legend: the document's last group, with a group per marker sample inside.
 std::string legend_text(const std::string& svg) {
   const auto at = svg.find("<g class=\"legend\"");
@@ -116,10 +125,7 @@ std::string legend_text(const std::string& svg) {
 // The legend gives each fitted parameter with its standard error and the fit's chi2/dof; the
 // numbers are those of the fit, rounded to the error's second significant digit.
 TEST(Results, PhiLegendGivesTheFitsErrorsAndChi2PerDof) {
-  store::JobRow job;
-  job.id = 4;
-  job.realizations = 8;
-  job.status = "done";
+  const store::JobRow job = job_row(4, 8, "done");
   const auto m = server::phi_mean(synthetic(8, 200, 0.002));
   const auto f = server::fit_phi(m, 0, 200, std::nullopt);
   ASSERT_TRUE(f.fit.converged) << f.fit.message;
@@ -142,10 +148,7 @@ TEST(Results, PhiLegendGivesTheFitsErrorsAndChi2PerDof) {
 // Tap 0 (the prepared pack) is drawn, left of a marked break in the log tap axis, with every
 // other tap; nothing is left out; both axes carry a unit.
 TEST(Results, PhiDrawsTapZeroLeftOfTheAxisBreak) {
-  store::JobRow job;
-  job.id = 5;
-  job.realizations = 2;
-  job.status = "done";
+  const store::JobRow job = job_row(5, 2, "done");
   const auto m = server::phi_mean(synthetic(2, 20, 0.002));
   const std::string svg = server::phi_plot_svg(job, m, std::nullopt);
   EXPECT_FALSE(test::check_xml(svg).error);
@@ -177,10 +180,7 @@ TEST(Results, PhiDrawsTapZeroLeftOfTheAxisBreak) {
 // A job without taps (queued, or cancelled before its first tap) says so instead of drawing an
 // empty 0-1 box.
 TEST(Results, PhiOfAJobWithoutTapsSaysNoTapsYet) {
-  store::JobRow job;
-  job.id = 6;
-  job.realizations = 2;
-  job.status = "cancelled";
+  const store::JobRow job = job_row(6, 2, "cancelled");
   const std::string svg = server::phi_plot_svg(job, server::phi_mean({}), std::nullopt);
   EXPECT_FALSE(test::check_xml(svg).error);
   EXPECT_NE(svg.find(">no taps yet (job cancelled)</text>"), std::string::npos);
@@ -204,10 +204,7 @@ TEST(Results, IndexPageLinksTheNeighbouringPages) {
 
 // While a job runs its last taps pool fewer realizations; the legend gives the range.
 TEST(Results, PhiLegendSaysHowManyRealizationsEachMeanPools) {
-  store::JobRow job;
-  job.id = 7;
-  job.realizations = 3;
-  job.status = "running";
+  const store::JobRow job = job_row(7, 3, "running");
   auto taps = synthetic(2, 6, 0.002);
   taps.push_back(record(2, 0, 0.57));
   const std::string svg = server::phi_plot_svg(job, server::phi_mean(taps), std::nullopt);
